@@ -1,0 +1,53 @@
+"""`safechem-shield`: a thin command line over the Python API.
+
+Each subcommand lives in its own module listed in `COMMANDS`; a module exposes
+`add_parser(subparsers)` which registers the subcommand and sets `func=run(args) -> int`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from ..errors import SafechemError
+
+#: subcommand modules, in --help order
+COMMANDS: list[str] = [
+    "safechem_core.cli.plugins_cmd",
+    "safechem_core.cli.calibrate_cmd",
+    "safechem_core.cli.version_cmd",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="safechem-shield",
+        description="An uncertainty-aware safety shield for learned manipulation policies.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module in COMMANDS:
+        importlib.import_module(module).add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the exit status. SDK errors print one paragraph, no traceback."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except SafechemError as exc:
+        print(f"safechem-shield {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

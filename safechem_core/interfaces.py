@@ -1,0 +1,267 @@
+"""The abstract interfaces every component implements (DESIGN.md section 4).
+
+All of them are batched over environments: the leading dimension of every array is `n_envs`.
+Arrays are numpy, float64 unless stated. Units: m, rad, s, N, N·m.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .errors import RenderUnavailable
+from .layout import ACTION_DIM, CONTROL_DT_S, MONITORED_COMPONENTS, OBS_DIM
+
+# --------------------------------------------------------------------------------------------
+# records passed between components
+
+
+@dataclass
+class TaskState:
+    """The privileged state of `n_envs` environments, for backup controllers and tests.
+
+    Every array has leading dimension `n_envs`. Positions in the robot base frame (m),
+    quaternions (w, x, y, z). `extras` holds task-specific arrays (e.g. ``"seated"``), each
+    with leading dimension `n_envs`; `layout` holds per-env scene facts the task drew at reset
+    (support positions, slot positions), each an `(n_envs, ...)` array.
+    """
+
+    joint_pos: np.ndarray  # (n, 7) rad
+    joint_vel: np.ndarray  # (n, 7) rad/s
+    finger_pos: np.ndarray  # (n, 2) m, each finger 0..0.04
+    tcp_pos: np.ndarray  # (n, 3) m
+    tcp_quat: np.ndarray  # (n, 4) (w, x, y, z)
+    object_pos: np.ndarray  # (n, 3) m
+    object_quat: np.ndarray  # (n, 4) (w, x, y, z)
+    object_linvel: np.ndarray  # (n, 3) m/s
+    object_angvel: np.ndarray  # (n, 3) rad/s
+    goal_pos: np.ndarray  # (n, 3) m
+    grasped: np.ndarray  # (n,) bool: both fingers touch the object
+    finger_contacts: np.ndarray  # (n, 2) bool: left, right finger touches the object
+    wrist_force: np.ndarray  # (n, 3) N, in the flange frame
+    wrist_torque: np.ndarray  # (n, 3) N·m, in the flange frame
+    step: np.ndarray  # (n,) int: control steps since the env's reset
+    task: str = ""
+    extras: dict[str, np.ndarray] = field(default_factory=dict)
+    layout: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def n_envs(self) -> int:
+        return int(self.joint_pos.shape[0])
+
+    def select(self, index: np.ndarray | slice | int) -> TaskState:
+        """The same record restricted to some envs (boolean mask, index array or slice)."""
+        idx = np.array([index]) if isinstance(index, int) else index
+        kwargs: dict[str, Any] = {}
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                kwargs[name] = value[idx]
+            elif isinstance(value, dict):
+                kwargs[name] = {k: v[idx] for k, v in value.items()}
+            else:
+                kwargs[name] = value
+        return TaskState(**kwargs)
+
+
+@dataclass(frozen=True)
+class EstimatorOutput:
+    """What an `UncertaintyEstimator` proposes for one control step.
+
+    Attributes:
+        action: `(n_envs, action_dim)` the ensemble mean action (`a_learned`).
+        sigma2: `(n_envs, action_dim)` per-component variance across members (paper Eq. 2).
+        member_actions: `(M, n_envs, action_dim)` every member's action.
+    """
+
+    action: np.ndarray
+    sigma2: np.ndarray
+    member_actions: np.ndarray
+
+
+@dataclass(frozen=True)
+class SwitchDecision:
+    """A `Switcher`'s verdict for one step.
+
+    Attributes:
+        flagged: `(n_envs, A)` bool, the paper's D[i, t].
+        counts: `(n_envs, A)` int, threshold crossings inside the window.
+        switch: `(n_envs,)` bool, hand over to the backup.
+    """
+
+    flagged: np.ndarray
+    counts: np.ndarray
+    switch: np.ndarray
+
+
+@dataclass(frozen=True)
+class BackupOutput:
+    """A `BackupController`'s action for one step.
+
+    Attributes:
+        action: `(n_envs, action_dim)` joint targets (rad) + gripper width (m).
+        phase: per env, the name of the phase it is in (``"hold"`` when it holds).
+        unrecoverable: per env, None or the reason it declared the state unrecoverable.
+    """
+
+    action: np.ndarray
+    phase: list[str]
+    unrecoverable: list[str | None]
+
+
+# --------------------------------------------------------------------------------------------
+# interfaces
+
+
+class TaskEnv(abc.ABC):
+    """One simulator running one task for `n_envs` environments (Gymnasium vector conventions).
+
+    Contract:
+      * `reset(seed, mask)` -> `(obs, info)`; `obs` is `(n_envs, 29)` float64 in the layout of
+        `safechem_core.layout`. With `mask` (bool `(n_envs,)`) only those envs are reset, the
+        others keep their state. The same `seed` gives the same episodes, bit for bit.
+        Randomness comes from the SDK's seeded generator, never the engine's RNG.
+      * `step(action)` with `action` `(n_envs, 8)` (7 joint targets in rad, clipped to the
+        limits, + gripper opening width in m, 0 closed .. 0.08 open) -> `(obs, reward,
+        terminated, truncated, info)`; `reward`, `terminated`, `truncated` are `(n_envs,)`.
+        No auto-reset. `info` carries on every step `"success"` and `"safety_violation"`
+        (`(n_envs,)` bool) and `"violation_kind"` (list of None or a kind such as ``"drop"``).
+      * `task_state()` -> `TaskState`, the privileged state after the last reset/step.
+      * The env owns all simulator state; `close()` frees it.
+    """
+
+    simulator: ClassVar[str] = ""
+    observation_dim: ClassVar[int] = OBS_DIM
+    action_dim: ClassVar[int] = ACTION_DIM
+    control_dt_s: ClassVar[float] = CONTROL_DT_S
+
+    n_envs: int
+    task: str
+
+    @abc.abstractmethod
+    def reset(
+        self, seed: int | None = None, mask: np.ndarray | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset all envs (or those in `mask`) and return `(obs, info)`."""
+
+    @abc.abstractmethod
+    def step(
+        self, action: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Apply `action` for one control step (1 / 50 s)."""
+
+    @abc.abstractmethod
+    def task_state(self) -> TaskState:
+        """The privileged state of every env."""
+
+    @property
+    def action_low(self) -> np.ndarray:
+        """`(8,)` lower bounds of the action (joint limits, gripper 0)."""
+        raise NotImplementedError
+
+    @property
+    def action_high(self) -> np.ndarray:
+        """`(8,)` upper bounds of the action (joint limits, gripper 0.08 m)."""
+        raise NotImplementedError
+
+    def render(self, env_index: int = 0) -> np.ndarray:
+        """An RGB frame `(H, W, 3)` uint8 of one env; raises `RenderUnavailable` without GL."""
+        raise RenderUnavailable(f"{type(self).__name__} does not render")
+
+    def close(self) -> None:  # noqa: B027 - optional hook
+        """Free simulator resources."""
+
+
+class UncertaintyEstimator(abc.ABC):
+    """A learned policy that also says how unsure it is.
+
+    Contract: `predict(obs)` with `obs` `(n_envs, 29)` returns an `EstimatorOutput`; the
+    estimator keeps its own recurrent state per env, advanced by each `predict`. `reset(n_envs)`
+    clears all state (and sets the batch size); `reset(mask=m)` clears only the envs in `m`.
+    Output must be deterministic given the same inputs after the same resets.
+    """
+
+    n_members: int
+    action_dim: int = ACTION_DIM
+    #: content hash of the checkpoint the estimator was loaded from (thresholds bind to it)
+    checkpoint_hash: str | None = None
+
+    @abc.abstractmethod
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        """Clear recurrent state of all envs, or of those in `mask`."""
+
+    @abc.abstractmethod
+    def predict(self, obs: np.ndarray) -> EstimatorOutput:
+        """One control step for every env."""
+
+
+class ThresholdCalibrator(abc.ABC):
+    """Turns per-component variances of successful rollouts into thresholds.
+
+    Contract: `calibrate(samples, quantiles, checkpoint_hash)` where `samples` is an `(N, A)`
+    array or a list of A one-dimensional arrays (ragged) returns a `Thresholds` record with
+    `theta` of shape `(len(quantiles), A)`, non-decreasing in the quantile.
+    """
+
+    @abc.abstractmethod
+    def calibrate(
+        self,
+        samples: Any,
+        quantiles: tuple[float, ...] = (0.90, 0.95, 0.99),
+        checkpoint_hash: str | None = None,
+    ) -> Any:
+        """Return a `safechem_core.schemas.Thresholds` record."""
+
+
+class Switcher(abc.ABC):
+    """Consumes `sigma2` step by step and says, per env, when to hand over to the backup.
+
+    Contract: a pure state machine with no simulator knowledge. `reset(n_envs)` starts every
+    env afresh; `reset(mask=m)` restarts only the envs in `m` (their history is forgotten);
+    `update(sigma2 (n_envs, A), theta (A,))` -> `SwitchDecision`.
+    """
+
+    @abc.abstractmethod
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        """Forget the history of all envs, or of those in `mask`."""
+
+    @abc.abstractmethod
+    def update(self, sigma2: np.ndarray, theta: np.ndarray) -> SwitchDecision:
+        """Advance one step."""
+
+
+class BackupController(abc.ABC):
+    """A deterministic controller that finishes the task safely from any state.
+
+    Contract: `act(state, obs, mask)` returns a `BackupOutput` for all `n_envs` rows; rows
+    outside `mask` (bool `(n_envs,)`, default all) may hold. The controller infers its phase
+    from the state, so it can take over mid-task: `reset(mask=m)` makes the envs in `m`
+    re-infer their phase at the next `act`. It reports its phase every step.
+    """
+
+    @abc.abstractmethod
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        """Forget the phase of all envs, or of those in `mask`."""
+
+    @abc.abstractmethod
+    def act(
+        self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
+    ) -> BackupOutput:
+        """A safe action for every env."""
+
+
+__all__ = [
+    "MONITORED_COMPONENTS",
+    "BackupController",
+    "BackupOutput",
+    "EstimatorOutput",
+    "SwitchDecision",
+    "Switcher",
+    "TaskEnv",
+    "TaskState",
+    "ThresholdCalibrator",
+    "UncertaintyEstimator",
+]

@@ -1,0 +1,226 @@
+"""Pydantic models for the core's configs and records (exported to spec/schemas/).
+
+Plugins own their config models; they subclass the bases here where one exists
+(`SimulatorConfig`). Every model forbids unknown keys, so a typo is an error.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .errors import CheckpointError, ConfigError
+
+Kind = Literal["simulator", "estimator", "calibrator", "switcher", "backup"]
+KINDS: tuple[str, ...] = ("simulator", "estimator", "calibrator", "switcher", "backup")
+
+
+class StrictModel(BaseModel):
+    """Base of every SDK model: unknown keys are an error."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class EmptyConfig(StrictModel):
+    """The config of a component that takes no settings."""
+
+
+class SimulatorConfig(StrictModel):
+    """Fields every simulator accepts; a simulator plugin's config subclasses this."""
+
+    task: str = Field(description="task name, e.g. 'lift', 'pick_place', 'insertion'")
+    n_envs: int = Field(1, ge=1, le=4096, description="number of parallel environments")
+    seed: int | None = Field(None, ge=0, description="seed of the SDK's episode generator")
+    max_episode_steps: int | None = Field(
+        None, ge=1, description="truncate after this many control steps (None: the task's own)"
+    )
+
+
+class SwitcherConfig(StrictModel):
+    """The peak-window switcher's settings (paper: w = 10, n_peaks = 8, more than two)."""
+
+    window: int = Field(10, ge=0, le=10_000, description="w: the window holds w + 1 steps")
+    n_peaks: int = Field(8, ge=1, description="crossings inside the window that flag a component")
+    min_components: int = Field(
+        3, ge=1, description="flagged components at one step that trigger the switch"
+    )
+    latch: bool = Field(True, description="stay switched until reset (the conservative default)")
+
+    @model_validator(mode="after")
+    def _peaks_fit_window(self) -> SwitcherConfig:
+        if self.n_peaks > self.window + 1:
+            raise ValueError(
+                f"n_peaks={self.n_peaks} can never be reached in a window of {self.window + 1} "
+                f"steps (window={self.window}); choose n_peaks <= window + 1"
+            )
+        return self
+
+
+class CalibratorConfig(StrictModel):
+    """The KDE calibrator's settings."""
+
+    method: Literal["exact", "binned"] = Field(
+        "exact", description="'exact' root-finds the KDE CDF; 'binned' uses linear binning + FFT"
+    )
+    n_bins: int = Field(4096, ge=64, le=1 << 22, description="grid size for method='binned'")
+
+
+class Thresholds(StrictModel):
+    """Calibrated thresholds theta[q, i] for the monitored action components.
+
+    Bound to the estimator checkpoint it was calibrated on (`checkpoint_hash`); the Shield
+    refuses a mismatch.
+    """
+
+    schema_version: Literal[1] = 1
+    quantiles: list[float] = Field(min_length=1, description="q values, increasing, in (0, 1)")
+    components: list[int] = Field(
+        min_length=1, description="indices of the monitored action components"
+    )
+    theta: list[list[float]] = Field(description="theta[q][i]: one row per quantile")
+    bandwidths: list[float] = Field(description="KDE bandwidth per component (variance units)")
+    n_samples: list[int] = Field(description="non-zero samples used per component")
+    method: str = Field("exact", description="how the quantiles were computed")
+    checkpoint_hash: str | None = Field(None, description="hash of the estimator checkpoint")
+    window: int | None = Field(None, ge=0, description="calibrated window w, if a grid was run")
+    n_peaks: int | None = Field(None, ge=1, description="calibrated n_peaks, if a grid was run")
+
+    @field_validator("quantiles")
+    @classmethod
+    def _quantiles_valid(cls, v: list[float]) -> list[float]:
+        for q in v:
+            if not 0.0 < q < 1.0:
+                raise ValueError(f"quantile {q} is outside (0, 1)")
+        if any(b <= a for a, b in zip(v, v[1:])):
+            raise ValueError(f"quantiles {v} must be strictly increasing")
+        return v
+
+    @model_validator(mode="after")
+    def _shapes_agree(self) -> Thresholds:
+        n_q, n_a = len(self.quantiles), len(self.components)
+        if len(self.theta) != n_q or any(len(row) != n_a for row in self.theta):
+            raise ValueError(
+                f"theta must be {n_q} rows (one per quantile) of {n_a} values (one per "
+                f"component); got {[len(r) for r in self.theta]}"
+            )
+        for name in ("bandwidths", "n_samples"):
+            if len(getattr(self, name)) != n_a:
+                raise ValueError(f"{name} must have {n_a} entries (one per component)")
+        for row in self.theta:
+            if not all(np.isfinite(row)) or any(t < 0 for t in row):
+                raise ValueError(f"theta values must be finite and >= 0; got {row}")
+        return self
+
+    def theta_for(self, q: float) -> np.ndarray:
+        """`(A,)` thresholds for quantile `q` (which must be one of `quantiles`)."""
+        for i, qq in enumerate(self.quantiles):
+            if abs(qq - q) < 1e-12:
+                return np.asarray(self.theta[i], dtype=np.float64)
+        raise ConfigError(
+            f"quantile q={q} was not calibrated; this thresholds record has {self.quantiles}. "
+            "Fix: pick one of those or recalibrate with it."
+        )
+
+    def check_checkpoint(self, checkpoint_hash: str | None) -> None:
+        """Raise `CheckpointError` unless these thresholds belong to `checkpoint_hash`."""
+        if self.checkpoint_hash is None or checkpoint_hash is None:
+            return
+        if self.checkpoint_hash != checkpoint_hash:
+            raise CheckpointError(
+                f"thresholds were calibrated for checkpoint {self.checkpoint_hash[:16]}... but "
+                f"the estimator was loaded from {checkpoint_hash[:16]}...; thresholds from "
+                "another ensemble would be meaningless. Fix: recalibrate on rollouts of this "
+                "checkpoint (safechem-shield calibrate)."
+            )
+
+    @classmethod
+    def load(cls, path: str | Path) -> Thresholds:
+        """Read and validate a thresholds JSON file."""
+        return load_model(cls, path)
+
+    def save(self, path: str | Path) -> None:
+        """Write atomically as JSON."""
+        from .atomic import write_json
+
+        write_json(path, self.model_dump(mode="json"))
+
+
+class Registration(StrictModel):
+    """One component a plugin registered (a row of `safechem-shield plugins`)."""
+
+    kind: str
+    name: str
+    factory: str = Field(description="'module:attr', imported on first use")
+    plugin: str
+    distribution: str | None = None
+    version: str | None = None
+    description: str = ""
+    hint: str | None = Field(None, description="what to install when the factory fails")
+    status: Literal["ok", "error"] = "ok"
+    error: str | None = None
+
+
+class ShieldConfig(StrictModel):
+    """Runtime settings of the `Shield`."""
+
+    quantile: float = Field(0.95, gt=0.0, lt=1.0, description="which theta_q to use")
+    components: list[int] | None = Field(
+        None, description="monitored action components (default: the thresholds' components)"
+    )
+    step_budget_s: float | None = Field(
+        None, gt=0.0, description="estimator time budget per step; an overrun hands over"
+    )
+    disabled: bool = Field(False, description="never switch (the ensemble-alone baseline)")
+
+
+def load_model(model: type[StrictModel], path: str | Path) -> Any:
+    """Read a JSON file into `model`, with errors that name the file and the field."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: file not found. Fix: check the path.") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(
+            f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); the file "
+            "may be truncated or hand-edited. Fix: regenerate it."
+        ) from None
+    return validate_model(model, data, source=str(p))
+
+
+def validate_model(model: type[StrictModel], data: Any, *, source: str = "config") -> Any:
+    """`model.model_validate(data)` with a `ConfigError` naming each bad field and its value."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, source=source, model=model)) from None
+
+
+def format_validation_error(
+    exc: ValidationError, *, source: str, model: type[BaseModel] | None = None
+) -> str:
+    """One readable paragraph per pydantic error: where, what value, what is expected."""
+    name = model.__name__ if model is not None else exc.title
+    lines = [f"{source}: invalid {name} ({exc.error_count()} problem(s)):"]
+    for err in exc.errors():
+        loc = ".".join(str(part) for part in err["loc"]) or "(top level)"
+        value = err.get("input")
+        shown = repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        hint = ""
+        if err["type"] == "extra_forbidden":
+            known = sorted(model.model_fields) if model is not None else []
+            hint = f" Fix: remove it or use one of {known}."
+        elif err["type"] == "missing":
+            hint = " Fix: add this field."
+        lines.append(f"  - field {loc!r} = {shown}: {err['msg']}.{hint}")
+    return "\n".join(lines)
