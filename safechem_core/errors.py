@@ -50,6 +50,14 @@ class RenderUnavailable(SimulationError):
     """No OpenGL backend (EGL or OSMesa) is available for offscreen rendering."""
 
 
+class BridgeError(SafechemError):
+    """The UDP robot bridge cannot resolve, bind or send (spec/BRIDGE.md)."""
+
+
+class PacketError(BridgeError, ValueError):
+    """A bridge packet cannot be encoded (bad values) or decoded (corrupted, foreign)."""
+
+
 class ConformanceError(SafechemError, AssertionError):
     """A component broke its interface contract (raised by `safechem_core.testing`)."""
 
