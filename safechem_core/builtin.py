@@ -2,8 +2,26 @@
 
 from __future__ import annotations
 
+from pydantic import Field
+
 from .hookspecs import RegisterFn, hookimpl
-from .schemas import CalibratorConfig, SwitcherConfig
+from .schemas import CalibratorConfig, SimulatorConfig, StrictModel, SwitcherConfig
+
+
+class ToyEstimatorConfig(StrictModel):
+    """Settings of the toy ensemble (a reference double, no learning)."""
+
+    n_members: int = Field(5, ge=1, le=64, description="ensemble size M")
+    spread: float = Field(1e-3, ge=0.0, description="members' disagreement scale (rad)")
+    seed: int = Field(0, ge=0, description="seeds the members' offsets")
+
+
+def _toy_estimator(cfg: ToyEstimatorConfig):  # type: ignore[no-untyped-def]
+    from .testing.doubles import ToyEstimator
+
+    return ToyEstimator(
+        cfg.n_members, spread=lambda obs, step: cfg.spread + 0.0 * step, seed=cfg.seed
+    )
 
 
 @hookimpl
@@ -22,3 +40,17 @@ def safechem_register(register: RegisterFn) -> None:
         config=SwitcherConfig,
         description="sliding-window peak detector; switch when >= min_components are flagged",
     )
+    # reference doubles: the whole Shield loop without a physics engine
+    toy = "reference double without physics (safechem_core.testing)"
+    register(kind="simulator", name="toy", factory="safechem_core.testing.doubles:ToyTaskEnv"
+             ".from_config", config=SimulatorConfig, description=f"kinematic carry task; {toy}")
+    register(kind="estimator", name="toy", factory=_toy_estimator, config=ToyEstimatorConfig,
+             description=f"scripted expert + member offsets; {toy}")
+    register(kind="backup", name="toy", factory="safechem_core.builtin:_toy_backup",
+             description=f"state-inferred phases for the toy task; {toy}")
+
+
+def _toy_backup(cfg: object):  # type: ignore[no-untyped-def]
+    from .testing.doubles import ToyBackup
+
+    return ToyBackup()

@@ -28,8 +28,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in COMMANDS:
-        importlib.import_module(module).add_parser(sub)
+        try:
+            importlib.import_module(module).add_parser(sub)
+        except ImportError as exc:  # one broken command must not take the whole CLI down
+            name = module.rsplit(".", 1)[-1].removesuffix("_cmd").replace("_", "-")
+            broken = sub.add_parser(name, help=f"(unavailable: {exc})")
+            broken.set_defaults(func=_unavailable(name, exc))
     return parser
+
+
+def _unavailable(name: str, exc: ImportError):  # type: ignore[no-untyped-def]
+    def run(args: argparse.Namespace) -> int:
+        print(f"safechem-shield {name}: unavailable: {exc}", file=sys.stderr)
+        return 2
+
+    return run
 
 
 def main(argv: Sequence[str] | None = None) -> int:
