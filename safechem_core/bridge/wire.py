@@ -1,0 +1,247 @@
+"""The bridge's UDP wire format, version 1 (spec/BRIDGE.md is the normative text).
+
+One datagram carries one command: 96 bytes, little-endian, no padding::
+
+    off size type     field
+      0    4 char[4]  magic b"SCS1"
+      4    2 u16      version (1)
+      6    1 u8       source: 0 learned, 1 backup, 2 hold
+      7    1 u8       reserved, 0
+      8    4 u32      session id (random per sender session)
+     12    8 u64      sequence number (per session, strictly increasing)
+     20    8 u64      sender timestamp, time.monotonic_ns() (ns)
+     28   56 f64[7]   joint position targets (rad)
+     84    8 f64      gripper opening width (m)
+     92    4 u32      CRC-32 (zlib / IEEE 802.3) of bytes 0..91
+
+`encode` refuses values a robot must never receive (non-finite, outside the FP3 joint limits,
+gripper outside 0..0.08 m); `decode` checks the same, after the framing and the CRC.
+"""
+
+from __future__ import annotations
+
+import enum
+import struct
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import PacketError
+
+MAGIC = b"SCS1"
+VERSION = 1
+N_JOINTS = 7
+
+_BODY = struct.Struct("<4sHBBIQQ7dd")
+_CRC = struct.Struct("<I")
+_HEAD = struct.Struct("<4sH")  # enough to read magic + version of a packet of any size
+BODY_SIZE = _BODY.size  # 92: the bytes the CRC covers
+PACKET_SIZE = BODY_SIZE + _CRC.size  # 96
+
+#: FP3 joint position limits (rad), the conservative set of the Franka FP3 datasheet, as
+#: gathered in /work/shared/facts/FP3.md ("Limits"). The wire format fixes these; a receiver
+#: that wants tighter ones checks them itself.
+JOINT_LOWER_RAD: tuple[float, ...] = (-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159)
+JOINT_UPPER_RAD: tuple[float, ...] = (2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159)
+#: Franka Hand opening width (m): each finger 0..0.04 m, coupled (facts/FP3.md, "Gripper")
+GRIPPER_MIN_M = 0.0
+GRIPPER_MAX_M = 0.08
+
+_U32 = (1 << 32) - 1
+_U64 = (1 << 64) - 1
+
+#: rejection kinds `decode` reports, in the order it checks them
+KIND_BAD_SIZE = "bad_size"
+KIND_BAD_MAGIC = "bad_magic"
+KIND_BAD_VERSION = "bad_version"
+KIND_BAD_CRC = "bad_crc"
+KIND_BAD_PAYLOAD = "bad_payload"
+#: kinds that mean the bytes were damaged or foreign (as opposed to well-formed but invalid)
+CORRUPT_KINDS: frozenset[str] = frozenset(
+    {KIND_BAD_SIZE, KIND_BAD_MAGIC, KIND_BAD_VERSION, KIND_BAD_CRC}
+)
+
+
+class Source(enum.IntEnum):
+    """Which controller produced the targets (wire byte 6)."""
+
+    LEARNED = 0
+    BACKUP = 1
+    HOLD = 2
+
+    @classmethod
+    def parse(cls, value: Source | int | str) -> Source:
+        """`Source` from a member, its wire value or its name (``"learned"``, any case)."""
+        if isinstance(value, Source):
+            return value
+        if isinstance(value, str):
+            try:
+                return cls[value.strip().upper()]
+            except KeyError:
+                pass
+        else:
+            try:
+                return cls(int(value))
+            except ValueError:
+                pass
+        names = ", ".join(f"{m.name.lower()!r} ({m.value})" for m in cls)
+        raise PacketError(f"source={value!r} is not a bridge source; use one of {names}")
+
+    @property
+    def label(self) -> str:
+        """The lower-case name the Shield uses (``"learned"``, ``"backup"``, ``"hold"``)."""
+        return self.name.lower()
+
+
+class WireRejection(PacketError):
+    """`decode` refused a datagram; `kind` is one of the ``KIND_*`` names."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+@dataclass(frozen=True, slots=True)
+class Packet:
+    """One decoded bridge command.
+
+    Attributes:
+        session_id: u32, random per sender session.
+        sequence: u64, strictly increasing within a session.
+        timestamp_ns: u64, the sender's `time.monotonic_ns()` when it encoded the packet.
+        source: which controller acted.
+        joint_targets: 7 joint position targets (rad).
+        gripper_width_m: gripper opening width (m).
+        version: wire format version.
+    """
+
+    session_id: int
+    sequence: int
+    timestamp_ns: int
+    source: Source
+    joint_targets: tuple[float, ...]
+    gripper_width_m: float
+    version: int = VERSION
+
+
+def payload_problem(source: int, joint_targets: Sequence[float], gripper_width_m: float) -> str:
+    """Why these values may not go on the wire, or ``""`` when they may."""
+    if source not in (0, 1, 2):
+        return f"source byte {source} is not 0 (learned), 1 (backup) or 2 (hold)"
+    if len(joint_targets) != N_JOINTS:
+        return f"joint_targets has {len(joint_targets)} values; the FP3 needs {N_JOINTS}"
+    for i, q in enumerate(joint_targets):
+        lo, hi = JOINT_LOWER_RAD[i], JOINT_UPPER_RAD[i]
+        # `not lo <= q <= hi` is also true for NaN
+        if not lo <= q <= hi:
+            return (
+                f"joint_targets[{i}]={q!r} rad is outside the FP3 limit [{lo}, {hi}] rad "
+                "(or not finite); clip the command or fix the controller that produced it"
+            )
+    if not GRIPPER_MIN_M <= gripper_width_m <= GRIPPER_MAX_M:
+        return (
+            f"gripper_width_m={gripper_width_m!r} is outside [{GRIPPER_MIN_M}, {GRIPPER_MAX_M}] m "
+            "(or not finite)"
+        )
+    return ""
+
+
+def make_packet(
+    *,
+    session_id: int,
+    sequence: int,
+    timestamp_ns: int,
+    source: Source | int | str,
+    joint_targets: Sequence[float] | Any,
+    gripper_width_m: float,
+) -> Packet:
+    """A validated `Packet` from loose inputs (a numpy `(7,)` array is fine for the targets).
+
+    Raises:
+        PacketError: a value does not fit its field; the message names the field and the fix.
+    """
+    for name, value, top in (
+        ("session_id", session_id, _U32),
+        ("sequence", sequence, _U64),
+        ("timestamp_ns", timestamp_ns, _U64),
+    ):
+        if not 0 <= int(value) <= top:
+            raise PacketError(f"{name}={value} does not fit the wire field (0..{top})")
+    src = Source.parse(source)
+    try:
+        targets = tuple(float(q) for q in joint_targets)
+        width = float(gripper_width_m)
+    except (TypeError, ValueError) as exc:
+        raise PacketError(
+            f"joint_targets / gripper_width_m must be numbers; got {joint_targets!r}, "
+            f"{gripper_width_m!r} ({exc})"
+        ) from None
+    problem = payload_problem(int(src), targets, width)
+    if problem:
+        raise PacketError(problem)
+    return Packet(int(session_id), int(sequence), int(timestamp_ns), src, targets, width)
+
+
+def encode(packet: Packet) -> bytes:
+    """The 96 wire bytes of `packet` (validated again: a `Packet` can be built by hand).
+
+    Raises:
+        PacketError: a field does not fit or a value is outside the limits.
+    """
+    problem = payload_problem(int(packet.source), packet.joint_targets, packet.gripper_width_m)
+    if problem:
+        raise PacketError(problem)
+    if packet.version != VERSION:
+        raise PacketError(f"version={packet.version}: this encoder writes version {VERSION} only")
+    try:
+        body = _BODY.pack(
+            MAGIC,
+            VERSION,
+            int(packet.source),
+            0,
+            packet.session_id,
+            packet.sequence,
+            packet.timestamp_ns,
+            *packet.joint_targets,
+            packet.gripper_width_m,
+        )
+    except struct.error as exc:
+        raise PacketError(
+            f"session_id / sequence / timestamp_ns out of range for the wire ({exc})"
+        ) from None
+    return body + _CRC.pack(zlib.crc32(body))
+
+
+def decode(data: bytes | bytearray | memoryview) -> Packet:
+    """Parse and check one datagram (checks in the order spec/BRIDGE.md gives).
+
+    Raises:
+        WireRejection: with `kind` bad_size, bad_magic, bad_version, bad_crc or bad_payload.
+    """
+    buf = bytes(data)
+    n = len(buf)
+    if n < _HEAD.size:
+        raise WireRejection(KIND_BAD_SIZE, f"datagram of {n} bytes is too short for a header")
+    magic, version = _HEAD.unpack_from(buf)
+    if magic != MAGIC:
+        raise WireRejection(KIND_BAD_MAGIC, f"magic {magic!r} is not {MAGIC!r}")
+    if version != VERSION:
+        raise WireRejection(
+            KIND_BAD_VERSION, f"version {version} is unknown; this receiver speaks {VERSION}"
+        )
+    if n != PACKET_SIZE:
+        raise WireRejection(KIND_BAD_SIZE, f"datagram of {n} bytes; version 1 is {PACKET_SIZE}")
+    (crc,) = _CRC.unpack_from(buf, BODY_SIZE)
+    if zlib.crc32(memoryview(buf)[:BODY_SIZE]) != crc:
+        raise WireRejection(KIND_BAD_CRC, "CRC-32 mismatch")
+    fields = _BODY.unpack_from(buf)
+    source, reserved = fields[2], fields[3]
+    targets = fields[7:14]
+    width = fields[14]
+    if reserved != 0:
+        raise WireRejection(KIND_BAD_PAYLOAD, f"reserved byte is {reserved}, must be 0")
+    problem = payload_problem(source, targets, width)
+    if problem:
+        raise WireRejection(KIND_BAD_PAYLOAD, problem)
+    return Packet(fields[4], fields[5], fields[6], Source(source), targets, width, version)
