@@ -1,0 +1,83 @@
+"""The registered ``kde`` calibrator: `kde_fit` wrapped into a `Thresholds` record."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from ..errors import CalibrationError
+from ..interfaces import ThresholdCalibrator
+from ..schemas import CalibratorConfig, Thresholds
+from .kde import DEFAULT_QUANTILES, as_components, kde_fit
+
+
+class KdeCalibrator(ThresholdCalibrator):
+    """Gaussian KDE (Scott's bandwidth) quantile thresholds per component (paper Eq. 6).
+
+    Args:
+        method: ``"exact"`` (root-finds the exact KDE CDF) or ``"binned"`` (FFT on a grid).
+        n_bins: minimum grid size of the binned method.
+    """
+
+    def __init__(self, method: str = "exact", n_bins: int = 4096) -> None:
+        self.config = CalibratorConfig(method=method, n_bins=n_bins)  # type: ignore[arg-type]
+
+    @classmethod
+    def from_config(cls, cfg: CalibratorConfig) -> KdeCalibrator:
+        """The plugin factory: ``create("calibrator", "kde", method="binned")``."""
+        return cls(method=cfg.method, n_bins=cfg.n_bins)
+
+    def calibrate(
+        self,
+        samples: Any,
+        quantiles: tuple[float, ...] = DEFAULT_QUANTILES,
+        checkpoint_hash: str | None = None,
+        components: Sequence[int] | None = None,
+    ) -> Thresholds:
+        """Thresholds from the variances of successful rollouts.
+
+        Args:
+            samples: `(N, A)` array or a list of A 1-D arrays (ragged) of sigma2 values; zeros
+                (padding) are dropped.
+            quantiles: strictly increasing values in (0, 1).
+            checkpoint_hash: hash of the estimator checkpoint the variances came from.
+            components: the action-component index of each of the A columns (default 0..A-1);
+                recorded in the thresholds and used in error messages.
+
+        Raises:
+            CalibrationError: bad samples or quantiles (the message names the component).
+        """
+        qs = tuple(float(q) for q in quantiles)
+        if any(b <= a for a, b in zip(qs, qs[1:])):
+            raise CalibrationError(
+                f"quantiles {list(qs)} must be strictly increasing. Fix: sort them, e.g. "
+                "0.9,0.95,0.99."
+            )
+        cols = as_components(samples)
+        comps = list(range(len(cols))) if components is None else [int(c) for c in components]
+        if len(comps) != len(cols):
+            raise CalibrationError(
+                f"components {comps} names {len(comps)} components but samples has "
+                f"{len(cols)}. Fix: pass one index per column of samples."
+            )
+        fit = kde_fit(
+            cols, qs, self.config.method, n_bins=self.config.n_bins, labels=comps
+        )
+        theta = fit.theta
+        if np.any(theta < 0.0):
+            r, i = np.argwhere(theta < 0.0)[0]
+            raise CalibrationError(
+                f"component {comps[i]}: theta at q={qs[r]} is {theta[r, i]:.6g} < 0 (the KDE "
+                "puts that much mass below zero). Fix: use a larger quantile."
+            )
+        return Thresholds(
+            quantiles=list(qs),
+            components=comps,
+            theta=theta.tolist(),
+            bandwidths=fit.bandwidths.tolist(),
+            n_samples=[int(n) for n in fit.n_samples],
+            method=fit.method,
+            checkpoint_hash=checkpoint_hash,
+        )
