@@ -22,17 +22,17 @@ def resolve(host: str, port: int, *, bind: bool) -> tuple[int, tuple[Any, ...]]:
     low = 0 if bind else 1
     if isinstance(port, bool) or not isinstance(port, int) or not low <= port <= 65535:
         raise BridgeError(
-            f"port={port!r} is not a UDP port; use an integer in {low}..65535"
+            f"port={port!r} is not a UDP port. Fix: use an integer in {low}..65535"
             + (" (0 binds any free port)" if bind else "")
         )
     if not isinstance(host, str) or not host.strip():
-        raise BridgeError(f"host={host!r} is empty; use an IP address such as 127.0.0.1")
+        raise BridgeError(f"host={host!r} is empty. Fix: use an IP address such as 127.0.0.1")
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
     except (socket.gaierror, UnicodeError) as exc:
         raise BridgeError(
-            f"host={host!r} does not resolve ({exc}); use an IP address such as 127.0.0.1 or "
-            "a name your resolver knows"
+            f"host={host!r} does not resolve ({exc}). Fix: use an IP address such as 127.0.0.1 "
+            "or a name your resolver knows"
         ) from None
     family, _, _, _, sockaddr = infos[0]
     return int(family), tuple(sockaddr)

@@ -39,11 +39,39 @@ _HEAD = struct.Struct("<4sH")  # enough to read magic + version of a packet of a
 BODY_SIZE = _BODY.size  # 92: the bytes the CRC covers
 PACKET_SIZE = BODY_SIZE + _CRC.size  # 96
 
-#: FP3 joint position limits (rad), the conservative set of the Franka FP3 datasheet, as
-#: gathered in /work/shared/facts/FP3.md ("Limits"). The wire format fixes these; a receiver
-#: that wants tighter ones checks them itself.
-JOINT_LOWER_RAD: tuple[float, ...] = (-2.7437, -1.7837, -2.9007, -3.0421, -2.8065, 0.5445, -3.0159)
-JOINT_UPPER_RAD: tuple[float, ...] = (2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159)
+#: FP3 joint position limits (rad) that spec/BRIDGE.md fixes for wire version 1: the
+#: conservative set of the Franka FP3 datasheet, as gathered in /work/shared/facts/FP3.md
+#: ("Limits"). A receiver that wants tighter limits checks them itself.
+SPEC_JOINT_LOWER_RAD: tuple[float, ...] = (
+    -2.7437,
+    -1.7837,
+    -2.9007,
+    -3.0421,
+    -2.8065,
+    0.5445,
+    -3.0159,
+)
+SPEC_JOINT_UPPER_RAD: tuple[float, ...] = (2.7437, 1.7837, 2.9007, -0.1518, 2.8065, 4.5169, 3.0159)
+
+
+def _fp3_limits() -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The limits of the SDK's FP3 description when it has one, else the spec's constants.
+
+    tests/bridge checks that the two agree, so the wire rule and the robot model cannot drift
+    apart silently.
+    """
+    try:
+        from ..robot import load_description  # type: ignore[attr-defined,unused-ignore]
+    except ImportError:
+        return SPEC_JOINT_LOWER_RAD, SPEC_JOINT_UPPER_RAD
+    description = load_description()
+    return (
+        tuple(float(q) for q in description.joint_lower),
+        tuple(float(q) for q in description.joint_upper),
+    )
+
+
+JOINT_LOWER_RAD, JOINT_UPPER_RAD = _fp3_limits()
 #: Franka Hand opening width (m): each finger 0..0.04 m, coupled (facts/FP3.md, "Gripper")
 GRIPPER_MIN_M = 0.0
 GRIPPER_MAX_M = 0.08

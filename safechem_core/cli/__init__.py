@@ -18,6 +18,7 @@ COMMANDS: list[str] = [
     "safechem_core.cli.plugins_cmd",
     "safechem_core.cli.calibrate_cmd",
     "safechem_core.cli.version_cmd",
+    "safechem_core.cli.bridge_cmd",
 ]
 
 
