@@ -217,10 +217,11 @@ def format_validation_error(
         if len(shown) > 80:
             shown = shown[:77] + "..."
         hint = ""
+        if err["type"] == "missing":
+            lines.append(f"  - field {loc!r} is missing. Fix: add this field.")
+            continue
         if err["type"] == "extra_forbidden":
             known = sorted(model.model_fields) if model is not None else []
             hint = f" Fix: remove it or use one of {known}."
-        elif err["type"] == "missing":
-            hint = " Fix: add this field."
         lines.append(f"  - field {loc!r} = {shown}: {err['msg']}.{hint}")
     return "\n".join(lines)
