@@ -1,0 +1,159 @@
+"""Settings of the BC-RNN ensemble: training config, presets and the estimator's load config.
+
+Torch-free on purpose: the plugin registry and the CLI import this module to validate settings
+and list presets without importing torch.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import Field, field_validator
+
+from ..errors import ConfigError
+from ..schemas import StrictModel, validate_model
+
+Strategy = Literal["auto", "sequential", "grouped", "processes"]
+ActionMode = Literal["best_mode", "mixture_mean"]
+
+
+class BcRnnTrainConfig(StrictModel):
+    """How to train an ensemble of robomimic-style BC-RNN-GMM policies.
+
+    Defaults are the paper's (SAFE-CHEM.tex, Experimental setup: 15 members, 2-layer LSTM of
+    hidden 400, sequences of 16, GMM with 10 modes, Adam 1e-4, batch 100, 1000 epochs, 25 %
+    subsets); the presets in `PRESETS` scale them down for CPUs.
+    """
+
+    n_members: int = Field(15, ge=1, le=256, description="ensemble size M")
+    hidden_dim: int = Field(400, ge=1, le=8192, description="LSTM hidden units per layer")
+    n_layers: int = Field(2, ge=1, le=8, description="stacked LSTM layers")
+    n_modes: int = Field(10, ge=1, le=128, description="GMM mixture components")
+    seq_length: int = Field(16, ge=1, le=1024, description="training sequence length (steps)")
+    min_std: float = Field(
+        1e-4, gt=0.0, description="floor added to the softplus GMM std (normalised action units)"
+    )
+    lr: float = Field(1e-4, gt=0.0, le=1.0, description="Adam learning rate")
+    weight_decay: float = Field(0.0, ge=0.0, description="Adam L2 weight decay")
+    max_grad_norm: float | None = Field(None, gt=0.0, description="gradient clipping (None: off)")
+    batch_size: int = Field(100, ge=1, description="sequences per gradient step, per member")
+    epochs: int = Field(1000, ge=1, description="training epochs")
+    steps_per_epoch: int | None = Field(
+        100,
+        ge=1,
+        description="gradient steps per epoch (robomimic's epoch_every_n_steps = 100); None: "
+        "one pass over the member's training windows",
+    )
+    subset_fraction: float = Field(
+        0.25, gt=0.0, le=1.0, description="fraction of the train demos each member sees"
+    )
+    seed: int = Field(0, ge=0, description="base seed; member m uses the seed sequence (seed, m)")
+    std_floor: float = Field(
+        1e-3, gt=0.0, description="floor on the obs/action standard deviation for normalising"
+    )
+    device: str = Field("auto", description="'auto' (CUDA when present), 'cpu', 'cuda', 'cuda:1'")
+    strategy: Strategy = Field(
+        "auto",
+        description="'sequential' (member by member, fused nn.LSTM), 'grouped' (all members in "
+        "one stacked-weight bmm computation), 'processes' (members spread over worker "
+        "processes), 'auto' (the fastest measured for the device: see bench/bench_ensemble.py)",
+    )
+    n_workers: int | None = Field(
+        None, ge=1, description="worker processes for strategy 'processes' (None: CPU count)"
+    )
+    num_threads: int | None = Field(
+        None, ge=1, description="torch CPU threads in the training process (None: CPU count)"
+    )
+    valid_every: int = Field(1, ge=1, description="validation loss every this many epochs")
+    valid_max_windows: int = Field(
+        2000, ge=1, description="at most this many mask/valid windows per validation (seeded)"
+    )
+    train_filter_key: str | None = Field(
+        "train", description="mask/<key> of the training demos (falls back to all demos)"
+    )
+    valid_filter_key: str | None = Field(
+        "valid", description="mask/<key> of the validation demos (skipped when absent)"
+    )
+    obs_keys: dict[str, list[str]] | None = Field(
+        None,
+        description="layout block -> dataset keys, e.g. {'tcp_pose': ['robot0_eef_pos', "
+        "'robot0_eef_quat[3,0,1,2]']}",
+    )
+
+    @field_validator("device")
+    @classmethod
+    def _device_valid(cls, v: str) -> str:
+        if v in ("auto", "cpu", "cuda") or (v.startswith("cuda:") and v[5:].isdigit()):
+            return v
+        raise ValueError(f"device {v!r} is not 'auto', 'cpu', 'cuda' or 'cuda:<index>'")
+
+
+#: named starting points; every field can be overridden (`train_config`)
+PRESETS: dict[str, dict[str, Any]] = {
+    # a few hundred demos train in a couple of minutes on 2 CPU cores
+    "quick": {
+        "n_members": 5,
+        "hidden_dim": 64,
+        "n_modes": 5,
+        "lr": 1e-3,
+        "epochs": 10,
+        "steps_per_epoch": 40,
+        "batch_size": 64,
+    },
+    # the best ensemble a 2-core machine trains in about half an hour
+    "cpu": {
+        "n_members": 10,
+        "hidden_dim": 128,
+        "n_modes": 5,
+        "lr": 1e-3,
+        "epochs": 30,
+        "steps_per_epoch": 50,
+        "batch_size": 100,
+    },
+    # the paper's sizes (for a GPU)
+    "paper": {"valid_every": 10},
+}
+
+
+def train_config(preset: str = "quick", **overrides: Any) -> BcRnnTrainConfig:
+    """A preset with `overrides` applied (None values are ignored), validated."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}. Fix: use one of {sorted(PRESETS)}.")
+    data = dict(PRESETS[preset])
+    data.update({k: v for k, v in overrides.items() if v is not None})
+    cfg: BcRnnTrainConfig = validate_model(BcRnnTrainConfig, data, source=f"preset {preset!r}")
+    return cfg
+
+
+class BcRnnEnsembleConfig(StrictModel):
+    """How to load a trained ensemble as an `UncertaintyEstimator` (``create("estimator",
+    "bc-rnn-ensemble", checkpoint=..., members=k)``)."""
+
+    checkpoint: str = Field(description="path of the ensemble checkpoint (.pt)")
+    members: int | None = Field(
+        None, ge=1, description="use the first k members (paper: sizes 1/5/10/15); None: all"
+    )
+    device: str = Field("auto", description="'auto' (CUDA when present), 'cpu', 'cuda', ...")
+    action_mode: ActionMode = Field(
+        "best_mode",
+        description="'best_mode': mean of the most likely GMM component (robomimic's low-noise "
+        "evaluation); 'mixture_mean': the mixture's mean",
+    )
+    hidden_reset: int | Literal["seq_length", "never"] = Field(
+        "seq_length",
+        description="restart each env's LSTM state every this many steps; 'seq_length' does as "
+        "robomimic's rollouts do (every training sequence length), 'never' carries it forever",
+    )
+    num_threads: int | None = Field(None, ge=1, description="torch CPU threads (None: leave)")
+
+    @field_validator("hidden_reset")
+    @classmethod
+    def _reset_positive(cls, v: int | str) -> int | str:
+        if isinstance(v, int) and v < 1:
+            raise ValueError(f"hidden_reset={v} must be >= 1, 'seq_length' or 'never'")
+        return v
+
+    @field_validator("device")
+    @classmethod
+    def _device_valid(cls, v: str) -> str:
+        return BcRnnTrainConfig._device_valid(v)

@@ -1,0 +1,140 @@
+"""Training data for the ensemble: normalisation, sequence windows, member subsets, batches.
+
+numpy only. A window is `seq_length` consecutive steps of one demo starting at any step; a
+window that runs past the demo's end repeats its last step and masks those steps out of the
+loss (robomimic pads such windows the same way, without the mask).
+"""
+
+from __future__ import annotations
+
+import hashlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..datasets.robomimic import Episode
+
+
+@dataclass(frozen=True)
+class Normaliser:
+    """Per-dimension z-score statistics (float64), std floored at `std_floor`."""
+
+    obs_mean: np.ndarray  # (D,)
+    obs_std: np.ndarray  # (D,)
+    act_mean: np.ndarray  # (A,)
+    act_std: np.ndarray  # (A,)
+
+    @classmethod
+    def fit(cls, episodes: Sequence[Episode], std_floor: float) -> Normaliser:
+        obs = np.concatenate([ep.obs for ep in episodes], axis=0)
+        act = np.concatenate([ep.actions for ep in episodes], axis=0)
+        return cls(
+            obs_mean=obs.mean(axis=0),
+            obs_std=np.maximum(obs.std(axis=0), std_floor),
+            act_mean=act.mean(axis=0),
+            act_std=np.maximum(act.std(axis=0), std_floor),
+        )
+
+
+@dataclass(frozen=True)
+class SequenceData:
+    """Normalised steps of some demos, flattened, with every window's start and demo end.
+
+    Attributes:
+        obs: `(N, D)` float32 normalised observations of all steps.
+        act: `(N, A)` float32 normalised actions.
+        starts: `(W,)` flat index of each window's first step.
+        ends: `(W,)` flat index one past the last step of the window's demo.
+        episode_of_window: `(W,)` index (into the demos given) of each window's demo.
+    """
+
+    obs: np.ndarray
+    act: np.ndarray
+    starts: np.ndarray
+    ends: np.ndarray
+    episode_of_window: np.ndarray
+
+    @classmethod
+    def build(cls, episodes: Sequence[Episode], norm: Normaliser) -> SequenceData:
+        lengths = np.array([ep.length for ep in episodes], dtype=np.int64)
+        offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+        obs = np.concatenate([ep.obs for ep in episodes], axis=0)
+        act = np.concatenate([ep.actions for ep in episodes], axis=0)
+        obs_n = ((obs - norm.obs_mean) / norm.obs_std).astype(np.float32)
+        act_n = ((act - norm.act_mean) / norm.act_std).astype(np.float32)
+        starts = np.concatenate([o + np.arange(n) for o, n in zip(offsets, lengths)])
+        ends = np.repeat(offsets + lengths, lengths)
+        which = np.repeat(np.arange(len(episodes)), lengths)
+        return cls(obs_n, act_n, starts.astype(np.int64), ends.astype(np.int64), which)
+
+    @property
+    def n_windows(self) -> int:
+        return int(self.starts.shape[0])
+
+    def windows_of(self, episode_indices: np.ndarray) -> np.ndarray:
+        """`(W_m,)` window indices whose demo is in `episode_indices`."""
+        return np.flatnonzero(np.isin(self.episode_of_window, episode_indices))
+
+    def gather(
+        self, windows: np.ndarray, seq_length: int
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """obs `(B, L, D)`, act `(B, L, A)`, mask `(B, L)` float32 (1 inside the demo)."""
+        steps = self.starts[windows, None] + np.arange(seq_length)[None, :]
+        inside = steps < self.ends[windows, None]
+        idx = np.minimum(steps, self.ends[windows, None] - 1)
+        return self.obs[idx], self.act[idx], inside.astype(np.float32)
+
+
+def member_rng(seed: int, member: int) -> np.random.Generator:
+    """Member `member`'s numpy generator (its subset and its batch order)."""
+    return np.random.default_rng([seed, member])
+
+
+def member_torch_seed(seed: int, member: int) -> int:
+    """Member `member`'s torch seed (its initial weights)."""
+    return int(np.random.SeedSequence([seed, member, 1]).generate_state(1)[0])
+
+
+def member_subset(n_demos: int, fraction: float, rng: np.random.Generator) -> np.ndarray:
+    """Sorted indices of a random `fraction` of `n_demos` demos (at least one)."""
+    k = max(1, int(round(fraction * n_demos)))
+    return np.sort(rng.choice(n_demos, size=min(k, n_demos), replace=False))
+
+
+class BatchStream:
+    """Batches of window indices: shuffled passes over a member's windows, reshuffled each
+    pass (a data loader with ``shuffle=True`` that never stops)."""
+
+    def __init__(self, windows: np.ndarray, batch_size: int, rng: np.random.Generator) -> None:
+        if windows.size == 0:
+            raise ValueError("a member has no training windows (its subset is empty)")
+        self.windows = windows
+        self.batch_size = batch_size
+        self.rng = rng
+        self._order = rng.permutation(windows)
+        self._pos = 0
+
+    def next(self) -> np.ndarray:
+        """`(batch_size,)` window indices."""
+        out = []
+        need = self.batch_size
+        while need > 0:
+            if self._pos >= self._order.size:
+                self._order = self.rng.permutation(self.windows)
+                self._pos = 0
+            take = self._order[self._pos : self._pos + need]
+            self._pos += take.size
+            need -= take.size
+            out.append(take)
+        return np.concatenate(out)
+
+
+def arrays_sha256(episodes: Sequence[Episode]) -> str:
+    """Hex sha256 of the demos' names, observations and actions (identity without a file)."""
+    digest = hashlib.sha256()
+    for ep in episodes:
+        digest.update(ep.name.encode())
+        digest.update(np.ascontiguousarray(ep.obs, dtype=np.float64).tobytes())
+        digest.update(np.ascontiguousarray(ep.actions, dtype=np.float64).tobytes())
+    return digest.hexdigest()

@@ -1,0 +1,236 @@
+"""The ``bc-rnn-ensemble`` estimator: M BC-RNN members advanced in one batched computation.
+
+Per control step, for all members and envs at once: normalise the observation, one
+`torch.baddbmm` per LSTM layer over the member dimension (`lstm_cell_step`), one for the GMM
+head, then each member's action (the mean of its most likely component, or the mixture mean),
+de-normalised to the env's units. No Python loop over members.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..errors import ConfigError
+from ..interfaces import EstimatorOutput, UncertaintyEstimator
+from ..uncertainty import ensemble_variance
+from ._device import resolve_device
+from .checkpoint import EnsembleCheckpoint, load_checkpoint
+from .config import ActionMode, BcRnnEnsembleConfig
+from .gmm import best_mode_action, mixture_mean_action, split_head
+from .model import lstm_cell_step
+
+
+class BcRnnEnsemble(UncertaintyEstimator):
+    """An ensemble of BC-RNN-GMM policies as an `UncertaintyEstimator`.
+
+    Args:
+        checkpoint: the trained ensemble (`EnsembleCheckpoint`).
+        content_hash: the checkpoint file's content hash.
+        members: use the first k members (None: all).
+        device: 'auto', 'cpu', 'cuda', ...
+        action_mode: 'best_mode' or 'mixture_mean'.
+        hidden_reset: restart an env's LSTM state every this many steps ('seq_length': the
+            training sequence length, as robomimic's rollouts do; 'never').
+
+    Attributes:
+        checkpoint_hash: the content hash, suffixed with ``+members=k`` when fewer than all
+            members are used and ``+mixture_mean`` in that mode (thresholds calibrated for one
+            sub-ensemble must not be used with another).
+    """
+
+    def __init__(
+        self,
+        checkpoint: EnsembleCheckpoint,
+        content_hash: str,
+        *,
+        members: int | None = None,
+        device: str = "auto",
+        action_mode: ActionMode = "best_mode",
+        hidden_reset: int | str = "seq_length",
+    ) -> None:
+        total = checkpoint.n_members
+        k = total if members is None else int(members)
+        if not 1 <= k <= total:
+            raise ConfigError(
+                f"members={members} but the checkpoint holds {total} members. Fix: choose "
+                f"1..{total} (the first k are used)."
+            )
+        if action_mode not in ("best_mode", "mixture_mean"):
+            raise ConfigError(
+                f"action_mode={action_mode!r}. Fix: use 'best_mode' or 'mixture_mean'."
+            )
+        self.device = resolve_device(device)
+        self.shape = checkpoint.shape
+        self.config = checkpoint.config
+        self.meta = checkpoint.meta
+        self.n_members = k
+        self.action_dim = self.shape.action_dim
+        self.action_mode: ActionMode = action_mode
+        if hidden_reset == "seq_length":
+            self.hidden_reset: int | None = checkpoint.config.seq_length
+        elif hidden_reset == "never":
+            self.hidden_reset = None
+        else:
+            self.hidden_reset = int(hidden_reset)
+        suffix = "" if k == total else f"+members={k}"
+        suffix += "+mixture_mean" if action_mode == "mixture_mean" else ""
+        self.content_hash = content_hash
+        self.checkpoint_hash = content_hash + suffix
+        t = checkpoint.tensors
+        dev = self.device
+        self._w = [t[f"w{i}"][:k].to(dev).contiguous() for i in range(self.shape.n_layers)]
+        self._b = [
+            t[f"b{i}"][:k].to(dev).unsqueeze(1).contiguous() for i in range(self.shape.n_layers)
+        ]
+        self._head_w = t["head_w"][:k].to(dev).contiguous()
+        self._head_b = t["head_b"][:k].to(dev).unsqueeze(1).contiguous()
+        self._obs_mean = t["obs_mean"].to(dev)
+        self._obs_std = t["obs_std"].to(dev)
+        self._act_mean = t["act_mean"].to(dev)
+        self._act_std = t["act_std"].to(dev)
+        self.n_envs = 0
+        self._z: list[torch.Tensor] = []  # per layer (M, N, in + H): [input | h]
+        self._c: list[torch.Tensor] = []  # per layer (M, N, H)
+        self._steps = np.zeros(0, dtype=np.int64)  # steps since each env's last reset
+
+    # ------------------------------------------------------------------ construction
+
+    @classmethod
+    def load(
+        cls,
+        path: str | os.PathLike[str],
+        *,
+        members: int | None = None,
+        device: str = "auto",
+        action_mode: ActionMode = "best_mode",
+        hidden_reset: int | str = "seq_length",
+    ) -> BcRnnEnsemble:
+        """Load a checkpoint file (verified; a bad file is a `CheckpointError`)."""
+        ckpt, digest = load_checkpoint(path)
+        return cls(
+            ckpt,
+            digest,
+            members=members,
+            device=device,
+            action_mode=action_mode,
+            hidden_reset=hidden_reset,
+        )
+
+    @classmethod
+    def from_config(cls, config: BcRnnEnsembleConfig) -> BcRnnEnsemble:
+        """The registry's factory: ``create("estimator", "bc-rnn-ensemble", checkpoint=...)``."""
+        if config.num_threads is not None:
+            torch.set_num_threads(config.num_threads)
+        return cls.load(
+            config.checkpoint,
+            members=config.members,
+            device=config.device,
+            action_mode=config.action_mode,
+            hidden_reset=config.hidden_reset,
+        )
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        """Zero the LSTM state of all envs (resizing to `n_envs`), or of the envs in `mask`."""
+        if mask is not None and n_envs is None:
+            m = np.asarray(mask, dtype=bool)
+            if m.shape != (self.n_envs,):
+                raise ValueError(
+                    f"reset mask has shape {m.shape}, expected ({self.n_envs},). Fix: pass one "
+                    "bool per env, or call reset(n_envs=...) first."
+                )
+            if m.any():
+                idx = torch.as_tensor(np.flatnonzero(m), device=self.device)
+                d0 = self.shape.obs_dim
+                for layer, (z, c) in enumerate(zip(self._z, self._c)):
+                    start = d0 if layer == 0 else self.shape.hidden_dim
+                    z[:, idx, start:] = 0.0
+                    c[:, idx] = 0.0
+                self._steps[m] = 0
+            return
+        n = self.n_envs if n_envs is None else int(n_envs)
+        if n < 1:
+            raise ValueError(f"n_envs={n_envs}: need at least one env (call reset(n_envs=...)).")
+        h = self.shape.hidden_dim
+        opts: dict[str, Any] = {"device": self.device, "dtype": torch.float32}
+        self._z = [
+            torch.zeros(self.n_members, n, self.shape.in_dim(i) + h, **opts)
+            for i in range(self.shape.n_layers)
+        ]
+        self._c = [torch.zeros(self.n_members, n, h, **opts) for _ in range(self.shape.n_layers)]
+        self._steps = np.zeros(n, dtype=np.int64)
+        self.n_envs = n
+
+    # ------------------------------------------------------------------ inference
+
+    def predict(self, obs: np.ndarray) -> EstimatorOutput:
+        """One control step for every env.
+
+        Args:
+            obs: `(n_envs, 29)` observations in the env's units.
+
+        Returns:
+            `EstimatorOutput`: ``action`` `(n_envs, 8)` the ensemble mean, ``sigma2``
+            `(n_envs, 8)` the per-component variance across members, ``member_actions``
+            `(M, n_envs, 8)`; float64, de-normalised (rad, m), not clipped.
+        """
+        x = np.asarray(obs, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != self.shape.obs_dim:
+            raise ValueError(
+                f"obs has shape {x.shape}, expected (n_envs, {self.shape.obs_dim}). Fix: pass "
+                "the 29-D observations of every env stacked along axis 0."
+            )
+        if not np.all(np.isfinite(x)):
+            bad = np.argwhere(~np.isfinite(x))[0]
+            raise ValueError(
+                f"obs[{bad[0]}, {bad[1]}] is {x[bad[0], bad[1]]}; the estimator needs finite "
+                "observations. Fix: check the simulator's state for that env."
+            )
+        if self.n_envs == 0:
+            self.reset(n_envs=x.shape[0])
+        elif x.shape[0] != self.n_envs:
+            raise ValueError(
+                f"obs holds {x.shape[0]} envs but the estimator was reset for {self.n_envs}. "
+                "Fix: call reset(n_envs=...) when the number of envs changes."
+            )
+        if self.hidden_reset is not None:
+            due = self._steps % self.hidden_reset == 0
+            if due.any():
+                self.reset(mask=due)
+        member_actions = self._step(torch.as_tensor(x, dtype=torch.float32))
+        self._steps += 1
+        a = member_actions.astype(np.float64)
+        return EstimatorOutput(action=a.mean(axis=0), sigma2=ensemble_variance(a), member_actions=a)
+
+    @torch.inference_mode()
+    def _step(self, obs: torch.Tensor) -> np.ndarray:
+        """Advance every member and env one step; return `(M, N, A)` actions (env units)."""
+        d0, h = self.shape.obs_dim, self.shape.hidden_dim
+        x = (obs.to(self.device) - self._obs_mean) / self._obs_std
+        self._z[0][:, :, :d0] = x  # broadcast over members
+        top = None
+        for layer in range(self.shape.n_layers):
+            z = self._z[layer]
+            start = d0 if layer == 0 else h
+            h_new, c_new = lstm_cell_step(z, self._w[layer], self._b[layer], self._c[layer])
+            self._c[layer] = c_new
+            z[:, :, start:] = h_new
+            if layer + 1 < self.shape.n_layers:
+                self._z[layer + 1][:, :, :h] = h_new
+            top = h_new
+        assert top is not None
+        raw = torch.baddbmm(self._head_b, top, self._head_w)
+        means, _, logits = split_head(
+            raw, self.shape.n_modes, self.shape.action_dim, self.config.min_std
+        )
+        if self.action_mode == "best_mode":
+            act = best_mode_action(means, logits)
+        else:
+            act = mixture_mean_action(means, logits)
+        act = act * self._act_std + self._act_mean
+        return act.cpu().numpy()

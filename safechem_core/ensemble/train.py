@@ -1,0 +1,259 @@
+"""Training an ensemble from a robomimic-layout dataset and writing its checkpoint and logs.
+
+``train_ensemble(dataset, config, out)`` is what ``safechem-shield train`` calls.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..atomic import atomic_open, write_json
+from ..datasets.robomimic import Episode, RobomimicDataset, read_robomimic
+from ..errors import ConfigError, DatasetError
+from ._device import resolve_device
+from .checkpoint import EnsembleCheckpoint
+from .config import BcRnnTrainConfig
+from .data import Normaliser, SequenceData, arrays_sha256, member_rng, member_subset
+from .model import NetShape
+from .strategies import (
+    Job,
+    MemberLog,
+    MemberPlan,
+    Progress,
+    train_grouped,
+    train_processes,
+    train_sequential,
+)
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What `train_ensemble` produced."""
+
+    checkpoint: Path
+    content_hash: str
+    strategy: str
+    device: str
+    seconds: float
+    log_dir: Path
+    logs: list[MemberLog] = field(default_factory=list)
+
+    def final(self) -> list[dict[str, Any]]:
+        """Per member, the last epoch's row of its log."""
+        return [log.rows[-1] for log in self.logs if log.rows]
+
+
+def choose_strategy(config: BcRnnTrainConfig, device: torch.device) -> str:
+    """The strategy for ``strategy="auto"``.
+
+    From bench/bench_ensemble.py: on CPU, member-by-member with the fused `nn.LSTM` was the
+    fastest per timestep-sample; on CUDA the grouped form keeps the GPU busy with one kernel per
+    step for all members instead of M small ones.
+    """
+    if config.strategy != "auto":
+        return config.strategy
+    return "grouped" if device.type == "cuda" else "sequential"
+
+
+def _split(
+    ds: RobomimicDataset, config: BcRnnTrainConfig
+) -> tuple[list[Episode], list[Episode]]:
+    if config.train_filter_key is not None and config.train_filter_key in ds.masks:
+        train = ds.split(config.train_filter_key)
+    else:
+        valid_names = (
+            set(ds.masks.get(config.valid_filter_key, [])) if config.valid_filter_key else set()
+        )
+        train = [ep for ep in ds.episodes if ep.name not in valid_names]
+    valid = (
+        ds.split(config.valid_filter_key)
+        if config.valid_filter_key is not None and config.valid_filter_key in ds.masks
+        else []
+    )
+    if not train:
+        raise DatasetError(
+            f"{ds.path}: no training demos (mask/{config.train_filter_key} is empty). Fix: "
+            "write a non-empty train mask or set train_filter_key=None."
+        )
+    return train, valid
+
+
+def plan_members(
+    n_train: int, train: SequenceData, config: BcRnnTrainConfig
+) -> tuple[list[MemberPlan], list[np.ndarray]]:
+    """Each member's demo subset (indices into the train demos) and batch-order generator."""
+    plans, subsets = [], []
+    for m in range(config.n_members):
+        rng = member_rng(config.seed, m)
+        subset = member_subset(n_train, config.subset_fraction, rng)
+        windows = train.windows_of(subset)
+        plans.append(MemberPlan(m, windows, rng.bit_generator.state))
+        subsets.append(subset)
+    return plans, subsets
+
+
+def train_ensemble(
+    dataset: str | os.PathLike[str] | RobomimicDataset,
+    config: BcRnnTrainConfig,
+    out: str | os.PathLike[str],
+    *,
+    progress: bool | Callable[[int, int, float], None] = False,
+) -> TrainResult:
+    """Train `config.n_members` members and write the checkpoint `out` plus training logs.
+
+    Args:
+        dataset: a robomimic-layout file (read with `config.obs_keys`) or one already read.
+        config: the training config (see `safechem_core.ensemble.config.train_config`).
+        out: the checkpoint path (``.pt``); the logs go to ``<out stem>.logs/`` beside it:
+            ``member_<m>.csv`` (epoch, steps, train_nll, valid_nll, elapsed_s) and
+            ``summary.json``.
+        progress: True for a tqdm bar with the loss, or a callback (member, steps, loss).
+
+    Returns:
+        A `TrainResult` with the checkpoint's content hash.
+    """
+    t_start = time.perf_counter()
+    ds = dataset if isinstance(dataset, RobomimicDataset) else read_robomimic(
+        dataset, config.obs_keys
+    )
+    train_eps, valid_eps = _split(ds, config)
+    device = resolve_device(config.device)
+    strategy = choose_strategy(config, device)
+    if strategy == "processes" and device.type != "cpu":
+        raise ConfigError(
+            f"strategy='processes' trains on CPU workers but device={config.device!r} resolved "
+            f"to {device}. Fix: use strategy='grouped' or 'sequential' on a GPU, or device='cpu'."
+        )
+    if config.num_threads is not None:
+        torch.set_num_threads(config.num_threads)
+    norm = Normaliser.fit(train_eps, config.std_floor)
+    train_data = SequenceData.build(train_eps, norm)
+    valid_data = SequenceData.build(valid_eps, norm) if valid_eps else None
+    valid_windows = None
+    if valid_data is not None:
+        rng = np.random.default_rng([config.seed, 10_007])
+        n = min(config.valid_max_windows, valid_data.n_windows)
+        valid_windows = np.sort(rng.choice(valid_data.n_windows, size=n, replace=False))
+    plans, subsets = plan_members(len(train_eps), train_data, config)
+    shape = NetShape(
+        obs_dim=train_data.obs.shape[1],
+        action_dim=train_data.act.shape[1],
+        hidden_dim=config.hidden_dim,
+        n_layers=config.n_layers,
+        n_modes=config.n_modes,
+    )
+    job = Job(config, shape, train_data, valid_data, valid_windows, plans, str(device))
+    callback, bar = _progress(progress, config, plans, job)
+    try:
+        if strategy == "sequential":
+            tensors, logs = train_sequential(job, callback)
+        elif strategy == "grouped":
+            tensors, logs = train_grouped(job, callback)
+        else:
+            tensors, logs = train_processes(job, callback, config.n_workers)
+    finally:
+        if bar is not None:
+            bar.close()
+    for name, value in (
+        ("obs_mean", norm.obs_mean),
+        ("obs_std", norm.obs_std),
+        ("act_mean", norm.act_mean),
+        ("act_std", norm.act_std),
+    ):
+        tensors[name] = torch.as_tensor(value, dtype=torch.float32)
+    tensors = {k: v.detach().cpu().float().contiguous() for k, v in tensors.items()}
+    seconds = time.perf_counter() - t_start
+    meta = {
+        "obs_dim": shape.obs_dim,
+        "action_dim": shape.action_dim,
+        "n_members": config.n_members,
+        "dataset": {
+            "path": str(Path(ds.path).resolve()),
+            "sha256": ds.sha256 or None,
+            "arrays_sha256": arrays_sha256(train_eps),
+            "n_demos": len(ds.episodes),
+            "n_train": len(train_eps),
+            "n_valid": len(valid_eps),
+            "env_args": ds.env_args,
+        },
+        "member_demos": [[train_eps[i].name for i in s] for s in subsets],
+        "final": [log.rows[-1] if log.rows else None for log in logs],
+        "strategy": strategy,
+        "device": str(device),
+        "train_seconds": round(seconds, 3),
+        "torch_version": torch.__version__,
+    }
+    ckpt = EnsembleCheckpoint(config=config, tensors=tensors, meta=meta)
+    digest = ckpt.save(out)
+    log_dir = write_logs(out, logs, meta, digest)
+    return TrainResult(Path(out), digest, strategy, str(device), seconds, log_dir, logs)
+
+
+def log_dir_for(out: str | os.PathLike[str]) -> Path:
+    """``ENSEMBLE.pt`` -> ``ENSEMBLE.logs/`` beside it."""
+    p = Path(out)
+    return p.with_name(p.stem + ".logs")
+
+
+def write_logs(
+    out: str | os.PathLike[str], logs: list[MemberLog], meta: dict[str, Any], digest: str
+) -> Path:
+    """One CSV per member and a JSON summary, atomically."""
+    directory = log_dir_for(out)
+    columns = ["epoch", "steps", "train_nll", "valid_nll", "elapsed_s"]
+    for log in logs:
+        with atomic_open(directory / f"member_{log.member:02d}.csv", "w") as fh:
+            writer = csv.DictWriter(fh, fieldnames=columns)
+            writer.writeheader()
+            for row in log.rows:
+                writer.writerow({k: ("" if row.get(k) is None else row[k]) for k in columns})
+    summary = {
+        "checkpoint": str(out),
+        "content_hash": digest,
+        "final": meta["final"],
+        "dataset": meta["dataset"],
+        "strategy": meta["strategy"],
+        "device": meta["device"],
+        "train_seconds": meta["train_seconds"],
+    }
+    write_json(directory / "summary.json", summary)
+    return directory
+
+
+def _progress(
+    progress: bool | Callable[[int, int, float], None],
+    config: BcRnnTrainConfig,
+    plans: list[MemberPlan],
+    job: Job,
+) -> tuple[Progress | None, Any]:
+    if callable(progress):
+        return progress, None
+    if not progress:
+        return None, None
+    from tqdm.auto import tqdm
+
+    per_member = [
+        config.steps_per_epoch or max(1, int(np.ceil(p.windows.size / config.batch_size)))
+        for p in plans
+    ]
+    total = config.epochs * sum(per_member)
+    bar = tqdm(total=total, unit="step", desc=f"train {config.n_members} members", smoothing=0.1)
+    state = {"n": 0}
+
+    def update(member: int, n: int, loss: float) -> None:
+        bar.update(n)
+        state["n"] += n
+        if state["n"] % 10 < n or n > 1:
+            label = "all" if member < 0 else str(member)
+            bar.set_postfix(member=label, nll=f"{loss:.3f}", refresh=False)
+
+    return update, bar
