@@ -180,7 +180,7 @@ class PeakWindowSwitcher(Switcher):
                     "monitored, so the switch could never fire. Fix: lower min_components or "
                     "monitor more components."
                 )
-            self._win = CrossingWindow(self.window, n, a)
+            self._win = CrossingWindow(self.config.window, n, a)
         elif a != self._win.n_components:
             raise ConfigError(
                 f"sigma2 has {a} components but earlier steps had {self._win.n_components}. "

@@ -1,0 +1,118 @@
+"""`check_calibrator` passes the real calibrator and catches doubles that break one rule each."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+import safechem_core
+from safechem_core.calibration import KdeCalibrator, as_components
+from safechem_core.errors import ConformanceError
+from safechem_core.schemas import Thresholds
+from safechem_core.testing import check_calibrator
+
+
+@pytest.mark.parametrize("method", ["exact", "binned"])
+def test_registered_calibrator_passes(method: str) -> None:
+    check_calibrator(lambda: safechem_core.create("calibrator", "kde", method=method))
+
+
+class NotACalibrator:
+    def calibrate(self, samples: Any, quantiles: Any = (), checkpoint_hash: Any = None) -> Any:
+        return KdeCalibrator().calibrate(samples, quantiles, checkpoint_hash)
+
+
+class ReturnsDict(KdeCalibrator):
+    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+        return super().calibrate(samples, quantiles, checkpoint_hash).model_dump()
+
+
+class Tweak(KdeCalibrator):
+    """Calls the real calibrator, then lets a subclass alter the record."""
+
+    def alter(self, rec: Thresholds, samples: Any) -> dict[str, Any]:
+        return {}
+
+    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+        rec = super().calibrate(samples, quantiles, checkpoint_hash)
+        return rec.model_copy(update=self.alter(rec, samples))
+
+
+class DropsHash(Tweak):
+    def alter(self, rec, samples):
+        return {"checkpoint_hash": None}
+
+
+class MiscountsSamples(Tweak):
+    def alter(self, rec, samples):
+        return {"n_samples": [n + 1 for n in rec.n_samples]}
+
+
+class RowsReversed(Tweak):
+    def alter(self, rec, samples):
+        return {"theta": rec.theta[::-1]}
+
+
+class WrongQuantile(Tweak):
+    def alter(self, rec, samples):  # theta for q - 0.2
+        cols = as_components(samples)
+        return {"theta": [[float(np.quantile(c, q - 0.2)) for c in cols] for q in rec.quantiles]}
+
+
+class OrderDependent(KdeCalibrator):
+    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+        cols = as_components(samples)
+        rec = super().calibrate([c[:-1] for c in cols], quantiles, checkpoint_hash)
+        return rec.model_copy(update={"n_samples": [int(np.sum(c > 0)) for c in cols]})
+
+
+class UsesZeros(Tweak):
+    def alter(self, rec, samples):
+        cols = as_components(samples)
+        theta = [[float(np.quantile(c, q)) for c in cols] for q in rec.quantiles]
+        return {"theta": theta} if any(np.any(c == 0) for c in cols) else {}
+
+
+class Stateful(Tweak):
+    calls = 0
+
+    def alter(self, rec, samples):
+        Stateful.calls += 1
+        return {"theta": (np.asarray(rec.theta) * (1 + 1e-3 * Stateful.calls)).tolist()}
+
+
+class NoArrays(KdeCalibrator):
+    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+        if isinstance(samples, np.ndarray):
+            raise TypeError("lists only")
+        return super().calibrate(samples, quantiles, checkpoint_hash)
+
+
+class AcceptsNegative(KdeCalibrator):
+    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+        cols = as_components(samples)
+        rec = super().calibrate([np.abs(c) for c in cols], quantiles, checkpoint_hash)
+        return rec
+
+
+@pytest.mark.parametrize(
+    ("double", "match"),
+    [
+        (NotACalibrator, "NotACalibrator: is not a ThresholdCalibrator"),
+        (ReturnsDict, "returned dict, not a Thresholds record"),
+        (DropsHash, "checkpoint_hash='conformance-check-hash' was passed"),
+        (MiscountsSamples, "n_samples is .* positive samples"),
+        (RowsReversed, "theta is not non-decreasing in the quantile"),
+        (WrongQuantile, r"component 0: 0\.\d+ of the samples lie below theta at q=0.9"),
+        (Stateful, "a second call on the same samples gave different thresholds"),
+        (OrderDependent, "shuffling the samples of each component changed theta"),
+        (UsesZeros, "zero padding changed the result"),
+        (NoArrays, r"an \(N, A\) array raised TypeError"),
+        (AcceptsNegative, "negative samples was accepted. Fix: raise"),
+    ],
+)
+def test_each_broken_rule_is_reported(double: type, match: str) -> None:
+    with pytest.raises(ConformanceError, match=match):
+        check_calibrator(double)
