@@ -48,7 +48,7 @@ def make_env(
     simulator's config model (see ``safechem-shield plugins``).
     """
     env = create("simulator", simulator, task=task, n_envs=n_envs, seed=seed, **config)
-    return env  # type: ignore[no-any-return]
+    return env
 
 
 def __getattr__(name: str) -> Any:

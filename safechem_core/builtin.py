@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from pydantic import Field
 
+from .ensemble.config import BcRnnEnsembleConfig  # torch-free
 from .hookspecs import RegisterFn, hookimpl
 from .schemas import CalibratorConfig, SimulatorConfig, StrictModel, SwitcherConfig
 
@@ -16,7 +19,7 @@ class ToyEstimatorConfig(StrictModel):
     seed: int = Field(0, ge=0, description="seeds the members' offsets")
 
 
-def _toy_estimator(cfg: ToyEstimatorConfig):  # type: ignore[no-untyped-def]
+def _toy_estimator(cfg: ToyEstimatorConfig) -> Any:
     from .testing.doubles import ToyEstimator
 
     return ToyEstimator(
@@ -40,17 +43,39 @@ def safechem_register(register: RegisterFn) -> None:
         config=SwitcherConfig,
         description="sliding-window peak detector; switch when >= min_components are flagged",
     )
+    register(
+        kind="estimator",
+        name="bc-rnn-ensemble",
+        factory="safechem_core.ensemble.estimator:BcRnnEnsemble.from_config",
+        config=BcRnnEnsembleConfig,
+        description="ensemble of robomimic BC-RNN-GMM policies, batched over members and envs",
+        hint="pip install 'safechem-shield[torch]'",
+    )
     # reference doubles: the whole Shield loop without a physics engine
     toy = "reference double without physics (safechem_core.testing)"
-    register(kind="simulator", name="toy", factory="safechem_core.testing.doubles:ToyTaskEnv"
-             ".from_config", config=SimulatorConfig, description=f"kinematic carry task; {toy}")
-    register(kind="estimator", name="toy", factory=_toy_estimator, config=ToyEstimatorConfig,
-             description=f"scripted expert + member offsets; {toy}")
-    register(kind="backup", name="toy", factory="safechem_core.builtin:_toy_backup",
-             description=f"state-inferred phases for the toy task; {toy}")
+    register(
+        kind="simulator",
+        name="toy",
+        factory="safechem_core.testing.doubles:ToyTaskEnv.from_config",
+        config=SimulatorConfig,
+        description=f"kinematic carry task; {toy}",
+    )
+    register(
+        kind="estimator",
+        name="toy",
+        factory=_toy_estimator,
+        config=ToyEstimatorConfig,
+        description=f"scripted expert + member offsets; {toy}",
+    )
+    register(
+        kind="backup",
+        name="toy",
+        factory="safechem_core.builtin:_toy_backup",
+        description=f"state-inferred phases for the toy task; {toy}",
+    )
 
 
-def _toy_backup(cfg: object):  # type: ignore[no-untyped-def]
+def _toy_backup(cfg: object) -> Any:
     from .testing.doubles import ToyBackup
 
     return ToyBackup()

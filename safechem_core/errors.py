@@ -6,6 +6,8 @@ read them are running a pipeline, not debugging ours.
 
 from __future__ import annotations
 
+from typing import Any
+
 
 class SafechemError(Exception):
     """Base of every error the SDK raises on purpose."""
@@ -67,7 +69,7 @@ def dependency_hint(package: str, extra: str) -> str:
     return f"pip install 'safechem-shield[{extra}]'  (provides {package})"
 
 
-def require(module: str, extra: str, *, package: str | None = None):  # type: ignore[no-untyped-def]
+def require(module: str, extra: str, *, package: str | None = None) -> Any:
     """Import an optional dependency or raise `DependencyNotInstalled` with the pip command."""
     import importlib
 

@@ -7,8 +7,7 @@ import importlib.metadata as md
 import os
 import re
 import threading
-import traceback
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -212,11 +211,7 @@ class PluginHost:
             elif (kind, name) in self._entries:
                 other = self._entries[(kind, name)].registration.plugin
                 problem = f"{kind} {name!r} is already registered by plugin {other!r}"
-            factory_str = (
-                factory
-                if isinstance(factory, str)
-                else f"{getattr(factory, '__module__', '?')}:{getattr(factory, '__qualname__', '?')}"
-            )
+            factory_str = factory if isinstance(factory, str) else _qualified_name(factory)
             reg = Registration(
                 kind=kind if isinstance(kind, str) else repr(kind),
                 name=name if isinstance(name, str) else repr(name),
@@ -319,6 +314,10 @@ class PluginHost:
         return [r.model_dump(mode="json") for r in self.registrations()]
 
 
+def _qualified_name(obj: Any) -> str:
+    return f"{getattr(obj, '__module__', '?')}:{getattr(obj, '__qualname__', '?')}"
+
+
 def _check_kind(kind: str) -> None:
     if kind not in KINDS:
         raise UnknownComponentError(f"unknown kind {kind!r}; kinds are {list(KINDS)}")
@@ -357,13 +356,3 @@ def create(kind: str, name: str, **config: Any) -> Any:
 def available(kind: str | None = None) -> dict[str, list[str]] | list[str]:
     """Registered names: ``available("simulator")`` -> list, ``available()`` -> dict by kind."""
     return get_host().available(kind)
-
-
-def format_traceback(exc: BaseException) -> str:
-    """A short traceback string for diagnostics in plugin listings."""
-    return "".join(traceback.format_exception_only(type(exc), exc)).strip()
-
-
-def iter_kinds() -> Iterable[str]:
-    """The component kinds, in display order."""
-    return iter(KINDS)

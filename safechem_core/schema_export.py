@@ -18,6 +18,8 @@ EXPORTED_MODELS: list[str] = [
     "safechem_core.schemas:SwitcherConfig",
     "safechem_core.schemas:CalibratorConfig",
     "safechem_core.schemas:ShieldConfig",
+    "safechem_core.ensemble.config:BcRnnTrainConfig",
+    "safechem_core.ensemble.config:BcRnnEnsembleConfig",
 ]
 
 

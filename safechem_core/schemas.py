@@ -6,6 +6,7 @@ Plugins own their config models; they subclass the bases here where one exists
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 from typing import Any, Literal
@@ -95,7 +96,7 @@ class Thresholds(StrictModel):
         for q in v:
             if not 0.0 < q < 1.0:
                 raise ValueError(f"quantile {q} is outside (0, 1)")
-        if any(b <= a for a, b in zip(v, v[1:])):
+        if any(b <= a for a, b in itertools.pairwise(v)):
             raise ValueError(f"quantiles {v} must be strictly increasing")
         return v
 

@@ -195,8 +195,10 @@ class Shield:
 
         # 1. the observation itself
         if obs_arr.shape != (n, OBS_DIM):
-            self._fault_envs(np.ones(n, bool), f"observation has shape {obs_arr.shape}, "
-                             f"expected ({n}, {OBS_DIM})")
+            self._fault_envs(
+                np.ones(n, bool),
+                f"observation has shape {obs_arr.shape}, expected ({n}, {OBS_DIM})",
+            )
         else:
             bad = ~np.all(np.isfinite(obs_arr), axis=1)
             self._fault_envs(bad, "observation contains NaN or inf")
@@ -230,8 +232,7 @@ class Shield:
                     back = self._switched & ~np.asarray(decision.switch, bool) & ~self._faulted()
                     self._switched[back] = False
             except Exception as exc:
-                self._fault_envs(np.ones(n, bool),
-                                 f"switcher raised {type(exc).__name__}: {exc}")
+                self._fault_envs(np.ones(n, bool), f"switcher raised {type(exc).__name__}: {exc}")
 
         # 4. the backup for every env that is switched and not holding
         action = learned_action.copy()
@@ -242,9 +243,9 @@ class Shield:
             if problem is not None:
                 log.error("backup failed, holding: %s", problem)
                 for i in np.flatnonzero(use_backup):
-                    self._fault[i] = (self._fault[i] + "; " if self._fault[i] else "") + (
-                        f"safe stop: {problem}"
-                    )
+                    earlier = self._fault[i]
+                    stop = f"safe stop: {problem}"
+                    self._fault[i] = f"{earlier}; {stop}" if earlier else stop
                 self._hold[use_backup] = True
             else:
                 assert b_action is not None
@@ -260,8 +261,9 @@ class Shield:
             for i in np.flatnonzero(self._hold):
                 phase[i] = "hold"
 
-        source = [HOLD if h else BACKUP if s else LEARNED
-                  for h, s in zip(self._hold, self._switched)]
+        source = [
+            HOLD if h else BACKUP if s else LEARNED for h, s in zip(self._hold, self._switched)
+        ]
         info = ShieldInfo(
             source=source,
             switched=self._switched.copy(),
@@ -312,17 +314,18 @@ class Shield:
                 log.warning("env %d: %s; handing over to the backup", i, reason)
         self._enter_backup(envs)
 
-    def _call_estimator(
-        self, obs: np.ndarray
-    ) -> tuple[EstimatorOutput | None, float, str | None]:
+    def _call_estimator(self, obs: np.ndarray) -> tuple[EstimatorOutput | None, float, str | None]:
         budget = self.config.step_budget_s
         t0 = time.perf_counter()
         if budget is None:
             try:
                 out = self.estimator.predict(obs)
             except Exception as exc:
-                return None, time.perf_counter() - t0, (
-                    f"estimator raised {type(exc).__name__}: {exc}")
+                return (
+                    None,
+                    time.perf_counter() - t0,
+                    (f"estimator raised {type(exc).__name__}: {exc}"),
+                )
         else:
             if self._pending is not None and not self._pending.done():
                 return None, 0.0, "estimator still running from an earlier overrun (hung)"
@@ -334,12 +337,20 @@ class Shield:
             except cf.TimeoutError:
                 self._pending = future
                 elapsed = time.perf_counter() - t0
-                return None, elapsed, (
-                    f"estimator overran its step budget ({elapsed * 1e3:.1f} ms > "
-                    f"{budget * 1e3:.1f} ms)")
+                return (
+                    None,
+                    elapsed,
+                    (
+                        f"estimator overran its step budget ({elapsed * 1e3:.1f} ms > "
+                        f"{budget * 1e3:.1f} ms)"
+                    ),
+                )
             except Exception as exc:
-                return None, time.perf_counter() - t0, (
-                    f"estimator raised {type(exc).__name__}: {exc}")
+                return (
+                    None,
+                    time.perf_counter() - t0,
+                    (f"estimator raised {type(exc).__name__}: {exc}"),
+                )
         elapsed = time.perf_counter() - t0
         return out, elapsed, self._check_output(out)
 
@@ -355,8 +366,10 @@ class Shield:
         if out.action.shape[1] != ACTION_DIM:
             return f"estimator action has shape {out.action.shape}, expected {(n, ACTION_DIM)}"
         if out.sigma2.shape[1] <= int(self.components.max()):
-            return (f"estimator sigma2 has {out.sigma2.shape[1]} components; the shield "
-                    f"monitors {self.components.tolist()}")
+            return (
+                f"estimator sigma2 has {out.sigma2.shape[1]} components; the shield "
+                f"monitors {self.components.tolist()}"
+            )
         return None
 
     def _call_backup(
@@ -368,9 +381,15 @@ class Shield:
             return None, [], [], f"backup raised {type(exc).__name__}: {exc}"
         act = getattr(out, "action", None)
         if not isinstance(act, np.ndarray) or act.shape != (self.n_envs, ACTION_DIM):
-            return None, [], [], (
-                f"backup action has shape {getattr(act, 'shape', None)}, "
-                f"expected ({self.n_envs}, {ACTION_DIM})")
+            return (
+                None,
+                [],
+                [],
+                (
+                    f"backup action has shape {getattr(act, 'shape', None)}, "
+                    f"expected ({self.n_envs}, {ACTION_DIM})"
+                ),
+            )
         if not np.all(np.isfinite(act[mask])):
             return None, [], [], "backup returned NaN or inf"
         return act, list(out.phase), list(out.unrecoverable), None

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from ..errors import SafechemError
 
@@ -18,6 +18,7 @@ COMMANDS: list[str] = [
     "safechem_core.cli.plugins_cmd",
     "safechem_core.cli.calibrate_cmd",
     "safechem_core.cli.version_cmd",
+    "safechem_core.cli.train_cmd",
     "safechem_core.cli.bridge_cmd",
 ]
 
@@ -38,7 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _unavailable(name: str, exc: ImportError):  # type: ignore[no-untyped-def]
+def _unavailable(name: str, exc: ImportError) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         print(f"safechem-shield {name}: unavailable: {exc}", file=sys.stderr)
         return 2

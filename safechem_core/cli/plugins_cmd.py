@@ -22,8 +22,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     cols = ("kind", "name", "plugin", "distribution", "version", "status")
     table = [[str(r.get(c) or "-") for c in cols] for r in rows]
-    widths = [max(len(c), *(len(t[i]) for t in table)) if table else len(c)
-              for i, c in enumerate(cols)]
+    widths = [
+        max(len(c), *(len(t[i]) for t in table)) if table else len(c) for i, c in enumerate(cols)
+    ]
     print("  ".join(c.upper().ljust(w) for c, w in zip(cols, widths)))
     for r, t in zip(rows, table):
         print("  ".join(v.ljust(w) for v, w in zip(t, widths)))

@@ -8,16 +8,28 @@ import json
 import platform
 from typing import Any
 
-_PACKAGES = ("numpy", "scipy", "pydantic", "pluggy", "h5py", "torch", "mujoco", "pybullet",
-             "casadi", "gymnasium")
+_PACKAGES = (
+    "numpy",
+    "scipy",
+    "pydantic",
+    "pluggy",
+    "h5py",
+    "torch",
+    "mujoco",
+    "pybullet",
+    "casadi",
+    "gymnasium",
+)
 
 
 def versions() -> dict[str, str | None]:
     """Installed versions (None when absent), read from metadata without importing anything."""
     from .. import __version__
 
-    out: dict[str, str | None] = {"safechem-shield": __version__,
-                                  "python": platform.python_version()}
+    out: dict[str, str | None] = {
+        "safechem-shield": __version__,
+        "python": platform.python_version(),
+    }
     for name in _PACKAGES:
         try:
             out[name] = md.version(name)

@@ -27,14 +27,23 @@ def expect_array(
 ) -> np.ndarray:
     """Check that `value` is an ndarray of `shape` (and dtype kind / finiteness)."""
     if not isinstance(value, np.ndarray):
-        fail(component, f"{what} is a {type(value).__name__}, not a numpy array",
-             fix or f"return np.ndarray of shape {shape}")
+        fail(
+            component,
+            f"{what} is a {type(value).__name__}, not a numpy array",
+            fix or f"return np.ndarray of shape {shape}",
+        )
     if value.shape != shape:
-        fail(component, f"{what} has shape {value.shape}, expected {shape}",
-             fix or f"return shape {shape}")
+        fail(
+            component,
+            f"{what} has shape {value.shape}, expected {shape}",
+            fix or f"return shape {shape}",
+        )
     if dtype_kind is not None and value.dtype.kind not in dtype_kind:
-        fail(component, f"{what} has dtype {value.dtype}, expected kind {dtype_kind!r}",
-             fix or f"cast {what} (e.g. .astype(np.float64) or bool)")
+        fail(
+            component,
+            f"{what} has dtype {value.dtype}, expected kind {dtype_kind!r}",
+            fix or f"cast {what} (e.g. .astype(np.float64) or bool)",
+        )
     if finite and not np.all(np.isfinite(value)):
         fail(component, f"{what} contains NaN or inf", fix or f"keep {what} finite")
     return value

@@ -20,13 +20,20 @@ def _rollout(
     for _ in range(n_steps):
         out = backup.act(env.task_state(), obs)
         if not isinstance(out, BackupOutput):
-            fail(backup, f"act() returned {type(out).__name__}",
-                 "return safechem_core.interfaces.BackupOutput")
-        expect_array(backup, out.action, "action", (env.n_envs, env.action_dim),
-                     dtype_kind="f", finite=True)
+            fail(
+                backup,
+                f"act() returned {type(out).__name__}",
+                "return safechem_core.interfaces.BackupOutput",
+            )
+        expect_array(
+            backup, out.action, "action", (env.n_envs, env.action_dim), dtype_kind="f", finite=True
+        )
         if np.any(out.action < lo - 1e-9) or np.any(out.action > hi + 1e-9):
-            fail(backup, "an action left the env's action bounds",
-                 "clip joint targets to the joint limits and the gripper to 0..0.08 m")
+            fail(
+                backup,
+                "an action left the env's action bounds",
+                "clip joint targets to the joint limits and the gripper to 0..0.08 m",
+            )
         if len(out.phase) != env.n_envs or not all(isinstance(p, str) and p for p in out.phase):
             fail(backup, f"phase is {out.phase!r}", "report a phase name (str) for every env")
         if len(out.unrecoverable) != env.n_envs:
@@ -51,16 +58,22 @@ def check_backup_controller(
     """
     backup = make()
     if not isinstance(backup, BackupController):
-        fail(backup, "is not a BackupController",
-             "subclass safechem_core.interfaces.BackupController")
+        fail(
+            backup,
+            "is not a BackupController",
+            "subclass safechem_core.interfaces.BackupController",
+        )
     env = make_env()
     try:
         first, _ = _rollout(backup, env, n_steps, seed=21)
         second, _ = _rollout(make(), env, n_steps, seed=21)
         for a, b in zip(first, second):
             if not np.array_equal(a.action, b.action) or a.phase != b.phase:
-                fail(backup, "two fresh controllers gave different actions on the same episode",
-                     "keep the backup deterministic (no unseeded randomness)")
+                fail(
+                    backup,
+                    "two fresh controllers gave different actions on the same episode",
+                    "keep the backup deterministic (no unseeded randomness)",
+                )
         # takeover mid-episode: a fresh controller must infer its phase from the state alone
         obs, _ = env.reset(seed=22)
         warm = make()
@@ -70,15 +83,27 @@ def check_backup_controller(
         late = make()
         late.reset(n_envs=env.n_envs)
         out = late.act(env.task_state(), obs)
-        expect_array(late, out.action, "takeover action", (env.n_envs, env.action_dim),
-                     dtype_kind="f", finite=True)
+        expect_array(
+            late,
+            out.action,
+            "takeover action",
+            (env.n_envs, env.action_dim),
+            dtype_kind="f",
+            finite=True,
+        )
         # a masked reset must only touch the masked envs
         if env.n_envs >= 2:
             mask = np.zeros(env.n_envs, dtype=bool)
             mask[0] = True
             warm.reset(mask=mask)
             out2 = warm.act(env.task_state(), obs)
-            expect_array(warm, out2.action, "action after reset(mask)",
-                         (env.n_envs, env.action_dim), dtype_kind="f", finite=True)
+            expect_array(
+                warm,
+                out2.action,
+                "action after reset(mask)",
+                (env.n_envs, env.action_dim),
+                dtype_kind="f",
+                finite=True,
+            )
     finally:
         env.close()

@@ -113,8 +113,9 @@ class ToyTaskEnv(TaskEnv):
 
     @classmethod
     def from_config(cls, cfg: Any) -> ToyTaskEnv:
-        return cls(n_envs=cfg.n_envs, seed=cfg.seed, task=cfg.task,
-                   max_steps=cfg.max_episode_steps or 200)
+        return cls(
+            n_envs=cfg.n_envs, seed=cfg.seed, task=cfg.task, max_steps=cfg.max_episode_steps or 200
+        )
 
     @property
     def action_low(self) -> np.ndarray:

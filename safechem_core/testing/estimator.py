@@ -27,24 +27,34 @@ def _run(est: UncertaintyEstimator, obs_seq: np.ndarray) -> list[EstimatorOutput
 
 def _check_output(est: UncertaintyEstimator, out: object, n_envs: int) -> EstimatorOutput:
     if not isinstance(out, EstimatorOutput):
-        fail(est, f"predict() returned {type(out).__name__}",
-             "return safechem_core.interfaces.EstimatorOutput")
+        fail(
+            est,
+            f"predict() returned {type(out).__name__}",
+            "return safechem_core.interfaces.EstimatorOutput",
+        )
     assert isinstance(out, EstimatorOutput)
     a = int(est.action_dim)
     m = int(est.n_members)
     expect_array(est, out.action, "action", (n_envs, a), dtype_kind="f", finite=True)
     expect_array(est, out.sigma2, "sigma2", (n_envs, a), dtype_kind="f", finite=True)
-    expect_array(est, out.member_actions, "member_actions", (m, n_envs, a), dtype_kind="f",
-                 finite=True)
+    expect_array(
+        est, out.member_actions, "member_actions", (m, n_envs, a), dtype_kind="f", finite=True
+    )
     if np.any(out.sigma2 < 0):
         fail(est, "sigma2 has negative entries", "a variance is >= 0")
     ref = ensemble_variance(out.member_actions)
     if not np.allclose(out.sigma2, ref, rtol=1e-5, atol=1e-10):
-        fail(est, "sigma2 is not the members' variance (paper Eq. 2)",
-             "use safechem_core.uncertainty.ensemble_variance(member_actions)")
+        fail(
+            est,
+            "sigma2 is not the members' variance (paper Eq. 2)",
+            "use safechem_core.uncertainty.ensemble_variance(member_actions)",
+        )
     if not np.allclose(out.action, out.member_actions.mean(axis=0), rtol=1e-5, atol=1e-8):
-        fail(est, "action is not the mean of the member actions",
-             "return the ensemble mean as the proposed action")
+        fail(
+            est,
+            "action is not the mean of the member actions",
+            "return the ensemble mean as the proposed action",
+        )
     return out
 
 
@@ -65,8 +75,11 @@ def check_estimator(
     """
     est = make()
     if not isinstance(est, UncertaintyEstimator):
-        fail(est, "is not an UncertaintyEstimator",
-             "subclass safechem_core.interfaces.UncertaintyEstimator")
+        fail(
+            est,
+            "is not an UncertaintyEstimator",
+            "subclass safechem_core.interfaces.UncertaintyEstimator",
+        )
     if not isinstance(est.n_members, int | np.integer) or est.n_members < 1:
         fail(est, f"n_members is {est.n_members!r}", "set n_members to the ensemble size")
     seq = _observations(n_steps, n_envs, obs_like)
@@ -79,11 +92,17 @@ def check_estimator(
     other = _run(make(), seq)
     for a, b, c in zip(first, again, other):
         if not np.array_equal(a.action, b.action):
-            fail(est, "the same observations after reset() gave different actions",
-                 "clear all recurrent state in reset() and avoid sampling noise")
+            fail(
+                est,
+                "the same observations after reset() gave different actions",
+                "clear all recurrent state in reset() and avoid sampling noise",
+            )
         if not np.allclose(a.action, c.action, rtol=1e-6, atol=1e-9):
-            fail(est, "two fresh instances gave different actions on the same inputs",
-                 "seed or load the members deterministically")
+            fail(
+                est,
+                "two fresh instances gave different actions on the same inputs",
+                "seed or load the members deterministically",
+            )
 
     # per-env reset: env 0 restarts, the others carry on
     if n_envs >= 2:
@@ -95,8 +114,11 @@ def check_estimator(
         est.reset(mask=mask)
         out = est.predict(seq[0])
         if not np.allclose(out.action[0], first[0].action[0], rtol=1e-6, atol=1e-9):
-            fail(est, "after reset(mask=[True, ...]) env 0 did not behave like a fresh episode",
-                 "reset the recurrent state of the masked envs")
+            fail(
+                est,
+                "after reset(mask=[True, ...]) env 0 did not behave like a fresh episode",
+                "reset the recurrent state of the masked envs",
+            )
         cont = _run(est, seq)[-1]  # reference: an uninterrupted run
         est.reset(n_envs=n_envs)
         for o in seq[:-1]:
@@ -104,8 +126,11 @@ def check_estimator(
         est.reset(mask=mask)
         out = est.predict(seq[-1])
         if not np.allclose(out.action[1:], cont.action[1:], rtol=1e-6, atol=1e-9):
-            fail(est, "reset(mask=[True, False, ...]) changed the envs outside the mask",
-                 "reset only the masked envs' recurrent state")
+            fail(
+                est,
+                "reset(mask=[True, False, ...]) changed the envs outside the mask",
+                "reset only the masked envs' recurrent state",
+            )
 
     # bad input is an error, not garbage
     est.reset(n_envs=n_envs)
@@ -113,8 +138,14 @@ def check_estimator(
         est.predict(np.zeros((n_envs, OBS_DIM - 1)))
     except Exception as exc:
         if not str(exc):
-            fail(est, "a wrongly shaped observation raised an error with no message",
-                 "say which shape was expected")
+            fail(
+                est,
+                "a wrongly shaped observation raised an error with no message",
+                "say which shape was expected",
+            )
     else:
-        fail(est, "a wrongly shaped observation (n_envs, 28) was accepted",
-             "validate obs.shape == (n_envs, 29)")
+        fail(
+            est,
+            "a wrongly shaped observation (n_envs, 28) was accepted",
+            "validate obs.shape == (n_envs, 29)",
+        )

@@ -26,18 +26,25 @@ def _check_attributes(env: TaskEnv) -> None:
     if not isinstance(env.n_envs, int) or env.n_envs < 1:
         fail(env, f"n_envs is {env.n_envs!r}", "set self.n_envs to the batch size (int >= 1)")
     if env.observation_dim != OBS_DIM or env.action_dim != ACTION_DIM:
-        fail(env, f"declares obs/action dims {env.observation_dim}/{env.action_dim}",
-             f"keep the SDK layout: {OBS_DIM} observations, {ACTION_DIM} actions")
+        fail(
+            env,
+            f"declares obs/action dims {env.observation_dim}/{env.action_dim}",
+            f"keep the SDK layout: {OBS_DIM} observations, {ACTION_DIM} actions",
+        )
     lo, hi = np.asarray(env.action_low), np.asarray(env.action_high)
     if lo.shape != (ACTION_DIM,) or hi.shape != (ACTION_DIM,) or not np.all(lo < hi):
-        fail(env, f"action_low/high are {lo!r}/{hi!r}",
-             "return (8,) arrays with low < high (joint limits, gripper 0..0.08 m)")
+        fail(
+            env,
+            f"action_low/high are {lo!r}/{hi!r}",
+            "return (8,) arrays with low < high (joint limits, gripper 0..0.08 m)",
+        )
 
 
 def _check_reset(env: TaskEnv) -> np.ndarray:
     obs, info = env.reset(seed=3)
-    expect_array(env, obs, "reset() observation", (env.n_envs, OBS_DIM), dtype_kind="f",
-                 finite=True)
+    expect_array(
+        env, obs, "reset() observation", (env.n_envs, OBS_DIM), dtype_kind="f", finite=True
+    )
     if obs.dtype != np.float64:
         fail(env, f"observation dtype is {obs.dtype}", "return float64 observations")
     if not isinstance(info, dict):
@@ -51,33 +58,48 @@ def _check_reset(env: TaskEnv) -> np.ndarray:
 def _check_seeding(make: EnvFactory, env: TaskEnv, obs3: np.ndarray) -> None:
     again, _ = env.reset(seed=3)
     if not np.array_equal(obs3, again):
-        fail(env, "reset(seed=3) twice gave different observations",
-             "seed your randomiser from the `seed` argument (never the engine's RNG)")
+        fail(
+            env,
+            "reset(seed=3) twice gave different observations",
+            "seed your randomiser from the `seed` argument (never the engine's RNG)",
+        )
     other = make()
     try:
         fresh, _ = other.reset(seed=3)
     finally:
         other.close()
     if not np.array_equal(obs3, fresh):
-        fail(env, "two envs reset with seed=3 gave different observations",
-             "derive every random draw from the seed, not from process state")
+        fail(
+            env,
+            "two envs reset with seed=3 gave different observations",
+            "derive every random draw from the seed, not from process state",
+        )
     obs4, _ = env.reset(seed=4)
     if np.array_equal(obs3[:, OBJECT_POS], obs4[:, OBJECT_POS]) and np.array_equal(
         obs3[:, OBJECT_POS.stop :], obs4[:, OBJECT_POS.stop :]
     ):
-        fail(env, "seeds 3 and 4 gave identical object and goal positions",
-             "randomise the object start and goal from the seed")
+        fail(
+            env,
+            "seeds 3 and 4 gave identical object and goal positions",
+            "randomise the object start and goal from the seed",
+        )
     if env.n_envs > 1 and np.array_equal(obs3[0, OBJECT_POS], obs3[1, OBJECT_POS]):
-        fail(env, "envs 0 and 1 of one batch got the same object position",
-             "give each env its own stream, e.g. SeedSequence(seed).spawn(n_envs)")
+        fail(
+            env,
+            "envs 0 and 1 of one batch got the same object position",
+            "give each env its own stream, e.g. SeedSequence(seed).spawn(n_envs)",
+        )
 
 
 def _check_step(env: TaskEnv) -> None:
     obs, _ = env.reset(seed=5)
     result = env.step(_hold_action(obs))
     if not (isinstance(result, tuple) and len(result) == 5):
-        fail(env, "step() did not return a 5-tuple",
-             "return (obs, reward, terminated, truncated, info) as Gymnasium does")
+        fail(
+            env,
+            "step() did not return a 5-tuple",
+            "return (obs, reward, terminated, truncated, info) as Gymnasium does",
+        )
     obs2, reward, terminated, truncated, info = result
     n = env.n_envs
     expect_array(env, obs2, "step() observation", (n, OBS_DIM), dtype_kind="f", finite=True)
@@ -90,28 +112,43 @@ def _check_step(env: TaskEnv) -> None:
         expect_array(env, info[key], f"info[{key!r}]", (n,), dtype_kind="b")
     kinds = info.get("violation_kind")
     if not isinstance(kinds, list | tuple) or len(kinds) != n:
-        fail(env, f"info['violation_kind'] is {kinds!r}",
-             "put a list of n_envs entries, None or a kind such as 'drop'")
-    for flag, kind in zip(info["safety_violation"], kinds):
+        fail(
+            env,
+            f"info['violation_kind'] is {kinds!r}",
+            "put a list of n_envs entries, None or a kind such as 'drop'",
+        )
+    for flag, kind in zip(info["safety_violation"], list(kinds or [])):
         if bool(flag) != (kind is not None):
-            fail(env, f"safety_violation={flag} but violation_kind={kind!r}",
-                 "name the kind exactly when safety_violation is True")
+            fail(
+                env,
+                f"safety_violation={flag} but violation_kind={kind!r}",
+                "name the kind exactly when safety_violation is True",
+            )
 
 
 def _check_state(env: TaskEnv) -> None:
     obs, _ = env.reset(seed=6)
     state = env.task_state()
     if not isinstance(state, TaskState):
-        fail(env, f"task_state() returned {type(state).__name__}",
-             "return a safechem_core.interfaces.TaskState")
+        fail(
+            env,
+            f"task_state() returned {type(state).__name__}",
+            "return a safechem_core.interfaces.TaskState",
+        )
     if state.n_envs != env.n_envs:
         fail(env, f"task_state() has {state.n_envs} envs", f"report all {env.n_envs} envs")
     if not np.allclose(state.joint_pos, obs[:, JOINT_POS], atol=1e-9):
-        fail(env, "task_state().joint_pos differs from the observation's joint positions",
-             "report the same state in both")
+        fail(
+            env,
+            "task_state().joint_pos differs from the observation's joint positions",
+            "report the same state in both",
+        )
     if not np.allclose(state.object_pos, obs[:, OBJECT_POS], atol=1e-9):
-        fail(env, "task_state().object_pos differs from the observation's object position",
-             "report the same state in both")
+        fail(
+            env,
+            "task_state().object_pos differs from the observation's object position",
+            "report the same state in both",
+        )
     expect_array(env, state.grasped, "task_state().grasped", (env.n_envs,), dtype_kind="b")
 
 
@@ -127,8 +164,11 @@ def _check_mask_reset(env: TaskEnv) -> None:
     obs_after, _ = env.reset(mask=mask)
     after = env.task_state()
     if not np.array_equal(before.joint_pos[1:], after.joint_pos[1:]):
-        fail(env, "reset(mask=[True, False, ...]) changed envs outside the mask",
-             "reset only the masked envs")
+        fail(
+            env,
+            "reset(mask=[True, False, ...]) changed envs outside the mask",
+            "reset only the masked envs",
+        )
     if np.array_equal(obs_after[0], obs[0]):
         fail(env, "reset(mask=...) did not reset env 0", "reset the envs where mask is True")
 
@@ -141,8 +181,11 @@ def _check_limits_and_bad_actions(env: TaskEnv) -> None:
         obs, *_ = env.step(wild)
     q = obs[:, JOINT_POS]
     if np.any(q < lo[:7] - 1e-3) or np.any(q > hi[:7] + 1e-3):
-        fail(env, "joint positions left the limits when targets beyond them were sent",
-             "clip joint targets to action_low/high (and keep the joints limited)")
+        fail(
+            env,
+            "joint positions left the limits when targets beyond them were sent",
+            "clip joint targets to action_low/high (and keep the joints limited)",
+        )
     for bad, what in (
         (np.zeros((env.n_envs, ACTION_DIM - 1)), "a wrongly shaped action"),
         (np.full((env.n_envs, ACTION_DIM), np.nan), "a NaN action"),
@@ -151,14 +194,20 @@ def _check_limits_and_bad_actions(env: TaskEnv) -> None:
             env.step(bad)
         except (ValueError, TypeError, ArithmeticError) as exc:
             if not str(exc):
-                fail(env, f"{what} raised {type(exc).__name__} with no message",
-                     "say which shape/value is wrong and what is expected")
+                fail(
+                    env,
+                    f"{what} raised {type(exc).__name__} with no message",
+                    "say which shape/value is wrong and what is expected",
+                )
         except Exception as exc:
             from ..errors import SafechemError
 
             if not isinstance(exc, SafechemError):
-                fail(env, f"{what} raised {type(exc).__name__}: {exc}",
-                     "raise ValueError or a SafechemError naming the shape/value")
+                fail(
+                    env,
+                    f"{what} raised {type(exc).__name__}: {exc}",
+                    "raise ValueError or a SafechemError naming the shape/value",
+                )
         else:
             fail(env, f"{what} was accepted", "validate actions (shape (n_envs, 8), finite)")
 
@@ -178,8 +227,11 @@ def _check_determinism(make: EnvFactory) -> None:
         finally:
             env.close()
     if not np.array_equal(runs[0], runs[1]):
-        fail(env, "the same seed and actions gave different observations after 5 steps",
-             "keep stepping deterministic (no wall-clock or global RNG in the physics)")
+        fail(
+            env,
+            "the same seed and actions gave different observations after 5 steps",
+            "keep stepping deterministic (no wall-clock or global RNG in the physics)",
+        )
 
 
 def check_simulator(make: EnvFactory) -> None:

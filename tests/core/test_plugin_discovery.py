@@ -17,7 +17,8 @@ def _package(root: Path, dist: str, module: str, body: str) -> Path:
     pkg = root / dist
     (pkg / module).mkdir(parents=True)
     (pkg / module / "__init__.py").write_text(textwrap.dedent(body))
-    (pkg / "pyproject.toml").write_text(textwrap.dedent(f"""
+    (pkg / "pyproject.toml").write_text(
+        textwrap.dedent(f"""
         [build-system]
         requires = ["setuptools>=68"]
         build-backend = "setuptools.build_meta"
@@ -31,7 +32,8 @@ def _package(root: Path, dist: str, module: str, body: str) -> Path:
 
         [tool.setuptools]
         packages = ["{module}"]
-    """))
+    """)
+    )
     return pkg
 
 
@@ -40,14 +42,33 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("plugins")
     good = root / "safechem-hold"  # the README's example plugin, built from a copy
     shutil.copytree(EXAMPLE, good, ignore=shutil.ignore_patterns("tests", "*.egg-info", "build"))
-    broken = _package(root, "safechem-broken", "safechem_broken", """
+    broken = _package(
+        root,
+        "safechem-broken",
+        "safechem_broken",
+        """
         import a_module_that_does_not_exist_anywhere  # noqa: F401
-    """)
+    """,
+    )
     target = root / "site"
     subprocess.run(
-        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-         "--no-index", "--target", str(target), str(good), str(broken)],
-        check=True, capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "--target",
+            str(target),
+            str(good),
+            str(broken),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
     )
     return target
 
@@ -59,7 +80,10 @@ def _plugins_json(site: Path, **env: str) -> list[dict[str, object]]:
     environ = dict(os.environ, PYTHONPATH=str(site), **env)
     out = subprocess.run(
         [sys.executable, "-m", "safechem_core.cli", "plugins", "--json"],
-        capture_output=True, text=True, env=environ, check=True,
+        capture_output=True,
+        text=True,
+        env=environ,
+        check=True,
     )
     return json.loads(out.stdout)
 
@@ -97,9 +121,10 @@ def test_allowlist_loads_only_named(site: Path) -> None:
 def test_installed_example_passes_its_conformance_test(site: Path) -> None:
     environ = dict(os.environ, PYTHONPATH=str(site))
     out = subprocess.run(
-        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
-         str(EXAMPLE / "tests")],
-        capture_output=True, text=True, env=environ,
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", str(EXAMPLE / "tests")],
+        capture_output=True,
+        text=True,
+        env=environ,
     )
     assert out.returncode == 0, out.stdout + out.stderr
     assert "1 passed" in out.stdout
@@ -111,6 +136,7 @@ def test_installed_example_is_created_with_validated_config(site: Path) -> None:
         "print(type(b).__name__, b.cfg.open_gripper)"
     )
     environ = dict(os.environ, PYTHONPATH=str(site))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         env=environ, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=environ, check=True
+    )
     assert out.stdout.split() == ["HoldBackup", "True"]

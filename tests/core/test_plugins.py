@@ -27,8 +27,12 @@ class GoodPlugin:
     @hookimpl
     def safechem_register(self, register):  # type: ignore[no-untyped-def]
         register(kind="backup", name="thing", factory=Thing, config=GainConfig)
-        register(kind="backup", name="lazy", factory="no_such_module_xyz:Thing",
-                 hint="pip install no-such-module")
+        register(
+            kind="backup",
+            name="lazy",
+            factory="no_such_module_xyz:Thing",
+            hint="pip install no-such-module",
+        )
 
 
 class BadPlugin:
@@ -57,7 +61,9 @@ def test_create_validates_config_and_builds(host: PluginHost) -> None:
 
 def test_unknown_name_lists_known(host: PluginHost) -> None:
     host.register_plugin(GoodPlugin(), name="good")
-    with pytest.raises(UnknownComponentError, match=r"no backup named 'nope'.*\['lazy', 'thing', 'toy'\]"):
+    with pytest.raises(
+        UnknownComponentError, match=r"no backup named 'nope'.*\['lazy', 'thing', 'toy'\]"
+    ):
         safechem_core.create("backup", "nope")
     with pytest.raises(UnknownComponentError, match="unknown kind 'robot'"):
         safechem_core.available("robot")
@@ -99,9 +105,7 @@ def test_builtins_register_core_components(host: PluginHost) -> None:
 
 
 def test_allow_and_deny_lists() -> None:
-    assert "kde" not in PluginHost(env={"SAFECHEM_DISABLE_PLUGINS": "core"}).available(
-        "calibrator"
-    )
+    assert "kde" not in PluginHost(env={"SAFECHEM_DISABLE_PLUGINS": "core"}).available("calibrator")
     assert "kde" not in PluginHost(env={"SAFECHEM_PLUGINS": "mujoco"}).available("calibrator")
     assert "kde" in PluginHost(env={"SAFECHEM_PLUGINS": "core, mujoco"}).available("calibrator")
 

@@ -15,8 +15,14 @@ SPEC = Path(__file__).resolve().parents[2] / "spec" / "schemas"
 
 
 def _thresholds(**kw: object) -> Thresholds:
-    data = dict(quantiles=[0.9, 0.99], components=[0, 1], theta=[[1.0, 2.0], [3.0, 4.0]],
-                bandwidths=[0.1, 0.2], n_samples=[10, 12], checkpoint_hash="ab" * 32)
+    data = dict(
+        quantiles=[0.9, 0.99],
+        components=[0, 1],
+        theta=[[1.0, 2.0], [3.0, 4.0]],
+        bandwidths=[0.1, 0.2],
+        n_samples=[10, 12],
+        checkpoint_hash="ab" * 32,
+    )
     data.update(kw)
     return Thresholds(**data)  # type: ignore[arg-type]
 
@@ -25,10 +31,12 @@ def test_committed_schemas_match_models() -> None:
     current = schemas()
     committed = {p.name for p in SPEC.glob("*.json")}
     assert committed == set(current), (
-        "spec/schemas/ is out of date: run `python scripts/export_schemas.py`")
+        "spec/schemas/ is out of date: run `python scripts/export_schemas.py`"
+    )
     for name, schema in current.items():
         assert (SPEC / name).read_text() == render(schema), (
-            f"spec/schemas/{name} drifted from its model: run `python scripts/export_schemas.py`")
+            f"spec/schemas/{name} drifted from its model: run `python scripts/export_schemas.py`"
+        )
 
 
 def test_thresholds_round_trip(tmp_path: Path) -> None:
@@ -62,7 +70,9 @@ def test_load_errors_name_file_and_field(tmp_path: Path) -> None:
     data = _thresholds().model_dump()
     data["thetta"] = data.pop("theta")
     p.write_text(json.dumps(data))
-    with pytest.raises(ConfigError, match=r"(?s)field 'theta' is missing.*field 'thetta'.*Fix: remove it"):
+    with pytest.raises(
+        ConfigError, match=r"(?s)field 'theta' is missing.*field 'thetta'.*Fix: remove it"
+    ):
         Thresholds.load(p)
     with pytest.raises(ConfigError, match="file not found"):
         Thresholds.load(tmp_path / "nope.json")

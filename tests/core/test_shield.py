@@ -20,20 +20,32 @@ THETA = 1e-4  # sigma2 is ~1e-6 at the default spread, ~1e-2 at spread 0.1
 
 
 def thresholds(checkpoint_hash: str | None = None) -> Thresholds:
-    return Thresholds(quantiles=[0.95], components=list(range(7)), theta=[[THETA] * 7],
-                      bandwidths=[1e-5] * 7, n_samples=[100] * 7,
-                      checkpoint_hash=checkpoint_hash)
+    return Thresholds(
+        quantiles=[0.95],
+        components=list(range(7)),
+        theta=[[THETA] * 7],
+        bandwidths=[1e-5] * 7,
+        n_samples=[100] * 7,
+        checkpoint_hash=checkpoint_hash,
+    )
 
 
-def make_shield(estimator: ToyEstimator | None = None, backup: ToyBackup | None = None,
-                **kw: object) -> Shield:
+def make_shield(
+    estimator: ToyEstimator | None = None, backup: ToyBackup | None = None, **kw: object
+) -> Shield:
     switcher = safechem_core.create("switcher", "peak-window", window=10, n_peaks=8)
-    return Shield(estimator or ToyEstimator(5), switcher, backup or ToyBackup(),
-                  kw.pop("thr", thresholds()), **kw)  # type: ignore[arg-type]
+    return Shield(
+        estimator or ToyEstimator(5),
+        switcher,
+        backup or ToyBackup(),
+        kw.pop("thr", thresholds()),
+        **kw,
+    )  # type: ignore[arg-type]
 
 
-def run(shield: Shield, env: ToyTaskEnv, steps: int = 120, seed: int = 0
-        ) -> tuple[list[ShieldInfo], np.ndarray, list[np.ndarray]]:
+def run(
+    shield: Shield, env: ToyTaskEnv, steps: int = 120, seed: int = 0
+) -> tuple[list[ShieldInfo], np.ndarray, list[np.ndarray]]:
     obs, _ = env.reset(seed=seed)
     shield.reset(env.n_envs)
     infos, actions = [], []
@@ -128,8 +140,9 @@ def hanging() -> Iterator[FaultyEstimator]:
         ("shape", None, "estimator action has shape (4, 5)"),
     ],
 )
-def test_estimator_faults_hand_over_to_the_backup(mode: str, env: int | None,
-                                                  expected: str) -> None:
+def test_estimator_faults_hand_over_to_the_backup(
+    mode: str, env: int | None, expected: str
+) -> None:
     infos, success, actions = run(make_shield(FaultyEstimator(mode, 5, env)), ToyTaskEnv(N))
     affected = list(range(N)) if env is None else [env]
     at = infos[5]

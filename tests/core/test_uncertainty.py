@@ -27,8 +27,13 @@ def test_bad_shapes_raise(shape: tuple[int, ...]) -> None:
 
 
 @settings(max_examples=40, deadline=None)
-@given(arrays(np.float64, st.tuples(st.integers(1, 6), st.integers(1, 3), st.integers(1, 8)),
-              elements=st.floats(-10, 10)))
+@given(
+    arrays(
+        np.float64,
+        st.tuples(st.integers(1, 6), st.integers(1, 3), st.integers(1, 8)),
+        elements=st.floats(-10, 10),
+    )
+)
 def test_invariant_to_member_order(a: np.ndarray) -> None:
     perm = np.random.default_rng(1).permutation(a.shape[0])
     np.testing.assert_allclose(ensemble_variance(a[perm]), ensemble_variance(a), atol=1e-9)

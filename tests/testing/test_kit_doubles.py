@@ -32,7 +32,7 @@ class UnseededEnv(ToyTaskEnv):
     _global = np.random.default_rng()
 
     def reset(self, seed: int | None = None, mask: np.ndarray | None = None) -> Any:
-        obs, info = super().reset(seed=None, mask=mask)  # ignores the seed
+        _obs, info = super().reset(seed=None, mask=mask)  # ignores the seed
         self._obj[:, 0] = self._global.uniform(0.4, 0.6, self.n_envs)
         return self._obs(), info
 
@@ -46,8 +46,11 @@ class UnclippedEnv(ToyTaskEnv):
 
 class NanTolerantEnv(ToyTaskEnv):
     def step(self, action: np.ndarray) -> Any:
-        return super().step(np.nan_to_num(np.asarray(action)).reshape(self.n_envs, -1)[:, :8]
-                            if np.asarray(action).shape[-1] == 8 else action)
+        return super().step(
+            np.nan_to_num(np.asarray(action)).reshape(self.n_envs, -1)[:, :8]
+            if np.asarray(action).shape[-1] == 8
+            else action
+        )
 
 
 class Float32Env(ToyTaskEnv):
@@ -135,16 +138,18 @@ def test_check_estimator_catches(make: Any, message: str) -> None:
 
 
 class WildBackup(ToyBackup):
-    def act(self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
-            ) -> BackupOutput:
+    def act(
+        self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
+    ) -> BackupOutput:
         out = super().act(state, obs, mask)
         out.action[:, 7] = 0.5  # gripper wider than it opens
         return out
 
 
 class SilentBackup(ToyBackup):
-    def act(self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
-            ) -> BackupOutput:
+    def act(
+        self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
+    ) -> BackupOutput:
         out = super().act(state, obs, mask)
         return BackupOutput(out.action, [""] * state.n_envs, out.unrecoverable)
 

@@ -23,8 +23,9 @@ class HoldBackup(BackupController):
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
         pass  # stateless: the phase is always "hold"
 
-    def act(self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
-            ) -> BackupOutput:
+    def act(
+        self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
+    ) -> BackupOutput:
         action = np.zeros((state.n_envs, 8))
         action[:, :7] = state.joint_pos
         action[:, 7] = 0.08 if self.cfg.open_gripper else state.finger_pos.sum(axis=1)
@@ -33,5 +34,10 @@ class HoldBackup(BackupController):
 
 @hookimpl
 def safechem_register(register):
-    register(kind="backup", name="hold", factory=HoldBackup, config=HoldConfig,
-             description="freeze the arm where it is")
+    register(
+        kind="backup",
+        name="hold",
+        factory=HoldBackup,
+        config=HoldConfig,
+        description="freeze the arm where it is",
+    )

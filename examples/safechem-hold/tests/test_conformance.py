@@ -1,5 +1,6 @@
-from safechem_core.testing import ToyTaskEnv, check_backup_controller
 from safechem_hold.plugin import HoldBackup
+
+from safechem_core.testing import ToyTaskEnv, check_backup_controller
 
 
 def test_hold_backup_conforms():
