@@ -131,9 +131,14 @@ class TaskEnv(abc.ABC):
         (`(n_envs,)` bool) and `"violation_kind"` (list of None or a kind such as ``"drop"``).
       * `task_state()` -> `TaskState`, the privileged state after the last reset/step.
       * The env owns all simulator state; `close()` frees it.
+      * Optional: a simulator with `seeds_per_env = True` also accepts an int array `(n_envs,)`
+        as `seed`: env i then draws from ``SeedSequence(seed[i], spawn_key=(0,))``, the episode
+        a single env reset with ``seed[i]`` gets, so an episode does not depend on its slot
+        (the pipeline uses this to make results independent of `n_envs`).
     """
 
     simulator: ClassVar[str] = ""
+    seeds_per_env: ClassVar[bool] = False
     observation_dim: ClassVar[int] = OBS_DIM
     action_dim: ClassVar[int] = ACTION_DIM
     control_dt_s: ClassVar[float] = CONTROL_DT_S
@@ -143,7 +148,7 @@ class TaskEnv(abc.ABC):
 
     @abc.abstractmethod
     def reset(
-        self, seed: int | None = None, mask: np.ndarray | None = None
+        self, seed: int | np.ndarray | None = None, mask: np.ndarray | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset all envs (or those in `mask`) and return `(obs, info)`."""
 

@@ -91,6 +91,7 @@ class ToyTaskEnv(TaskEnv):
     """
 
     simulator = "toy"
+    seeds_per_env = True
 
     def __init__(
         self, n_envs: int = 1, seed: int | None = None, task: str = "toy", max_steps: int = 200
@@ -126,10 +127,14 @@ class ToyTaskEnv(TaskEnv):
         return np.r_[np.full(7, TOY_LIMIT), GRIPPER_OPEN_M]
 
     def reset(
-        self, seed: int | None = None, mask: np.ndarray | None = None
+        self, seed: int | np.ndarray | None = None, mask: np.ndarray | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         idx = np.arange(self.n_envs) if mask is None else np.flatnonzero(mask)
-        if seed is not None:
+        if seed is not None and np.ndim(seed) == 1:  # one seed per env (`seeds_per_env`)
+            for i in idx:
+                ss = np.random.SeedSequence(int(np.asarray(seed)[i]), spawn_key=(0,))
+                self._rngs[i] = np.random.default_rng(ss)
+        elif seed is not None:
             children = np.random.SeedSequence(seed).spawn(self.n_envs)
             for i in idx:
                 self._rngs[i] = np.random.default_rng(children[i])
