@@ -1,0 +1,107 @@
+"""`safechem-shield calibrate ROLLOUTS`: saved variances + outcomes -> a thresholds JSON."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from ..errors import CalibrationError, ConfigError
+from ..layout import MONITORED_COMPONENTS
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="KDE thresholds from saved per-step variances (.npz or HDF5)",
+        description=(
+            "Fit a Gaussian KDE (Scott's bandwidth) to the non-zero variances of the "
+            "successful episodes and write theta per quantile and component as JSON. "
+            "Input layouts: spec/CALIBRATION.md."
+        ),
+    )
+    p.add_argument("rollouts", help=".npz (sigma2 + success [+ episode]) or HDF5 (data/<ep>/)")
+    p.add_argument("--out", default="thresholds.json", help="output JSON (written atomically)")
+    p.add_argument("--quantiles", default="0.9,0.95,0.99", help="comma-separated, increasing")
+    p.add_argument("--method", default="exact", help="exact | binned")
+    p.add_argument("--n-bins", type=int, default=4096, help="minimum grid size for binned")
+    p.add_argument(
+        "--components", default=None,
+        help="comma-separated component indices (default: 0..6, or all if fewer than 7)",
+    )
+    p.add_argument("--checkpoint-hash", default=None, help="hash of the estimator checkpoint")
+    p.set_defaults(func=run)
+
+
+def _int_list(text: str, option: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(
+            f"{option} {text!r} is not a comma-separated list of integers. Fix: e.g. "
+            f"{option} 0,1,2,3,4,5,6"
+        ) from None
+
+
+def _float_list(text: str, option: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        values = []
+    if not values:
+        raise ConfigError(
+            f"{option} {text!r} is not a comma-separated list of numbers. Fix: e.g. "
+            f"{option} 0.9,0.95,0.99"
+        )
+    return values
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..calibration import KdeCalibrator
+    from ..calibration.rollouts import load_rollout_variances
+    from ..schemas import CalibratorConfig, validate_model
+
+    quantiles = _float_list(args.quantiles, "--quantiles")
+    cfg = validate_model(
+        CalibratorConfig, {"method": args.method, "n_bins": args.n_bins}, source="calibrate"
+    )
+    data = load_rollout_variances(args.rollouts)
+    if args.components is None:
+        components = list(MONITORED_COMPONENTS[: data.n_components])
+    else:
+        components = _int_list(args.components, "--components")
+        if not components or len(set(components)) != len(components):
+            raise ConfigError(
+                f"--components {args.components!r} must list distinct indices. Fix: e.g. "
+                "--components 0,1,2,3,4,5,6"
+            )
+    columns = data.columns(components)
+    ck = args.checkpoint_hash
+    if ck and data.checkpoint_hash and ck != data.checkpoint_hash:
+        raise ConfigError(
+            f"--checkpoint-hash {ck[:16]}... disagrees with {data.path}'s checkpoint_hash "
+            f"{data.checkpoint_hash[:16]}...; thresholds would be bound to the wrong ensemble. "
+            "Fix: drop --checkpoint-hash or calibrate on rollouts of that checkpoint."
+        )
+    ck = ck or data.checkpoint_hash
+    try:
+        rec = KdeCalibrator.from_config(cfg).calibrate(
+            columns, tuple(quantiles), checkpoint_hash=ck, components=components
+        )
+    except CalibrationError as exc:
+        raise CalibrationError(
+            f"{data.path}: {exc} ({data.n_success} successful of {data.n_episodes} episodes)"
+        ) from None
+    rec.save(args.out)
+    print(
+        f"calibrated {len(components)} components on {data.n_success} successful of "
+        f"{data.n_episodes} episodes ({rec.method}); checkpoint "
+        f"{(ck or 'unknown')[:16]}"
+    )
+    header = ["component", "n", "bandwidth"] + [f"theta@{q:g}" for q in rec.quantiles]
+    print("  ".join(f"{h:>12}" for h in header))
+    for i, comp in enumerate(rec.components):
+        row = [str(comp), str(rec.n_samples[i]), f"{rec.bandwidths[i]:.4g}"]
+        row += [f"{rec.theta[r][i]:.6g}" for r in range(len(rec.quantiles))]
+        print("  ".join(f"{v:>12}" for v in row))
+    print(f"wrote {args.out}")
+    return 0
