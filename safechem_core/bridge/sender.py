@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import secrets
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -152,18 +152,21 @@ class BridgeSender:
             self.last_error = exc
         return packet
 
-    def send_shield(
-        self, action: np.ndarray | Sequence[Any], source: str | Sequence[str], env: int = 0
-    ) -> Packet:
-        """Send env `env`'s command from a Shield step.
+    def send_shield(self, action: np.ndarray | Sequence[Any], source: Any, env: int = 0) -> Packet:
+        """Send env `env`'s command from a Shield step: ``send_shield(action, info)``.
 
         Args:
             action: `(n_envs, 8)` or `(8,)` actions: 7 joint targets (rad) + gripper width (m),
                 as `safechem_core.layout` lays them out.
-            source: the Shield's per-env labels (``info["source"]``: ``"learned"`` /
-                ``"backup"`` / ``"hold"``), or one label for all envs.
+            source: the Shield's info (an object with a ``source`` attribute or a mapping with a
+                ``"source"`` key), its per-env labels (``"learned"`` / ``"backup"`` /
+                ``"hold"``), or one label for all envs.
             env: which environment drives the robot.
         """
+        if isinstance(source, Mapping):
+            source = source["source"]
+        elif hasattr(source, "source"):
+            source = source.source
         a = np.asarray(action, dtype=np.float64)
         if a.ndim == 1:
             a = a[None, :]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import select
 import socket
 from collections.abc import Iterator
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -59,6 +60,11 @@ def test_send_shield_takes_the_env_row_and_its_source_label(listener: socket.soc
         got = decode(recv(listener) or b"")
         assert got.joint_targets == tuple(action[1, :7]) and got.gripper_width_m == 0.07
         assert got.source is Source.BACKUP
+        info = SimpleNamespace(source=["backup", "hold"])  # the Shield's ShieldInfo shape
+        s.send_shield(action, info, env=1)
+        assert decode(recv(listener) or b"").source is Source.HOLD
+        s.send_shield(action, {"source": ["learned", "backup"]}, env=0)
+        assert decode(recv(listener) or b"").source is Source.LEARNED
         s.send_shield(action[0], "hold")
         got = decode(recv(listener) or b"")
         assert got.joint_targets == tuple(action[0, :7]) and got.source is Source.HOLD
