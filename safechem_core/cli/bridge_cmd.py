@@ -72,7 +72,12 @@ def run(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             counters = receiver.counters()
         status = receiver.status()
-    _emit(out, args.json, {"event": "status", "state": status.state}, status.message)
+    _emit(
+        out,
+        args.json,
+        {"event": "status", "state": status.state, "message": status.message},
+        f"at exit: {status.message}",
+    )
     record = {"event": "counters", **counters.model_dump(), "dropped": counters.dropped()}
     drops = " ".join(f"{k}={n}" for k, n in counters.drops().items())
     _emit(

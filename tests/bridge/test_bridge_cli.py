@@ -56,6 +56,7 @@ def test_text_output_without_packets(capsys: pytest.CaptureFixture[str]) -> None
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("listening on 127.0.0.1:") and out[0].endswith("(hold after 100 ms)")
     assert out[1] == "waiting: no valid packet yet, no targets"
+    assert out[-2] == "at exit: waiting: no valid packet yet, no targets"
     assert out[-1].startswith("counters: received=0 applied=0 dropped=0")
 
 
@@ -108,7 +109,8 @@ def test_listen_applies_drops_and_holds() -> None:
     assert applied[0]["joint_targets"] == list(HOME) and applied[-1]["source"] == "backup"
     assert kinds.count("bad_crc") == 1 and kinds.count("duplicate") == 1
     assert kinds.index("hold") > kinds.index("duplicate")
-    assert events[-2] == {"event": "status", "state": "holding"}
+    assert events[-2]["event"] == "status" and events[-2]["state"] == "holding"
+    assert events[-2]["message"].startswith("hold: no valid packet for")
     counters = events[-1]
     assert counters["event"] == "counters"
     assert (counters["received"], counters["applied"], counters["dropped"]) == (8, 6, 2)
