@@ -21,6 +21,7 @@ gripper outside 0..0.08 m); `decode` checks the same, after the framing and the 
 from __future__ import annotations
 
 import enum
+import operator
 import struct
 import zlib
 from collections.abc import Sequence
@@ -194,8 +195,12 @@ def make_packet(
         ("sequence", sequence, _U64),
         ("timestamp_ns", timestamp_ns, _U64),
     ):
-        if not 0 <= int(value) <= top:
-            raise PacketError(f"{name}={value} does not fit the wire field (0..{top})")
+        try:
+            fits = 0 <= operator.index(value) <= top
+        except TypeError:
+            fits = False
+        if not fits:
+            raise PacketError(f"{name}={value!r} does not fit the wire field (an int, 0..{top})")
     src = Source.parse(source)
     try:
         targets = tuple(float(q) for q in joint_targets)

@@ -185,6 +185,8 @@ def test_a_target_just_outside_a_limit_is_refused(joint: int, side: str) -> None
         ("source", 3, "not a bridge source"),
         ("session_id", 1 << 32, "session_id"),
         ("sequence", -1, "sequence"),
+        ("sequence", 1.5, "sequence"),
+        ("session_id", "7", "session_id"),
         ("timestamp_ns", 1 << 64, "timestamp_ns"),
     ],
 )
