@@ -252,18 +252,43 @@ def _exact_quantiles(x: np.ndarray, h: float, qs: np.ndarray, start: np.ndarray)
     return v
 
 
+def _upper_cut(mean: float, std: float, h: float, q_max: float) -> float:
+    """A point above every theta_q, q <= q_max, from Cantelli's inequality (heavy tails).
+
+    F(v) >= F_emp(v - 6h) Phi(6), and for w > mean, F_emp(w) >= 1 - s^2 / (s^2 + (w - mean)^2)
+    (s: the sample std, ddof=1, which only loosens the bound). So F(u) >= q_max at
+    u = mean + s sqrt(p / (1 - p)) + 6h with p = q_max / Phi(6). Returns inf if p >= 1.
+    """
+    p = q_max / float(ndtr(6.0))
+    if p >= 1.0:
+        return float("inf")
+    return float(mean + std * np.sqrt(p / (1.0 - p)) + 6.0 * h)
+
+
 def _binned_grid(
-    x: np.ndarray, h: float, n_bins: int
+    x: np.ndarray, h: float, n_bins: int, q_max: float, mean: float, std: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Grid `g` over [min - 8h, max + 8h] and the KDE's CDF and density at its nodes.
+    """Grid `g` over [min - 8h, b] and the KDE's CDF and density at its nodes.
+
+    b = max + 8h, or, for heavy tails, `_upper_cut` + 12h: samples above b contribute less than
+    Phi(-12) ~ 2e-33 to F(v) at any v <= b - 12h, the range that holds every theta (they still
+    count in n).
 
     Linear binning puts each sample's unit weight on its two neighbouring nodes (preserving mass
     and mean); the CDF is then sum_m w_m Phi((g_k - g_m) / h) / n, computed as an exact
     cumulative sum of the weights plus an FFT convolution with the residual Phi(d) - step(d),
-    which vanishes beyond 12 h.
+    which vanishes beyond 12 h. Linear interpolation of a kernel K between the nodes around a
+    sample at fraction t of its cell overestimates K(x) by t (1 - t) delta^2 K''(x) / 2; that
+    term is binned too (weights t (1 - t) at the cell's midpoint) and subtracted, so the error
+    is third order in delta / h whatever the samples' positions within the cells.
     """
+    n = x.size
     a = float(x.min()) - _BRACKET_H * h
     b = float(x.max()) + _BRACKET_H * h
+    cut = _upper_cut(mean, std, h, q_max) + _TAIL_H * h
+    if cut < b - _TAIL_H * h:
+        b = cut
+        x = x[x <= b]
     n_grid = int(min(_MAX_BINS, max(n_bins, np.ceil((b - a) / h * _BINS_PER_H) + 1)))
     delta = (b - a) / (n_grid - 1)
     t = x - a
@@ -274,30 +299,42 @@ def _binned_grid(
     frac_sum = np.bincount(idx, weights=t, minlength=n_grid)
     w = np.bincount(idx, minlength=n_grid) - frac_sum
     w[1:] += frac_sum[:-1]
-    # linear binning spreads a sample at fraction t of its cell with variance t (1 - t) delta^2,
-    # delta^2 / 6 on average: a kernel of variance h^2 - delta^2 / 6 cancels that bias
-    h_k = float(np.sqrt(h * h - delta * delta / 6.0))
+    t -= t * t  # t (1 - t), the second-order binning term, at the cell midpoints
+    w2 = np.bincount(idx, weights=t, minlength=n_grid)
     half = int(min(np.ceil(_TAIL_H * h / delta), n_grid))
-    d = np.arange(-half, half + 1) * (delta / h_k)
+    d = np.arange(-half, half + 1) * (delta / h)
     step = (d > 0).astype(np.float64)
     step[half] = 0.5
-    resid = ndtr(d) - step
-    dens = np.exp(-0.5 * d * d) * (_INV_SQRT_2PI / h_k)
+    z = d - 0.5 * delta / h  # node k minus the midpoint of the cell right of node m
+    phi_z = np.exp(-0.5 * z * z) * _INV_SQRT_2PI
+    c2 = 0.5 * (delta / h) ** 2
+    kern_cdf = ndtr(d) - step
+    kern_cdf2 = c2 * (-z * phi_z)  # delta^2 / 2 * d^2/dx^2 Phi((v - x) / h)
+    kern_pdf = np.exp(-0.5 * d * d) * (_INV_SQRT_2PI / h)
+    kern_pdf2 = c2 * (z * z - 1.0) * phi_z / h
     size = sfft.next_fast_len(n_grid + 2 * half, real=True)
-    fw = sfft.rfft(w, size)
-    conv_c = sfft.irfft(fw * sfft.rfft(resid, size), size)[half : half + n_grid]
-    conv_p = sfft.irfft(fw * sfft.rfft(dens, size), size)[half : half + n_grid]
+    fw, fw2 = sfft.rfft(w, size), sfft.rfft(w2, size)
+
+    def conv(k1: np.ndarray, k2: np.ndarray) -> np.ndarray:
+        spec = fw * sfft.rfft(k1, size) - fw2 * sfft.rfft(k2, size)
+        return np.asarray(sfft.irfft(spec, size)[half : half + n_grid])
+
     cum = np.cumsum(w) - 0.5 * w
-    n = x.size
-    F = np.maximum.accumulate(np.clip((cum + conv_c) / n, 0.0, 1.0))
-    f = np.maximum(conv_p / n, 0.0)
+    F = np.maximum.accumulate(np.clip((cum + conv(kern_cdf, kern_cdf2)) / n, 0.0, 1.0))
+    f = np.maximum(conv(kern_pdf, kern_pdf2) / n, 0.0)
     grid = a + delta * np.arange(n_grid)
     return grid, F, f
 
 
-def _binned_quantiles(x: np.ndarray, h: float, qs: np.ndarray, n_bins: int) -> np.ndarray:
-    """Invert the gridded CDF: locate the cell, then solve the local quadratic model."""
-    grid, F, f = _binned_grid(x, h, n_bins)
+def _binned_quantiles(x: np.ndarray, qs: np.ndarray, n_bins: int) -> tuple[np.ndarray, float]:
+    """Invert the gridded CDF: locate the cell, then solve the local quadratic model.
+
+    Returns the thresholds `(Q,)` and Scott's bandwidth h.
+    """
+    mean = float(x.mean())
+    std = float(np.sqrt(np.dot(x - mean, x - mean) / (x.size - 1)))
+    h = x.size ** (-0.2) * std
+    grid, F, f = _binned_grid(x, h, n_bins, float(qs.max()), mean, std)
     k = np.clip(np.searchsorted(F, qs, side="left") - 1, 0, grid.size - 2)
     delta = grid[1] - grid[0]
     # F(g_k + s) ~ F_k + f_k s + (f_{k+1} - f_k) s^2 / (2 delta), s in [0, delta]
@@ -309,7 +346,7 @@ def _binned_quantiles(x: np.ndarray, h: float, qs: np.ndarray, n_bins: int) -> n
         s = -2.0 * c / (b_ + np.sqrt(disc))
         lin = (qs - F[k]) / (F[k + 1] - F[k]) * delta
     s = np.where(np.isfinite(s), s, np.where(np.isfinite(lin), lin, 0.0))
-    return np.asarray(grid[k] + np.clip(s, 0.0, delta))
+    return np.asarray(grid[k] + np.clip(s, 0.0, delta)), h
 
 
 def kde_fit(
@@ -346,8 +383,7 @@ def kde_fit(
     counts = np.empty(len(comps), dtype=np.int64)
     for i, col in enumerate(comps):
         x = positive_samples(col, f"component {names[i]}")
-        h = scott_bandwidth(x)
-        approx = _binned_quantiles(x, h, q_arr, n_bins)
+        approx, h = _binned_quantiles(x, q_arr, n_bins)
         theta[:, i] = approx if method == "binned" else _exact_quantiles(x, h, q_arr, approx)
         bandwidths[i] = h
         counts[i] = x.size

@@ -199,8 +199,9 @@ class PeakWindowSwitcher(Switcher):
         counts = self._win.push(crossed)
         flagged = counts >= self.n_peaks
         now = np.count_nonzero(flagged, axis=1) >= self.min_components
-        first = now & (self._switch_step < 0)
-        self._switch_step[first] = self._steps[first]
+        if now.any():
+            first = now & (self._switch_step < 0)
+            self._switch_step[first] = self._steps[first]
         if self.latch:
             self._switched |= now
         else:

@@ -87,7 +87,12 @@ def test_cdf_at_theta_is_q(ragged) -> None:
 
 def test_binned_large_sample_matches_exact() -> None:
     rng = np.random.default_rng(3)
-    cols = [rng.lognormal(-3, 1, 60_000), (rng.pareto(1.2, 60_000) + 1) * 1e-3]
+    cols = [
+        rng.lognormal(-3, 1, 60_000),
+        (rng.pareto(1.2, 60_000) + 1) * 1e-3,
+        rng.standard_cauchy(60_000) ** 2 * 1e-4,  # the upper grid cut must hold the roots
+        np.round(rng.lognormal(-3, 0.5, 60_000), 3) + 1e-3,  # quantised: bins see repeated t
+    ]
     exact = kde_thresholds(cols, QS, "exact")
     binned = kde_thresholds(cols, QS, "binned")
     np.testing.assert_allclose(binned, exact, rtol=1e-4)
