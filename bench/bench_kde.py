@@ -53,8 +53,13 @@ def reference(cols: list[np.ndarray]) -> np.ndarray:
         lo, hi = x.min() - 10 * h, x.max() + 10 * h
         scale = float(np.median(x))
         for r, q in enumerate(QS):
-            out[r, i] = brentq(lambda v, q=q: kde.integrate_box_1d(-np.inf, v) - q, lo, hi,
-                               xtol=1e-14 * scale, rtol=1e-15)
+            out[r, i] = brentq(
+                lambda v, q=q, kde=kde: kde.integrate_box_1d(-np.inf, v) - q,
+                lo,
+                hi,
+                xtol=1e-14 * scale,
+                rtol=1e-15,
+            )
     return out
 
 
@@ -79,8 +84,10 @@ def main() -> None:
     sizes = [int(float(s)) for s in args.sizes.split(",")]
     print("components:", "; ".join(DISTRIBUTIONS))
     print(f"quantiles {QS}; times are for all 7 components (best of 3; reference: 1 run)")
-    head = (f"{'N':>9}  {'exact s':>8}  {'binned s':>9}  {'scipy s':>8}  {'exact/ref':>10}  "
-            f"{'binned/ref':>10}  {'binned/exact':>12}  {'scipy/exact':>11}  {'scipy/binned':>12}")
+    head = (
+        f"{'N':>9}  {'exact s':>8}  {'binned s':>9}  {'scipy s':>8}  {'exact/ref':>10}  "
+        f"{'binned/ref':>10}  {'binned/exact':>12}  {'scipy/exact':>11}  {'scipy/binned':>12}"
+    )
     print(head)
     kde_thresholds(components(1000), QS, "binned")  # warm caches
     for n in sizes:
@@ -94,11 +101,15 @@ def main() -> None:
         else:
             cells = [f"{'skipped':>8}", f"{'-':>10}", f"{'-':>10}"]
             ratios = [f"{'-':>11}", f"{'-':>12}"]
-        print(f"{n:>9}  {t_exact:8.3f}  {t_binned:9.4f}  {cells[0]}  {cells[1]}  {cells[2]}  "
-              f"{rel(binned, exact):12.2e}  {ratios[0]}  {ratios[1]}")
+        print(
+            f"{n:>9}  {t_exact:8.3f}  {t_binned:9.4f}  {cells[0]}  {cells[1]}  {cells[2]}  "
+            f"{rel(binned, exact):12.2e}  {ratios[0]}  {ratios[1]}"
+        )
         if n > args.reference_max:
-            print(f"  (scipy reference skipped above N = {args.reference_max:.0e}; "
-                  "pass --reference-max to run it)")
+            print(
+                f"  (scipy reference skipped above N = {args.reference_max:.0e}; "
+                "pass --reference-max to run it)"
+            )
     print("targets: binned 7 x 1e6 <= 0.2 s; exact within 1e-6 and binned within 1e-4 of scipy")
 
 

@@ -69,8 +69,10 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--window", type=int, default=10)
     args = ap.parse_args()
-    print(f"PeakWindowSwitcher.update, A = 7, window = {args.window}, n_peaks = 8, "
-          f"{args.steps} steps (best of 3)")
+    print(
+        f"PeakWindowSwitcher.update, A = 7, window = {args.window}, n_peaks = 8, "
+        f"{args.steps} steps (best of 3)"
+    )
     print(f"{'n_envs':>7}  {'ring ms/step':>13}  {'rescan ms/step':>15}  {'rescan/ring':>11}")
     for n_envs in (1, 100, 1000):
         runs = [bench(n_envs, args.steps, args.window) for _ in range(3)]

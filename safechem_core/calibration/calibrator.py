@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from typing import Any
 
@@ -9,7 +10,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..interfaces import ThresholdCalibrator
-from ..schemas import CalibratorConfig, Thresholds
+from ..schemas import CalibratorConfig, Thresholds, validate_model
 from .kde import DEFAULT_QUANTILES, as_components, kde_fit
 
 
@@ -22,7 +23,9 @@ class KdeCalibrator(ThresholdCalibrator):
     """
 
     def __init__(self, method: str = "exact", n_bins: int = 4096) -> None:
-        self.config = CalibratorConfig(method=method, n_bins=n_bins)  # type: ignore[arg-type]
+        self.config: CalibratorConfig = validate_model(
+            CalibratorConfig, {"method": method, "n_bins": n_bins}, source="KdeCalibrator"
+        )
 
     @classmethod
     def from_config(cls, cfg: CalibratorConfig) -> KdeCalibrator:
@@ -50,7 +53,7 @@ class KdeCalibrator(ThresholdCalibrator):
             CalibrationError: bad samples or quantiles (the message names the component).
         """
         qs = tuple(float(q) for q in quantiles)
-        if any(b <= a for a, b in zip(qs, qs[1:])):
+        if any(b <= a for a, b in itertools.pairwise(qs)):
             raise CalibrationError(
                 f"quantiles {list(qs)} must be strictly increasing. Fix: sort them, e.g. "
                 "0.9,0.95,0.99."
@@ -62,9 +65,7 @@ class KdeCalibrator(ThresholdCalibrator):
                 f"components {comps} names {len(comps)} components but samples has "
                 f"{len(cols)}. Fix: pass one index per column of samples."
             )
-        fit = kde_fit(
-            cols, qs, self.config.method, n_bins=self.config.n_bins, labels=comps
-        )
+        fit = kde_fit(cols, qs, self.config.method, n_bins=self.config.n_bins, labels=comps)
         theta = fit.theta
         if np.any(theta < 0.0):
             r, i = np.argwhere(theta < 0.0)[0]

@@ -63,7 +63,9 @@ def load_rollout_variances(path: str | Path) -> RolloutVariances:
     except FileNotFoundError:
         raise DatasetError(f"{p}: file not found. Fix: check the path.") from None
     except OSError as exc:
-        raise DatasetError(f"{p}: cannot read ({exc}). Fix: check the path and permissions.") from None
+        raise DatasetError(
+            f"{p}: cannot read ({exc}). Fix: check the path and permissions."
+        ) from None
     if head.startswith(_NPZ_MAGIC):
         return _load_npz(p)
     if head.startswith(_HDF5_MAGIC):
@@ -204,8 +206,11 @@ def _load_hdf5(p: Path) -> RolloutVariances:
                     f"{p}: {where} has no attribute 'success'. Fix: set "
                     f"f['{where}'].attrs['success'] = True/False."
                 )
-            ok = bool(_success_array(p, np.atleast_1d(grp.attrs["success"]), 1,
-                                     f"{where}.attrs['success']")[0])
+            ok = bool(
+                _success_array(
+                    p, np.atleast_1d(grp.attrs["success"]), 1, f"{where}.attrs['success']"
+                )[0]
+            )
             s = _float_array(p, grp["sigma2"][()], f"{where}/sigma2")
             if s.ndim != 2 or (width is not None and s.shape[1] != width):
                 want = f"(T, {width})" if width is not None else "(T, A)"

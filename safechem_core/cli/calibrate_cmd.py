@@ -25,7 +25,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--method", default="exact", help="exact | binned")
     p.add_argument("--n-bins", type=int, default=4096, help="minimum grid size for binned")
     p.add_argument(
-        "--components", default=None,
+        "--components",
+        default=None,
         help="comma-separated component indices (default: 0..6, or all if fewer than 7)",
     )
     p.add_argument("--checkpoint-hash", default=None, help="hash of the estimator checkpoint")

@@ -54,9 +54,7 @@ def detect(
     if single:
         s = s[None]
     if s.ndim != 3:
-        raise ConfigError(
-            f"sigma2 must have shape (T, A) or (E, T, A); got {np.shape(sigma2)}"
-        )
+        raise ConfigError(f"sigma2 must have shape (T, A) or (E, T, A); got {np.shape(sigma2)}")
     n_ep, horizon, n_comp = s.shape
     sw = PeakWindowSwitcher(window, n_peaks, min_components, latch)
     sw.reset(n_ep)

@@ -35,8 +35,12 @@ class PeakWindowSwitcher(Switcher):
     ) -> None:
         self.config: SwitcherConfig = validate_model(
             SwitcherConfig,
-            {"window": window, "n_peaks": n_peaks, "min_components": min_components,
-             "latch": latch},
+            {
+                "window": window,
+                "n_peaks": n_peaks,
+                "min_components": min_components,
+                "latch": latch,
+            },
             source="PeakWindowSwitcher",
         )
         self._ready = False

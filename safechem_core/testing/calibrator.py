@@ -29,8 +29,11 @@ def _samples() -> list[np.ndarray]:
 def _calibrate(cal: Any, samples: Any) -> Thresholds:
     out = cal.calibrate(samples, QUANTILES, checkpoint_hash=HASH)
     if not isinstance(out, Thresholds):
-        fail(cal, f"calibrate() returned {type(out).__name__}, not a Thresholds record",
-             "return safechem_core.schemas.Thresholds")
+        fail(
+            cal,
+            f"calibrate() returned {type(out).__name__}, not a Thresholds record",
+            "return safechem_core.schemas.Thresholds",
+        )
     assert isinstance(out, Thresholds)
     return out
 
@@ -41,38 +44,66 @@ def _theta(rec: Thresholds) -> np.ndarray:
 
 def _check_is_calibrator(cal: Any) -> None:
     if not isinstance(cal, ThresholdCalibrator):
-        fail(cal, "is not a ThresholdCalibrator",
-             "subclass safechem_core.interfaces.ThresholdCalibrator")
+        fail(
+            cal,
+            "is not a ThresholdCalibrator",
+            "subclass safechem_core.interfaces.ThresholdCalibrator",
+        )
 
 
 def _check_record(cal: Any, rec: Thresholds, samples: list[np.ndarray]) -> None:
     n_a = len(samples)
     if list(rec.quantiles) != list(QUANTILES):
-        fail(cal, f"the record's quantiles are {rec.quantiles}, asked for {list(QUANTILES)}",
-             "store the quantiles you were given, in order")
-    expect_array(cal, _theta(rec), "theta", (len(QUANTILES), n_a), dtype_kind="f", finite=True,
-                 fix="one row per quantile, one column per component")
+        fail(
+            cal,
+            f"the record's quantiles are {rec.quantiles}, asked for {list(QUANTILES)}",
+            "store the quantiles you were given, in order",
+        )
+    expect_array(
+        cal,
+        _theta(rec),
+        "theta",
+        (len(QUANTILES), n_a),
+        dtype_kind="f",
+        finite=True,
+        fix="one row per quantile, one column per component",
+    )
     if len(rec.components) != n_a:
-        fail(cal, f"the record lists {len(rec.components)} components for {n_a} columns",
-             "one component index per column of samples")
+        fail(
+            cal,
+            f"the record lists {len(rec.components)} components for {n_a} columns",
+            "one component index per column of samples",
+        )
     bw = np.asarray(rec.bandwidths, dtype=np.float64)
     if not (np.all(np.isfinite(bw)) and np.all(bw > 0)):
-        fail(cal, f"bandwidths {rec.bandwidths} are not all finite and > 0",
-             "report the kernel bandwidth used per component")
+        fail(
+            cal,
+            f"bandwidths {rec.bandwidths} are not all finite and > 0",
+            "report the kernel bandwidth used per component",
+        )
     expected = [int(np.count_nonzero(s > 0)) for s in samples]
     if list(rec.n_samples) != expected:
-        fail(cal, f"n_samples is {rec.n_samples}, but the components have {expected} positive "
-             "samples", "count the non-zero samples each component was calibrated on")
+        fail(
+            cal,
+            f"n_samples is {rec.n_samples}, but the components have {expected} positive samples",
+            "count the non-zero samples each component was calibrated on",
+        )
     if rec.checkpoint_hash != HASH:
-        fail(cal, f"checkpoint_hash={HASH!r} was passed but the record holds "
-             f"{rec.checkpoint_hash!r}", "store the checkpoint_hash argument in the record")
+        fail(
+            cal,
+            f"checkpoint_hash={HASH!r} was passed but the record holds {rec.checkpoint_hash!r}",
+            "store the checkpoint_hash argument in the record",
+        )
 
 
 def _check_monotone(cal: Any, rec: Thresholds) -> None:
     theta = _theta(rec)
     if np.any(np.diff(theta, axis=0) < 0):
-        fail(cal, f"theta is not non-decreasing in the quantile: {theta.tolist()}",
-             "theta[q] = inf{v : F(v) >= q} grows with q; check the row order")
+        fail(
+            cal,
+            f"theta is not non-decreasing in the quantile: {theta.tolist()}",
+            "theta[q] = inf{v : F(v) >= q} grows with q; check the row order",
+        )
 
 
 def _check_quantile_sense(cal: Any, rec: Thresholds, samples: list[np.ndarray]) -> None:
@@ -81,38 +112,51 @@ def _check_quantile_sense(cal: Any, rec: Thresholds, samples: list[np.ndarray]) 
         for r, q in enumerate(QUANTILES):
             frac = float(np.mean(s <= theta[r, i]))
             if abs(frac - q) > 0.05:
-                fail(cal, f"component {i}: {frac:.3f} of the samples lie below theta at q={q}",
-                     "theta[q] must be the q-quantile of the fitted success distribution")
+                fail(
+                    cal,
+                    f"component {i}: {frac:.3f} of the samples lie below theta at q={q}",
+                    "theta[q] must be the q-quantile of the fitted success distribution",
+                )
 
 
-def _check_determinism(cal: Any, make: Callable[[], Any], rec: Thresholds,
-                       samples: list[np.ndarray], rtol: float) -> None:
+def _check_determinism(
+    cal: Any, make: Callable[[], Any], rec: Thresholds, samples: list[np.ndarray], rtol: float
+) -> None:
     again = _theta(_calibrate(cal, samples))
     fresh = _theta(_calibrate(make(), samples))
     for other, who in ((again, "a second call"), (fresh, "a fresh instance")):
         if not np.allclose(other, _theta(rec), rtol=rtol, atol=0):
-            fail(cal, f"{who} on the same samples gave different thresholds",
-                 "calibration must be deterministic (no unseeded randomness, no state)")
+            fail(
+                cal,
+                f"{who} on the same samples gave different thresholds",
+                "calibration must be deterministic (no unseeded randomness, no state)",
+            )
 
 
-def _check_order_invariance(cal: Any, rec: Thresholds, samples: list[np.ndarray],
-                            rtol: float) -> None:
+def _check_order_invariance(
+    cal: Any, rec: Thresholds, samples: list[np.ndarray], rtol: float
+) -> None:
     rng = np.random.default_rng(0)
     shuffled = [rng.permutation(s) for s in samples]
     if not np.allclose(_theta(_calibrate(cal, shuffled)), _theta(rec), rtol=rtol, atol=0):
-        fail(cal, "shuffling the samples of each component changed theta",
-             "the samples are a set: the result must not depend on their order")
+        fail(
+            cal,
+            "shuffling the samples of each component changed theta",
+            "the samples are a set: the result must not depend on their order",
+        )
 
 
-def _check_zero_padding(cal: Any, rec: Thresholds, samples: list[np.ndarray],
-                        rtol: float) -> None:
+def _check_zero_padding(cal: Any, rec: Thresholds, samples: list[np.ndarray], rtol: float) -> None:
     padded = [np.concatenate([np.zeros(k * 50), s, np.zeros(7)]) for k, s in enumerate(samples, 1)]
     out = _calibrate(cal, padded)
     if list(out.n_samples) != list(rec.n_samples) or not np.allclose(
         _theta(out), _theta(rec), rtol=rtol, atol=0
     ):
-        fail(cal, "zero padding changed the result",
-             "drop zeros before fitting (the paper calibrates on non-zero variances)")
+        fail(
+            cal,
+            "zero padding changed the result",
+            "drop zeros before fitting (the paper calibrates on non-zero variances)",
+        )
 
 
 def _check_array_input(cal: Any, rtol: float) -> None:
@@ -122,12 +166,18 @@ def _check_array_input(cal: Any, rtol: float) -> None:
     except ConformanceError:
         raise
     except Exception as exc:
-        fail(cal, f"an (N, A) array raised {type(exc).__name__}: {exc}",
-             "accept an (N, A) array as well as a list of A 1-D arrays")
+        fail(
+            cal,
+            f"an (N, A) array raised {type(exc).__name__}: {exc}",
+            "accept an (N, A) array as well as a list of A 1-D arrays",
+        )
     b = _theta(_calibrate(cal, [x[:, 0], x[:, 1]]))
     if not np.allclose(a, b, rtol=rtol, atol=0):
-        fail(cal, "an (N, A) array and the list of its columns gave different thresholds",
-             "treat column i of an (N, A) array as component i")
+        fail(
+            cal,
+            "an (N, A) array and the list of its columns gave different thresholds",
+            "treat column i of an (N, A) array as component i",
+        )
 
 
 def _check_rejects_bad_input(cal: Any) -> None:
@@ -143,11 +193,17 @@ def _check_rejects_bad_input(cal: Any) -> None:
             cal.calibrate(bad, QUANTILES)
         except (SafechemError, ValueError) as exc:
             if not str(exc):
-                fail(cal, f"{what} raised an error with no message",
-                     "say which component is bad and why")
+                fail(
+                    cal,
+                    f"{what} raised an error with no message",
+                    "say which component is bad and why",
+                )
         else:
-            fail(cal, f"{what} was accepted",
-                 "raise safechem_core.errors.CalibrationError naming the component and count")
+            fail(
+                cal,
+                f"{what} was accepted",
+                "raise safechem_core.errors.CalibrationError naming the component and count",
+            )
 
 
 def check_calibrator(make: Callable[[], Any], *, rtol: float = 1e-6) -> None:

@@ -34,8 +34,11 @@ def _update(sw: Any, sigma2: np.ndarray, theta: np.ndarray) -> SwitchDecision:
     d = sw.update(sigma2, theta)
     n, a = sigma2.shape
     if not isinstance(d, SwitchDecision):
-        fail(sw, f"update() returned {type(d).__name__}",
-             "return safechem_core.interfaces.SwitchDecision")
+        fail(
+            sw,
+            f"update() returned {type(d).__name__}",
+            "return safechem_core.interfaces.SwitchDecision",
+        )
     expect_array(sw, d.flagged, "flagged", (n, a), dtype_kind="b")
     expect_array(sw, d.counts, "counts", (n, a), dtype_kind="iu")
     expect_array(sw, d.switch, "switch", (n,), dtype_kind="b")
@@ -66,19 +69,28 @@ def _check_update_before_reset(sw: Any, theta: np.ndarray) -> None:
         sw.update(np.zeros((1, theta.size)), theta)
     except Exception as exc:
         if not str(exc):
-            fail(sw, "update() before reset() raised an error with no message",
-                 "say that reset(n_envs) must come first")
+            fail(
+                sw,
+                "update() before reset() raised an error with no message",
+                "say that reset(n_envs) must come first",
+            )
     else:
-        fail(sw, "update() before any reset() was accepted",
-             "raise an error until reset(n_envs) has been called")
+        fail(
+            sw,
+            "update() before any reset() was accepted",
+            "raise an error until reset(n_envs) has been called",
+        )
 
 
 def _check_quiet(sw: Any, theta: np.ndarray, n_envs: int) -> None:
     quiet = np.broadcast_to(0.1 * theta, (50, n_envs, theta.size))
     for t, d in enumerate(_run(sw, np.ascontiguousarray(quiet), theta)):
         if d.switch.any() or d.flagged.any() or d.counts.any():
-            fail(sw, f"variances far below theta gave flags/counts/switch at step {t}",
-                 "count only sigma2 >= theta as a crossing")
+            fail(
+                sw,
+                f"variances far below theta gave flags/counts/switch at step {t}",
+                "count only sigma2 >= theta as a crossing",
+            )
 
 
 def _check_sustained_high(sw: Any, theta: np.ndarray, n_envs: int) -> None:
@@ -86,18 +98,27 @@ def _check_sustained_high(sw: Any, theta: np.ndarray, n_envs: int) -> None:
     high = np.ascontiguousarray(np.broadcast_to(10.0 * theta, (n, n_envs, theta.size)))
     out = _run(sw, high, theta)
     if not out[-1].switch.all():
-        fail(sw, f"{n} steps of variance 10x theta in every component did not switch",
-             "flag components whose window is full of crossings and switch when enough are")
+        fail(
+            sw,
+            f"{n} steps of variance 10x theta in every component did not switch",
+            "flag components whose window is full of crossings and switch when enough are",
+        )
     if not out[-1].flagged.all():
-        fail(sw, f"after {n} steps of variance 10x theta not every component is flagged",
-             "flag a component when its crossings reach n_peaks")
+        fail(
+            sw,
+            f"after {n} steps of variance 10x theta not every component is flagged",
+            "flag a component when its crossings reach n_peaks",
+        )
     steps = getattr(sw, "switch_step", None)
     if steps is not None:
         first = int(np.argmax([bool(d.switch[0]) for d in out]))
         got = np.asarray(steps)
         if got.shape != (n_envs,) or not np.all(got == first):
-            fail(sw, f"switch_step is {got.tolist()}, but the first switch was at step {first}",
-                 "switch_step holds the 0-based step of each env's first switch (-1 if none)")
+            fail(
+                sw,
+                f"switch_step is {got.tolist()}, but the first switch was at step {first}",
+                "switch_step holds the 0-based step of each env's first switch (-1 if none)",
+            )
 
 
 def _check_window_length(sw: Any, theta: np.ndarray) -> None:
@@ -110,8 +131,11 @@ def _check_window_length(sw: Any, theta: np.ndarray) -> None:
     counts = [int(d.counts[0, 0]) for d in _run(sw, seq, theta)]
     want = [1] * (int(window) + 1) + [0, 0]
     if counts != want:
-        fail(sw, f"one crossing at step 0 gave counts {counts} (window={window})",
-             f"the window [t - window, t] holds window + 1 = {window + 1} steps; expected {want}")
+        fail(
+            sw,
+            f"one crossing at step 0 gave counts {counts} (window={window})",
+            f"the window [t - window, t] holds window + 1 = {window + 1} steps; expected {want}",
+        )
 
 
 def _check_latch(sw: Any, theta: np.ndarray) -> None:
@@ -125,11 +149,17 @@ def _check_latch(sw: Any, theta: np.ndarray) -> None:
     if not out[n - 1]:
         fail(sw, "a sustained high variance did not switch", "see the window / n_peaks logic")
     if latch and not all(out[n - 1 :]):
-        fail(sw, "latch=True but the switch released once the variance dropped",
-             "keep switch True for every later step until reset")
+        fail(
+            sw,
+            "latch=True but the switch released once the variance dropped",
+            "keep switch True for every later step until reset",
+        )
     if not latch and out[-1]:
-        fail(sw, "latch=False but the switch stayed on long after the variance dropped",
-             "with latch=False, switch follows the current step's vote")
+        fail(
+            sw,
+            "latch=False but the switch stayed on long after the variance dropped",
+            "with latch=False, switch follows the current step's vote",
+        )
 
 
 def _check_flags_follow_settings(sw: Any, theta: np.ndarray, n_envs: int) -> None:
@@ -140,19 +170,28 @@ def _check_flags_follow_settings(sw: Any, theta: np.ndarray, n_envs: int) -> Non
     latched = np.zeros(n_envs, dtype=bool)
     for t, d in enumerate(out):
         if window is not None and np.any(d.counts > window + 1):
-            fail(sw, f"counts {d.counts.max()} exceed the window's {window + 1} steps",
-                 "count crossings in [t - window, t] only")
+            fail(
+                sw,
+                f"counts {d.counts.max()} exceed the window's {window + 1} steps",
+                "count crossings in [t - window, t] only",
+            )
         if n_peaks is not None and not np.array_equal(d.flagged, d.counts >= n_peaks):
-            fail(sw, f"at step {t} flagged != (counts >= n_peaks={n_peaks})",
-                 "flag a component exactly when its count reaches n_peaks")
+            fail(
+                sw,
+                f"at step {t} flagged != (counts >= n_peaks={n_peaks})",
+                "flag a component exactly when its count reaches n_peaks",
+            )
         if min_comp is not None:
             now = np.count_nonzero(d.flagged, axis=1) >= min_comp
             latched |= now
             want = latched if latch else now
             if latch is not None and not np.array_equal(d.switch, want):
-                fail(sw, f"at step {t} switch={d.switch.tolist()} but {want.tolist()} follows "
-                     f"from flagged, min_components={min_comp}, latch={latch}",
-                     "switch when at least min_components are flagged (and latch if set)")
+                fail(
+                    sw,
+                    f"at step {t} switch={d.switch.tolist()} but {want.tolist()} follows "
+                    f"from flagged, min_components={min_comp}, latch={latch}",
+                    "switch when at least min_components are flagged (and latch if set)",
+                )
 
 
 def _check_determinism(sw: Any, make: Callable[[], Any], theta: np.ndarray, n_envs: int) -> None:
@@ -160,11 +199,17 @@ def _check_determinism(sw: Any, make: Callable[[], Any], theta: np.ndarray, n_en
     runs = [_run(sw, seq, theta), _run(sw, seq, theta), _run(make(), seq, theta)]
     for other, who in ((runs[1], "after reset() the same instance"), (runs[2], "a fresh one")):
         for t, (a, b) in enumerate(zip(runs[0], other)):
-            same = (np.array_equal(a.flagged, b.flagged) and np.array_equal(a.counts, b.counts)
-                    and np.array_equal(a.switch, b.switch))
+            same = (
+                np.array_equal(a.flagged, b.flagged)
+                and np.array_equal(a.counts, b.counts)
+                and np.array_equal(a.switch, b.switch)
+            )
             if not same:
-                fail(sw, f"on the same inputs {who} decided differently at step {t}",
-                     "reset() must clear all history; decisions must be deterministic")
+                fail(
+                    sw,
+                    f"on the same inputs {who} decided differently at step {t}",
+                    "reset() must clear all history; decisions must be deterministic",
+                )
 
 
 def _check_per_env_reset(sw: Any, make: Callable[[], Any], theta: np.ndarray) -> None:
@@ -187,12 +232,18 @@ def _check_per_env_reset(sw: Any, make: Callable[[], Any], theta: np.ndarray) ->
                 alone.reset(n_envs=1)
             d = _update(alone, seq[t, e : e + 1], theta)
             b = batch[t]
-            same = (np.array_equal(d.counts[0], b.counts[e])
-                    and np.array_equal(d.flagged[0], b.flagged[e]) and d.switch[0] == b.switch[e])
+            same = (
+                np.array_equal(d.counts[0], b.counts[e])
+                and np.array_equal(d.flagged[0], b.flagged[e])
+                and d.switch[0] == b.switch[e]
+            )
             if not same:
-                fail(sw, f"env {e} at step {t} of a batch with reset(mask=...) differs from the "
-                     "same env run alone and restarted at the same steps",
-                     "envs must be independent; reset(mask) restarts exactly the masked envs")
+                fail(
+                    sw,
+                    f"env {e} at step {t} of a batch with reset(mask=...) differs from the "
+                    "same env run alone and restarted at the same steps",
+                    "envs must be independent; reset(mask) restarts exactly the masked envs",
+                )
 
 
 def _check_nan_conservative(sw: Any, theta: np.ndarray) -> None:
@@ -203,11 +254,17 @@ def _check_nan_conservative(sw: Any, theta: np.ndarray) -> None:
     except ConformanceError:
         raise
     except Exception as exc:
-        fail(sw, f"NaN variances raised {type(exc).__name__}: {exc}",
-             "count a NaN variance as a crossing (unknown uncertainty is not certainty)")
+        fail(
+            sw,
+            f"NaN variances raised {type(exc).__name__}: {exc}",
+            "count a NaN variance as a crossing (unknown uncertainty is not certainty)",
+        )
     if not out[-1].switch[0]:
-        fail(sw, f"{n} steps of NaN variance in every component did not switch",
-             "count a NaN variance as a crossing (unknown uncertainty is not certainty)")
+        fail(
+            sw,
+            f"{n} steps of NaN variance in every component did not switch",
+            "count a NaN variance as a crossing (unknown uncertainty is not certainty)",
+        )
 
 
 def _check_bad_shapes(sw: Any, theta: np.ndarray) -> None:
@@ -225,8 +282,11 @@ def _check_bad_shapes(sw: Any, theta: np.ndarray) -> None:
             if not str(exc):
                 fail(sw, f"{what} raised an error with no message", "say which shape is wrong")
         else:
-            fail(sw, f"{what} was accepted",
-                 "validate sigma2 (n_envs, A) against reset(n_envs) and theta (A,)")
+            fail(
+                sw,
+                f"{what} was accepted",
+                "validate sigma2 (n_envs, A) against reset(n_envs) and theta (A,)",
+            )
 
 
 def check_switcher(make: Callable[[], Any], *, n_components: int = 4, n_envs: int = 3) -> None:

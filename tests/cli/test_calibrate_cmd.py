@@ -66,8 +66,20 @@ def test_flat_npz_with_options(tmp_path: Path, data) -> None:
         success=success,
     )
     out = tmp_path / "th.json"
-    argv = ["calibrate", str(src), "--out", str(out), "--quantiles", "0.8,0.97",
-            "--method", "binned", "--components", "1,3", "--checkpoint-hash", "abc"]
+    argv = [
+        "calibrate",
+        str(src),
+        "--out",
+        str(out),
+        "--quantiles",
+        "0.8,0.97",
+        "--method",
+        "binned",
+        "--components",
+        "1,3",
+        "--checkpoint-hash",
+        "abc",
+    ]
     assert main(argv) == 0
     rec = Thresholds.load(out)
     rows = np.concatenate([e for e, ok in zip(eps, success) if ok])
@@ -105,25 +117,56 @@ def _write_npz(path: Path, **arrays) -> Path:
     [
         (lambda p: p.write_bytes(b"not an archive"), [], "neither an .npz archive nor an HDF5"),
         (lambda p: _write_npz(p, success=np.ones(2, bool)), [], "missing key 'sigma2'"),
-        (lambda p: _write_npz(p, sigma2=np.ones((5, 3)), success=np.ones(2, bool)), [],
-         "the key 'episode' is missing"),
-        (lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(3, bool)), [],
-         r"success has shape \(3,\), expected \(2,\)"),
-        (lambda p: _write_npz(p, sigma2=np.ones(4), success=np.ones(1, bool)), [],
-         r"sigma2 has shape \(4,\)"),
-        (lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.zeros(2, bool)), [],
-         r"no successful episodes \(0 of 2\)"),
-        (lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool)), [],
-         "component 0: all 10 positive samples equal 1"),
-        (lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool)),
-         ["--components", "0,5"], "component 5 does not exist"),
-        (lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool)),
-         ["--quantiles", "0.9,high"], "--quantiles '0.9,high' is not"),
-        (lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool)),
-         ["--method", "fast"], "field 'method'"),
-        (lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool),
-                              checkpoint_hash=np.array("aaa")),
-         ["--checkpoint-hash", "bbb"], "disagrees with"),
+        (
+            lambda p: _write_npz(p, sigma2=np.ones((5, 3)), success=np.ones(2, bool)),
+            [],
+            "the key 'episode' is missing",
+        ),
+        (
+            lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(3, bool)),
+            [],
+            r"success has shape \(3,\), expected \(2,\)",
+        ),
+        (
+            lambda p: _write_npz(p, sigma2=np.ones(4), success=np.ones(1, bool)),
+            [],
+            r"sigma2 has shape \(4,\)",
+        ),
+        (
+            lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.zeros(2, bool)),
+            [],
+            r"no successful episodes \(0 of 2\)",
+        ),
+        (
+            lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool)),
+            [],
+            "component 0: all 10 positive samples equal 1",
+        ),
+        (
+            lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool)),
+            ["--components", "0,5"],
+            "component 5 does not exist",
+        ),
+        (
+            lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool)),
+            ["--quantiles", "0.9,high"],
+            "--quantiles '0.9,high' is not",
+        ),
+        (
+            lambda p: _write_npz(p, sigma2=np.ones((2, 5, 3)), success=np.ones(2, bool)),
+            ["--method", "fast"],
+            "field 'method'",
+        ),
+        (
+            lambda p: _write_npz(
+                p,
+                sigma2=np.ones((2, 5, 3)),
+                success=np.ones(2, bool),
+                checkpoint_hash=np.array("aaa"),
+            ),
+            ["--checkpoint-hash", "bbb"],
+            "disagrees with",
+        ),
     ],
 )
 def test_bad_input_exits_2_with_one_paragraph(tmp_path: Path, make, extra, match, capsys) -> None:

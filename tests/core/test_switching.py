@@ -101,8 +101,9 @@ def test_equals_reference_loop_on_random_sequences() -> None:
             st.just(w),
             st.integers(1, w + 1),
             st.lists(
-                st.lists(st.sampled_from([0.0, 0.5, 1.0, 2.0, float("nan")]), min_size=3,
-                         max_size=3),
+                st.lists(
+                    st.sampled_from([0.0, 0.5, 1.0, 2.0, float("nan")]), min_size=3, max_size=3
+                ),
                 min_size=1,
                 max_size=25,
             ),
@@ -116,8 +117,13 @@ def test_detect_equals_reference(case) -> None:
     sigma2 = np.array(rows)
     theta = np.array([1.0, 1.0, 0.5])
     ref_counts, ref_flagged, ref_switch, ref_first = reference(
-        sigma2[:, None, :], theta, np.zeros((len(rows), 1), bool), window, n_peaks,
-        min_components, latch,
+        sigma2[:, None, :],
+        theta,
+        np.zeros((len(rows), 1), bool),
+        window,
+        n_peaks,
+        min_components,
+        latch,
     )
     det = detect(sigma2, theta, window, n_peaks, min_components, latch)
     np.testing.assert_array_equal(det.counts, ref_counts[:, 0])

@@ -13,6 +13,8 @@ from safechem_core.errors import ConformanceError
 from safechem_core.schemas import Thresholds
 from safechem_core.testing import check_calibrator
 
+QS = (0.9, 0.95, 0.99)
+
 
 @pytest.mark.parametrize("method", ["exact", "binned"])
 def test_registered_calibrator_passes(method: str) -> None:
@@ -25,7 +27,7 @@ class NotACalibrator:
 
 
 class ReturnsDict(KdeCalibrator):
-    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
         return super().calibrate(samples, quantiles, checkpoint_hash).model_dump()
 
 
@@ -35,7 +37,7 @@ class Tweak(KdeCalibrator):
     def alter(self, rec: Thresholds, samples: Any) -> dict[str, Any]:
         return {}
 
-    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
         rec = super().calibrate(samples, quantiles, checkpoint_hash)
         return rec.model_copy(update=self.alter(rec, samples))
 
@@ -62,7 +64,7 @@ class WrongQuantile(Tweak):
 
 
 class OrderDependent(KdeCalibrator):
-    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
         cols = as_components(samples)
         rec = super().calibrate([c[:-1] for c in cols], quantiles, checkpoint_hash)
         return rec.model_copy(update={"n_samples": [int(np.sum(c > 0)) for c in cols]})
@@ -84,14 +86,14 @@ class Stateful(Tweak):
 
 
 class NoArrays(KdeCalibrator):
-    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
         if isinstance(samples, np.ndarray):
             raise TypeError("lists only")
         return super().calibrate(samples, quantiles, checkpoint_hash)
 
 
 class AcceptsNegative(KdeCalibrator):
-    def calibrate(self, samples, quantiles=(0.9, 0.95, 0.99), checkpoint_hash=None, components=None):  # type: ignore[override]  # noqa: E501
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
         cols = as_components(samples)
         rec = super().calibrate([np.abs(c) for c in cols], quantiles, checkpoint_hash)
         return rec

@@ -16,8 +16,12 @@ from safechem_core.testing import check_switcher
 
 @pytest.mark.parametrize(
     "config",
-    [{}, {"latch": False}, {"window": 0, "n_peaks": 1, "min_components": 1},
-     {"window": 9, "n_peaks": 10, "min_components": 4}],
+    [
+        {},
+        {"latch": False},
+        {"window": 0, "n_peaks": 1, "min_components": 1},
+        {"window": 9, "n_peaks": 10, "min_components": 4},
+    ],
 )
 def test_registered_switcher_passes(config: dict[str, Any]) -> None:
     check_switcher(lambda: safechem_core.create("switcher", "peak-window", **config))
@@ -67,8 +71,9 @@ class OffByOneWindow(PeakWindowSwitcher):
 
 class NoLatch(Alter):
     def alter(self, d, sigma2):
-        return SwitchDecision(d.flagged, d.counts,
-                              np.count_nonzero(d.flagged, axis=1) >= self.min_components)
+        return SwitchDecision(
+            d.flagged, d.counts, np.count_nonzero(d.flagged, axis=1) >= self.min_components
+        )
 
 
 class FlagsAtOnePeakLess(Alter):
