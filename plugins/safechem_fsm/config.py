@@ -1,0 +1,73 @@
+"""Config models of the FSM backup (``fsm``) and the scripted demonstrator (``fsm-demo``).
+
+Plain pydantic, no casadi or torch imports, so `safechem-shield plugins` and the schema export
+can read them without the optional dependencies.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+
+from safechem_core.schemas import StrictModel
+
+
+class FsmConfig(StrictModel):
+    """The FSM backup controller: deliberately slow, conservative motions (paper: the rule-based
+    controllers take longer than the learned policies but make reliable progress)."""
+
+    task: str | None = Field(
+        None, description="task served ('lift', 'pick_place', 'insertion'); None: TaskState.task"
+    )
+    speed: float = Field(
+        0.45, gt=0.0, le=1.0, description="free motions: fraction of the joint velocity limits"
+    )
+    precise_speed: float = Field(
+        0.2, gt=0.0, le=1.0, description="reach / place / insert: fraction of the velocity limits"
+    )
+    min_motion_s: float = Field(0.3, ge=0.0, description="shortest motion between waypoints (s)")
+    side_pitch_deg: float = Field(
+        30.0, ge=0.0, le=60.0, description="side grasps: downward pitch of the approach axis"
+    )
+    pre_dist_m: float = Field(0.08, gt=0.0, le=0.3, description="pre-grasp stand-off (m)")
+    pre_height_m: float = Field(0.05, ge=0.0, le=0.3, description="first approach height (m)")
+    arrive_tol_m: float = Field(0.006, gt=0.0, description="TCP distance that counts as arrived")
+    settle_steps: int = Field(
+        10, ge=0, description="control steps to wait after a motion before moving on anyway"
+    )
+    close_steps: int = Field(12, ge=1, description="steps to squeeze before lifting")
+    grasp_timeout_steps: int = Field(60, ge=1, description="steps without a grasp -> retry")
+    release_steps: int = Field(12, ge=1, description="steps to open before retreating")
+    lost_steps: int = Field(3, ge=1, description="steps without a grasp that mean it was lost")
+    max_retries: int = Field(2, ge=0, description="grasp retries before declaring unrecoverable")
+    tipped_deg: float = Field(
+        30.0, gt=0.0, lt=90.0, description="object tilt beyond which the state is unrecoverable"
+    )
+    reach_min_m: float = Field(0.25, ge=0.0, description="closest serviceable object (m, xy)")
+    reach_max_m: float = Field(0.80, gt=0.0, description="farthest serviceable object (m, xy)")
+
+
+class FsmDemoConfig(FsmConfig):
+    """The scripted demonstrator: the FSM's phases, faster and with human-like variation.
+
+    Randomness comes from its own generator: env i's episode k (counted by resets) draws from
+    ``SeedSequence(seed, spawn_key=(i, k))``, or from an explicit per-episode seed
+    (`FsmDemonstrator.seed_episodes`).
+    """
+
+    seed: int = Field(0, ge=0, description="seed of the demonstrator's own generator")
+    speed: float = Field(0.8, gt=0.0, le=1.0, description="free motions (fraction of limits)")
+    precise_speed: float = Field(0.4, gt=0.0, le=1.0, description="precise motions")
+    min_motion_s: float = Field(0.15, ge=0.0)
+    settle_steps: int = Field(4, ge=0)
+    close_steps: int = Field(8, ge=1)
+    release_steps: int = Field(6, ge=1)
+    speed_factor: float = Field(1.0, gt=0.0, le=2.0, description="scales speed / precise_speed")
+    speed_jitter: float = Field(0.15, ge=0.0, lt=1.0, description="relative speed spread")
+    yaw_deg: float = Field(20.0, ge=0.0, le=45.0, description="approach azimuth spread (+-)")
+    pitch_jitter_deg: float = Field(8.0, ge=0.0, le=25.0, description="approach pitch spread")
+    height_jitter_m: float = Field(0.04, ge=0.0, le=0.1, description="approach height spread")
+    grasp_jitter_m: float = Field(0.006, ge=0.0, le=0.02, description="grasp point spread")
+    standoff_jitter_m: float = Field(0.03, ge=0.0, le=0.08, description="pre-grasp spread")
+    carry_jitter_m: float = Field(0.03, ge=0.0, le=0.1, description="carry height spread")
+    noise_rad: float = Field(0.004, ge=0.0, le=0.05, description="smooth joint noise (rad)")
+    noise_corr_s: float = Field(0.3, gt=0.0, description="noise correlation time (s)")

@@ -1,0 +1,107 @@
+"""The scripted demonstrator (``fsm-demo``): the FSM's phases, faster, with human-like variation.
+
+Per episode every env draws its own `Style` (approach azimuth and hand orientation, approach
+height and stand-off, grasp point, carry height, speed) and adds small smooth joint noise
+(an Ornstein-Uhlenbeck process, faded out in the precise phases), so a dataset of its
+episodes is diverse and multi-modal the way human demonstrations are. All of it comes from the
+demonstrator's own generators, re-seeded per episode by `reset`, so episodes are reproducible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from safechem_core.layout import CONTROL_DT_S
+
+from . import phases as ph
+from .config import FsmDemoConfig
+from .fsm import FsmController
+from .ik import CasadiIK
+
+
+class FsmDemonstrator(FsmController):
+    """The ``fsm-demo`` policy (a `BackupController`, so it can also take over mid-task).
+
+    Args:
+        config: `FsmDemoConfig`.
+        ik: the IK solver (default: the process-wide CasADi solver).
+    """
+
+    config: FsmDemoConfig
+
+    def __init__(self, config: FsmDemoConfig | None = None, ik: CasadiIK | None = None) -> None:
+        self._episode = np.zeros(0, dtype=np.int64)
+        self._rngs: list[np.random.Generator] = []
+        self._explicit: dict[int, int] = {}
+        super().__init__(config if config is not None else FsmDemoConfig(), ik)
+
+    @classmethod
+    def from_config(cls, cfg: FsmDemoConfig) -> FsmDemonstrator:  # type: ignore[override]
+        return cls(cfg)
+
+    def _alloc(self, n: int) -> None:
+        super()._alloc(n)
+        self._episode = np.full(n, -1, dtype=np.int64)
+        self._rngs = [np.random.default_rng(0) for _ in range(n)]
+        self.noise = np.zeros((n, 7))
+        self.noise_gain = np.zeros(n)
+
+    def seed_episodes(self, seeds: np.ndarray, mask: np.ndarray | None = None) -> None:
+        """Re-seed the envs in `mask` from explicit per-episode seeds `(n_envs,)` int.
+
+        Env i then draws from ``SeedSequence(config.seed, spawn_key=(seeds[i],))`` — it does
+        not depend on the env's slot, so a dataset does not depend on the batch size.
+        """
+        m = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        seeds = np.asarray(seeds, dtype=np.int64)
+        for i in np.flatnonzero(m):
+            self._rngs[i] = np.random.default_rng(
+                np.random.SeedSequence(self.config.seed, spawn_key=(int(seeds[i]),))
+            )
+            self._draw(i)
+
+    def _restyle(self, mask: np.ndarray) -> None:
+        for i in np.flatnonzero(mask):
+            self._episode[i] += 1
+            key = (int(i), int(self._episode[i]))
+            self._rngs[i] = np.random.default_rng(
+                np.random.SeedSequence(self.config.seed, spawn_key=key)
+            )
+            self._draw(i)
+
+    def _draw(self, i: int) -> None:
+        """Draw env `i`'s style for its next episode (fixed draw order: part of the contract)."""
+        c = self.config
+        rng = self._rngs[i]
+        u = rng.uniform(-1.0, 1.0, size=8)
+        st = self.style
+        spec = self._spec
+        top = spec is not None and spec.grasp.kind == "top"
+        st.yaw[i] = np.radians(c.yaw_deg) * u[0] * (2.0 if top else 1.0)
+        st.pitch[i] = np.radians(c.side_pitch_deg + c.pitch_jitter_deg * u[1])
+        st.flip[i] = bool(u[2] > 0.0)
+        st.pre_dist[i] = c.pre_dist_m + c.standoff_jitter_m * u[3]
+        st.pre_height[i] = max(0.0, c.pre_height_m + c.height_jitter_m * u[4])
+        # a top grasp only goes higher: lower would bring the fingertips to the rack's top
+        st.grasp_dz[i] = c.grasp_jitter_m * ((u[5] + 1.0) / 2.0 if top else u[5])
+        st.carry_dz[i] = c.carry_jitter_m * (u[6] + 1.0) / 2.0
+        st.speed[i] = c.speed
+        self.speed_scale[i] = c.speed_factor * (1.0 + c.speed_jitter * u[7])
+        self.noise[i] = 0.0
+        self.noise_gain[i] = 0.0
+
+    def _output_q(self, active: np.ndarray) -> np.ndarray:
+        c = self.config
+        if c.noise_rad <= 0.0:
+            return self.q_cmd
+        a = float(np.exp(-CONTROL_DT_S / c.noise_corr_s))
+        names = [ph.PHASES[p] for p in self.phase]
+        free = np.array([n not in ph.PRECISE and n not in ("hold", "done", "hold_goal")
+                         for n in names])  # fmt: skip
+        for i in np.flatnonzero(active):
+            xi = self._rngs[i].standard_normal(7)
+            self.noise[i] = a * self.noise[i] + np.sqrt(1.0 - a * a) * c.noise_rad * xi
+        self.noise_gain = np.where(
+            active, self.noise_gain + 0.1 * (free.astype(float) - self.noise_gain), self.noise_gain
+        )
+        return self.q_cmd + self.noise_gain[:, None] * self.noise

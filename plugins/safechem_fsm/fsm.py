@@ -1,0 +1,508 @@
+"""The FSM backup controller: one explainable state machine per task, vectorised over envs.
+
+Every env is in its own phase (`safechem_fsm.phases.PHASES`). Per `act`:
+
+1. envs without a phase (fresh, or `reset(mask=...)`) infer it from the state (`_infer`);
+2. monitors that hold in every phase: a tipped, falling or unreachable object -> ``hold`` with
+   a reported reason (latched: it never thrashes); a grasp lost while carrying -> ``clear``
+   (back off, re-approach) when the object still stands upright on a support;
+3. each phase's end condition, evaluated on the privileged state for all envs at once;
+4. envs that entered a phase get its waypoint: a TCP pose solved once by the CasADi IK
+   (warm-started from the previous waypoint), reached by a min-jerk joint-space motion whose
+   duration keeps every joint under ``speed`` x its velocity limit.
+
+The per-step cost is a few vector operations; IK runs only when a waypoint changes.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from safechem_core.errors import ConfigError
+from safechem_core.interfaces import BackupController, BackupOutput, TaskState
+from safechem_core.layout import CONTROL_DT_S, GRIPPER_OPEN_M
+from safechem_core.robot import load_description
+from safechem_core.robot.rotations import matrix_from_quat, tilt_angle
+from safechem_core.tasks import TaskSpec, load_task
+from safechem_core.tasks.monitor import lowest_point_z, support_top
+
+from . import phases as ph
+from .config import FsmConfig
+from .ik import CasadiIK, shared_ik
+
+_INFER, _HOLD, _CLEAR = ph.PHASE_ID["infer"], ph.PHASE_ID["hold"], ph.PHASE_ID["clear"]
+_WAITS = frozenset({"grasp", "release", "hold_goal", "done", "hold"})
+
+
+def _min_jerk(s: np.ndarray) -> np.ndarray:
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+class FsmController(BackupController):
+    """The ``fsm`` backup: finishes lift / pick_place / insertion from any recoverable state.
+
+    Args:
+        config: `FsmConfig`.
+        ik: the IK solver (default: the process-wide CasADi solver of the FP3).
+    """
+
+    def __init__(self, config: FsmConfig | None = None, ik: CasadiIK | None = None) -> None:
+        self.config = config if config is not None else FsmConfig()
+        self.description = load_description()
+        d = self.description
+        self._ik = ik
+        self._lower = np.asarray(d.joint_lower)
+        self._upper = np.asarray(d.joint_upper)
+        self._vmax = np.asarray(d.joint_vel_limit)
+        self._spec: TaskSpec | None = load_task(self.config.task) if self.config.task else None
+        self.n_envs = 0
+        self._alloc(0)
+
+    @classmethod
+    def from_config(cls, cfg: FsmConfig) -> FsmController:
+        return cls(cfg)
+
+    @property
+    def ik(self) -> CasadiIK:
+        """The CasADi IK (built on first use: casadi is imported lazily)."""
+        if self._ik is None:
+            self._ik = shared_ik()
+        return self._ik
+
+    # ------------------------------------------------------------------ state
+    def _alloc(self, n: int) -> None:
+        self.n_envs = n
+        self.phase = np.full(n, _INFER, dtype=np.int64)
+        self.steps_in_phase = np.zeros(n, dtype=np.int64)
+        self.q_from = np.zeros((n, 7))
+        self.q_goal = np.zeros((n, 7))
+        self.q_cmd = np.zeros((n, 7))
+        self.motion_k = np.zeros(n)
+        self.motion_n = np.ones(n)
+        self.gripper = np.full(n, GRIPPER_OPEN_M)
+        self.target_pos = np.zeros((n, 3))
+        self.target_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        self.grasp_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        self.offset_local = np.zeros((n, 3))
+        self.lost = np.zeros(n, dtype=np.int64)
+        self.retries = np.zeros(n, dtype=np.int64)
+        self.speed_scale = np.ones(n)
+        self.reasons: list[str | None] = [None] * n
+        self.style = self._base_style(n)
+
+    def _base_style(self, n: int) -> ph.Style:
+        c = self.config
+        return ph.Style.constant(
+            n, pitch_rad=np.radians(c.side_pitch_deg), pre_dist_m=c.pre_dist_m,
+            pre_height_m=c.pre_height_m, speed=c.speed,
+        )  # fmt: skip
+
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        """Forget the phase of all envs (`n_envs` also sets the batch size) or those in `mask`."""
+        if n_envs is not None:
+            self._alloc(int(n_envs))
+            self._restyle(np.ones(self.n_envs, dtype=bool))
+            return
+        m = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        if m.shape != (self.n_envs,):
+            raise ConfigError(
+                f"reset(mask=...) got shape {m.shape}; expected ({self.n_envs},) bool. Fix: "
+                "call reset(n_envs=...) first or pass one flag per env."
+            )
+        self.phase[m] = _INFER
+        self.steps_in_phase[m] = 0
+        self.lost[m] = 0
+        self.retries[m] = 0
+        for i in np.flatnonzero(m):
+            self.reasons[i] = None
+        self._restyle(m)
+
+    def _restyle(self, mask: np.ndarray) -> None:
+        """Hook for the demonstrator: draw the style of the envs in `mask` (backup: fixed)."""
+
+    # ------------------------------------------------------------------ main step
+    def act(
+        self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
+    ) -> BackupOutput:
+        """Joint targets + gripper width for every env; rows outside `mask` hold still."""
+        n = state.n_envs
+        if n != self.n_envs:
+            self.reset(n_envs=n)
+        spec = self._task_spec(state)
+        active = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        cond = self._conditions(state, spec)
+        for i in np.flatnonzero(active & (self.phase == _INFER)):
+            name, reason = self._infer(i, state, spec, cond)
+            self._start_motion_from_state(i, state)
+            self._enter(i, name, state, spec, reason)
+        self._monitor(active, state, spec, cond)
+        self._advance(active, state, spec, cond)
+        self._move(active)
+        action = np.empty((n, 8))
+        action[:, :7] = np.clip(self._output_q(active), self._lower, self._upper)
+        action[:, 7] = np.clip(self.gripper, 0.0, GRIPPER_OPEN_M)
+        idle = ~active & (self.phase == _INFER)
+        if idle.any():  # never driven yet: hold where they are
+            action[idle, :7] = np.clip(state.joint_pos[idle], self._lower, self._upper)
+            action[idle, 7] = np.clip(state.finger_pos[idle].sum(axis=1), 0.0, GRIPPER_OPEN_M)
+        self.steps_in_phase[active] += 1
+        return BackupOutput(
+            action=action,
+            phase=[ph.PHASES[p] if p != _INFER else "hold" for p in self.phase],
+            unrecoverable=list(self.reasons),
+        )
+
+    def _output_q(self, active: np.ndarray) -> np.ndarray:
+        return self.q_cmd
+
+    def _task_spec(self, state: TaskState) -> TaskSpec:
+        if self._spec is None or (state.task and state.task != self._spec.name):
+            name = state.task or self.config.task
+            if not name:
+                raise ConfigError(
+                    "FsmController: TaskState.task is empty and config.task is None. Fix: "
+                    "create the backup with task='lift' (or 'pick_place', 'insertion')."
+                )
+            self._spec = load_task(name)
+        return self._spec
+
+    # ------------------------------------------------------------------ conditions
+    def _conditions(self, state: TaskState, spec: TaskSpec) -> dict[str, np.ndarray]:
+        """Boolean / scalar facts of every env, computed once per step (all `(n,)`)."""
+        lay = state.layout
+        n = state.n_envs
+        radius = lay.get("object_radius_m", np.full(n, spec.object.radius_m))
+        height = lay.get("object_height_m", np.full(n, spec.object.height_m))
+        tilt = tilt_angle(state.object_quat)
+        bottom = lowest_point_z(state.object_pos, np.cos(tilt), radius, height)
+        top = support_top(spec, state.object_pos[:, :2], lay) if lay else np.zeros(n)
+        above = bottom - top
+        r_xy = np.linalg.norm(state.object_pos[:, :2], axis=1)
+        reachable = (r_xy >= self.config.reach_min_m) & (r_xy <= self.config.reach_max_m)
+        if "table_extent_m" in lay:
+            ext = lay["table_extent_m"]
+            x, y = state.object_pos[:, 0], state.object_pos[:, 1]
+            reachable &= (x >= ext[:, 0]) & (x <= ext[:, 1]) & (y >= ext[:, 2]) & (y <= ext[:, 3])
+        grasped = np.asarray(state.grasped, dtype=bool)
+        touching = np.asarray(state.finger_contacts, dtype=bool).any(axis=1)
+        speed = np.linalg.norm(state.object_linvel, axis=1)
+        resting = (above < 0.006) & (speed < 0.05) & (top > 0.0)
+        cond: dict[str, np.ndarray] = {
+            "tilt_deg": np.degrees(tilt),
+            "bottom": bottom,
+            "above": above,
+            "support": top,
+            "reachable": reachable,
+            "grasped": grasped,
+            "touching": touching,
+            "resting": resting,
+            "falling": ~grasped & (above > 0.02) & (state.object_linvel[:, 2] < -0.1),
+            "tcp_err": np.linalg.norm(state.tcp_pos - self.target_pos, axis=1),
+            "goal_xy": np.linalg.norm(state.object_pos[:, :2] - state.goal_pos[:, :2], axis=1),
+        }
+        if "seated" in state.extras:
+            cond["seated"] = np.asarray(state.extras["seated"], dtype=bool)
+        elif "slot_m" in lay:
+            slot = lay["slot_m"]
+            xy_off = np.linalg.norm(state.object_pos[:, :2] - slot[:, :2], axis=1)
+            s = spec.success
+            cond["seated"] = (xy_off <= s.seat_xy_tol_m) & (
+                np.abs(bottom - slot[:, 2]) <= s.seat_z_tol_m
+            ) & (tilt < np.radians(s.upright_tol_deg))
+        if "slot_m" in lay:
+            xy_off = np.linalg.norm(state.object_pos[:, :2] - lay["slot_m"][:, :2], axis=1)
+            cond["in_hole"] = (xy_off <= lay["slot_radius_m"]) & (bottom < lay["goal_top_m"])
+        return cond
+
+    # ------------------------------------------------------------------ inference
+    def _infer(
+        self, i: int, state: TaskState, spec: TaskSpec, c: dict[str, np.ndarray]
+    ) -> tuple[str, str | None]:
+        """The phase env `i` is in, judged from the state alone (takeover), and a reason when
+        it is unrecoverable."""
+        seq = ph.sequence_key(spec)
+        tilt, grasped = float(c["tilt_deg"][i]), bool(c["grasped"][i])
+        if tilt > self.config.tipped_deg:
+            return "hold", f"object tipped over (tilt {tilt:.0f} deg)"
+        if not bool(c["reachable"][i]):
+            return "hold", "object out of reach"
+        if bool(c["falling"][i]):
+            return "hold", "object is falling"
+        if seq == "top_seated" and "in_hole" in c and bool(c["in_hole"][i]):
+            if grasped:
+                return ("release" if bool(c["seated"][i]) else "insert"), None
+            if bool(c["seated"][i]):
+                return "retreat", None
+            return "hold", "vial stuck in the rack, not seated"
+        if c["support"][i] <= 0.0 and not grasped:
+            return "hold", "object is on the bench"
+        near_goal = float(c["goal_xy"][i]) <= spec.success.goal_tol_m
+        if seq == "side_placed" and near_goal and bool(c["resting"][i]):
+            return ("release" if grasped else "retreat"), None
+        if grasped:
+            lifted = float(c["above"][i]) > 0.01
+            if seq == "side_held":
+                dist = float(np.linalg.norm(state.object_pos[i] - state.goal_pos[i]))
+                if lifted and dist <= spec.success.goal_tol_m / 2:
+                    return "hold_goal", None
+            return ("transport" if lifted else "lift"), None
+        if not bool(c["resting"][i]) and float(c["above"][i]) > 0.006:
+            return "hold", "object is neither held nor resting on a support"
+        near = float(np.linalg.norm(state.tcp_pos[i] - state.object_pos[i])) < 0.12
+        if near or bool(c["touching"][i]):
+            return "clear", None
+        return "approach", None
+
+    # ------------------------------------------------------------------ monitors
+    def _monitor(
+        self, active: np.ndarray, state: TaskState, spec: TaskSpec, c: dict[str, np.ndarray]
+    ) -> None:
+        live = active & (self.phase != _HOLD) & (self.phase != _INFER)
+        done = self.phase == ph.PHASE_ID["done"]
+        tipped = live & ~done & (c["tilt_deg"] > self.config.tipped_deg)
+        for i in np.flatnonzero(tipped):
+            self._enter(i, "hold", state, spec, f"object tipped over (tilt {c['tilt_deg'][i]:.0f} deg)")
+        falling = live & ~tipped & ~done & c["falling"]
+        for i in np.flatnonzero(falling):
+            self._enter(i, "hold", state, spec, "object is falling")
+        carrying = np.isin(self.phase, [ph.PHASE_ID[p] for p in ph.CARRYING])
+        self.lost = np.where(live & carrying & ~c["grasped"], self.lost + 1, 0)
+        lost = live & ~tipped & ~falling & (self.lost >= self.config.lost_steps)
+        for i in np.flatnonzero(lost):
+            if bool(c["resting"][i]) and c["tilt_deg"][i] < 10.0 and bool(c["reachable"][i]):
+                self._retry(i, state, spec, "grasp lost")
+            else:
+                self._enter(i, "hold", state, spec, "grasp lost with the object off its support")
+
+    def _retry(self, i: int, state: TaskState, spec: TaskSpec, why: str) -> None:
+        self.retries[i] += 1
+        if self.retries[i] > self.config.max_retries:
+            self._enter(i, "hold", state, spec, f"{why} {int(self.retries[i])} times")
+        else:
+            self._enter(i, "clear", state, spec)
+
+    # ------------------------------------------------------------------ transitions
+    def _advance(
+        self, active: np.ndarray, state: TaskState, spec: TaskSpec, c: dict[str, np.ndarray]
+    ) -> None:
+        cfg = self.config
+        moved = self.motion_k >= self.motion_n
+        arrived = moved & (
+            (c["tcp_err"] <= cfg.arrive_tol_m)
+            | (self.steps_in_phase >= self.motion_n + cfg.settle_steps)
+        )
+        steps = self.steps_in_phase
+        pid = ph.PHASE_ID
+        end = np.zeros(self.n_envs, dtype=bool)
+        for name in ("approach", "pregrasp", "reach", "lift", "transport", "retreat", "clear"):
+            end |= (self.phase == pid[name]) & arrived
+        end |= (self.phase == pid["grasp"]) & c["grasped"] & (steps >= cfg.close_steps)
+        placing = ph.sequence_key(spec) == "side_placed"
+        lower = self.phase == pid["lower"]
+        end |= lower & (arrived | (placing & c["resting"] & (steps > 5)))
+        if "seated" in c:
+            end |= (self.phase == pid["insert"]) & (arrived | c["seated"])
+        else:
+            end |= (self.phase == pid["insert"]) & arrived
+        end |= (self.phase == pid["release"]) & ~c["touching"] & (steps >= cfg.release_steps)
+        failed = (self.phase == pid["grasp"]) & ~c["grasped"] & (steps >= cfg.grasp_timeout_steps)
+        for i in np.flatnonzero(active & failed):
+            self._retry(i, state, spec, "grasp failed")
+        for i in np.flatnonzero(active & end & ~failed):
+            self._enter(i, ph.next_phase(spec, ph.PHASES[self.phase[i]]), state, spec)
+
+    # ------------------------------------------------------------------ waypoints
+    def _start_motion_from_state(self, i: int, state: TaskState) -> None:
+        q = np.clip(state.joint_pos[i], self._lower, self._upper)
+        self.q_cmd[i] = q
+        self.q_goal[i] = q
+        self.q_from[i] = q
+        self.target_pos[i] = state.tcp_pos[i]
+        self.target_quat[i] = state.tcp_quat[i]
+        self.motion_k[i] = self.motion_n[i] = 1.0
+        grasped = bool(state.grasped[i])
+        self.gripper[i] = 0.0 if grasped else float(np.clip(state.finger_pos[i].sum(), 0, 0.08))
+
+    def _enter(
+        self, i: int, name: str, state: TaskState, spec: TaskSpec, reason: str | None = None
+    ) -> None:
+        """Put env `i` into phase `name` and plan its waypoint."""
+        self.phase[i] = ph.PHASE_ID[name]
+        self.steps_in_phase[i] = 0
+        self.lost[i] = 0
+        if name == "hold":
+            self.reasons[i] = reason or "unrecoverable"
+            self._plan_wait(i)
+            return
+        wp = self._waypoint(i, name, state, spec)
+        if wp is None:
+            self._plan_wait(i)
+            return
+        pos, quat, grip, precise = wp
+        seeds = [self.q_goal[i]]
+        if name == "approach":
+            seeds = self._approach_seeds(i, state)
+        best = None
+        for seed in seeds:
+            sol = self.ik.solve(pos, quat, seed)
+            if best is None or (sol.success and not best.success):
+                best = sol
+            if sol.success:
+                break
+        assert best is not None
+        if not best.success:
+            self.phase[i] = _HOLD
+            self.reasons[i] = (
+                f"waypoint of phase {name!r} out of reach (IK residual {best.pos_err:.3f} m)"
+            )
+            self._plan_wait(i)
+            return
+        self.target_pos[i], self.target_quat[i] = pos, quat
+        self.gripper[i] = grip
+        self._plan_motion(i, best.q, precise)
+
+    def _approach_seeds(self, i: int, state: TaskState) -> list[np.ndarray]:
+        """IK seeds for the first waypoint: a natural posture facing the object, then the
+        current joints."""
+        phi = float(np.arctan2(state.object_pos[i, 1], state.object_pos[i, 0]))
+        if self._spec is not None and self._spec.grasp.kind == "side":
+            nominal = np.array([phi, 0.6, 0.0, -2.4, 0.0, 4.0, 0.78])
+        else:
+            nominal = np.array([phi, 0.3, 0.0, -2.2, 0.0, 2.5, 0.78])
+        return [np.clip(nominal, self._lower, self._upper), state.joint_pos[i].copy()]
+
+    def _plan_wait(self, i: int) -> None:
+        self.q_from[i] = self.q_cmd[i]
+        self.q_goal[i] = self.q_cmd[i]
+        self.motion_k[i] = self.motion_n[i] = 1.0
+
+    def _plan_motion(self, i: int, q_goal: np.ndarray, precise: bool) -> None:
+        cfg = self.config
+        base = cfg.precise_speed if precise else float(self.style.speed[i])
+        speed = min(1.0, base * float(self.speed_scale[i]))  # never beyond the limits
+        dq = np.abs(q_goal - self.q_cmd[i])
+        # a min-jerk profile peaks at 1.875x its mean velocity
+        t = 1.875 * float(np.max(dq / (speed * self._vmax)))
+        self.q_from[i] = self.q_cmd[i]
+        self.q_goal[i] = q_goal
+        self.motion_k[i] = 0.0
+        self.motion_n[i] = max(1.0, np.ceil(max(t, cfg.min_motion_s) / CONTROL_DT_S))
+
+    def _move(self, active: np.ndarray) -> None:
+        k = np.where(active, np.minimum(self.motion_k + 1.0, self.motion_n), self.motion_k)
+        self.motion_k = k
+        s = _min_jerk(k / self.motion_n)[:, None]
+        self.q_cmd = np.where(
+            active[:, None], self.q_from + s * (self.q_goal - self.q_from), self.q_cmd
+        )
+
+    def _waypoint(
+        self, i: int, name: str, state: TaskState, spec: TaskSpec
+    ) -> tuple[np.ndarray, np.ndarray, float, bool] | None:
+        """(TCP position, TCP quaternion, gripper width, precise) of phase `name`, or None for
+        a phase that waits in place."""
+        opened, closed = GRIPPER_OPEN_M, 0.0
+        st = self.style
+        obj = state.object_pos[i]
+        side = spec.grasp.kind == "side"
+        up = np.array([0.0, 0.0, 1.0])
+        if name in _WAITS:
+            self.gripper[i] = {"grasp": closed, "release": opened, "hold_goal": closed}.get(
+                name, self.gripper[i]
+            )
+            return None
+        if name in ("approach", "pregrasp", "reach"):
+            if name == "approach":
+                self.grasp_quat[i] = ph.grasp_quat(spec, obj[:2], st, i)
+                if side and not self._side_flip_ok(i, state, spec):
+                    st.flip[i] = ~st.flip[i]
+                    self.grasp_quat[i] = ph.grasp_quat(spec, obj[:2], st, i)
+            quat = self.grasp_quat[i]
+            g = ph.grasp_point(spec, obj, st, i)
+            if side:
+                axis = ph.approach_axis(quat)
+                pre = g - float(st.pre_dist[i]) * axis
+                pos = {"approach": pre + float(st.pre_height[i]) * up, "pregrasp": pre,
+                       "reach": g}[name]  # fmt: skip
+            else:
+                pre = g + float(st.pre_dist[i]) * up
+                pos = {"approach": pre, "pregrasp": pre, "reach": g}[name]
+            return pos, quat, opened, name == "reach"
+        lay = {k: float(v[i]) for k, v in state.layout.items() if np.ndim(v) == 1}
+        half_h = lay.get("object_height_m", spec.object.height_m) / 2
+        if name == "lift":
+            r_tcp = np.asarray(matrix_from_quat(state.tcp_quat[i]))
+            self.offset_local[i] = r_tcp.T @ (obj - state.tcp_pos[i])
+            bottom = obj[2] - half_h
+            if ph.sequence_key(spec) == "side_held":
+                target_bottom = bottom + 0.05
+            else:
+                target_bottom = ph.carry_bottom_z(spec, lay, float(st.carry_dz[i]))
+            dz = max(target_bottom - bottom, 0.02)
+            return state.tcp_pos[i] + dz * up, state.tcp_quat[i].copy(), closed, False
+        if name == "transport":
+            seq = ph.sequence_key(spec)
+            goal = state.goal_pos[i]
+            if seq == "side_held":
+                quat = self.target_quat[i].copy()
+                obj_t = goal.copy()
+            else:
+                z_c = ph.carry_bottom_z(spec, lay, float(st.carry_dz[i])) + half_h
+                if seq == "side_placed":
+                    quat = ph.grasp_quat(spec, goal[:2], st, i)
+                    obj_t = np.array([goal[0], goal[1], z_c])
+                else:
+                    quat = ph.upright_correction(state.tcp_quat[i], state.object_quat[i])
+                    slot = state.layout["slot_m"][i]
+                    obj_t = np.array([slot[0], slot[1], z_c])
+            return ph.tcp_for_object(obj_t, quat, self.offset_local[i]), quat, closed, False
+        if name in ("lower", "insert"):
+            quat = ph.upright_correction(state.tcp_quat[i], state.object_quat[i])
+            if ph.sequence_key(spec) == "side_placed":
+                obj_t = state.goal_pos[i] + np.array([0.0, 0.0, 0.003])
+            else:
+                slot = state.layout["slot_m"][i]
+                if name == "lower":
+                    z_c = lay.get("goal_top_m", 0.0) + 0.012 + half_h
+                else:
+                    z_c = slot[2] + 0.001 + half_h
+                obj_t = np.array([slot[0], slot[1], z_c])
+            off = self.offset_local[i]
+            if not np.any(off):
+                r_tcp = np.asarray(matrix_from_quat(state.tcp_quat[i]))
+                off = self.offset_local[i] = r_tcp.T @ (obj - state.tcp_pos[i])
+            return ph.tcp_for_object(obj_t, quat, off), quat, closed, True
+        if name in ("retreat", "clear"):
+            quat = state.tcp_quat[i].copy()
+            if side:
+                axis = ph.approach_axis(quat)
+                pos = state.tcp_pos[i] - 0.10 * axis + 0.04 * up
+            else:
+                pos = state.tcp_pos[i] + 0.10 * up
+            return pos, quat, opened, False
+        raise ValueError(f"phase {name!r} has no waypoint")
+
+    def _side_flip_ok(self, i: int, state: TaskState, spec: TaskSpec) -> bool:
+        """Whether the chosen side-grasp hand orientation is the better of the two (joint
+        margin at the grasp pose); the demonstrator's preference wins unless it is much worse."""
+        obj = state.object_pos[i]
+        g = ph.grasp_point(spec, obj, self.style, i)
+        margins = []
+        for flip in (bool(self.style.flip[i]), not bool(self.style.flip[i])):
+            az = float(np.arctan2(obj[1], obj[0]) + self.style.yaw[i])
+            quat = ph.side_quat(az, float(self.style.pitch[i]), flip)
+            best = -1.0
+            for seed in self._approach_seeds(i, state):
+                sol = self.ik.solve(g, quat, seed)
+                if sol.success:
+                    best = max(best, float(np.min(np.minimum(sol.q - self._lower,
+                                                             self._upper - sol.q))))
+            margins.append(best)
+        return margins[0] >= 0.0 and margins[0] >= margins[1] - 0.15
+
+    def describe(self) -> dict[str, Any]:
+        """The phases and their end conditions, for documentation and reports."""
+        return {"phases": list(ph.PHASES), "sequences": {k: list(v) for k, v in ph.SEQUENCES.items()}}
