@@ -73,6 +73,15 @@ def safechem_register(register: RegisterFn) -> None:
         factory="safechem_core.builtin:_toy_backup",
         description=f"state-inferred phases for the toy task; {toy}",
     )
+    from .pipeline.toy import RiskyToyConfig  # numpy + pydantic only
+
+    register(
+        kind="estimator",
+        name="toy-risky",
+        factory="safechem_core.pipeline.toy:RiskyToyEstimator.from_config",
+        config=RiskyToyConfig,
+        description=f"toy ensemble that drops in a seeded share of episodes; {toy}",
+    )
 
 
 def _toy_backup(cfg: object) -> Any:

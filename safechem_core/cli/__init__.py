@@ -16,7 +16,12 @@ from ..errors import SafechemError
 #: subcommand modules, in --help order
 COMMANDS: list[str] = [
     "safechem_core.cli.plugins_cmd",
+    "safechem_core.cli.rollouts_cmd",
     "safechem_core.cli.calibrate_cmd",
+    "safechem_core.cli.evaluate_cmd",
+    "safechem_core.cli.compare_cmd",
+    "safechem_core.cli.report_cmd",
+    "safechem_core.cli.demo_cmd",
     "safechem_core.cli.version_cmd",
     "safechem_core.cli.train_cmd",
     "safechem_core.cli.bridge_cmd",

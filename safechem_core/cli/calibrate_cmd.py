@@ -30,6 +30,13 @@ def add_parser(sub: Any) -> None:
         help="comma-separated component indices (default: 0..6, or all if fewer than 7)",
     )
     p.add_argument("--checkpoint-hash", default=None, help="hash of the estimator checkpoint")
+    p.add_argument(
+        "--grid",
+        action="store_true",
+        help="also the (window, n_peaks) grid search with lead times (safechem_core.pipeline): "
+        "ROLLOUTS is a run directory (all its rollouts) or one pipeline rollouts .hdf5 (then "
+        "the outputs go beside --out)",
+    )
     p.set_defaults(func=run)
 
 
@@ -57,6 +64,10 @@ def _float_list(text: str, option: str) -> list[float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.grid:
+        from ..pipeline.stages import calibrate_cli
+
+        return calibrate_cli(args.rollouts, args.out, print)
     from ..calibration import KdeCalibrator
     from ..calibration.rollouts import load_rollout_variances
     from ..schemas import CalibratorConfig, validate_model

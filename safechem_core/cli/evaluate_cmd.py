@@ -1,0 +1,41 @@
+"""`safechem-shield evaluate RUN`: the shielded sweep (size x threshold x task x simulator)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def add_parser(sub: Any) -> None:
+    from ..pipeline.cli_args import add_config_flags
+
+    p = sub.add_parser(
+        "evaluate",
+        help="the shielded evaluation sweep of a calibrated run directory",
+        description="Per cell (simulator, task, size, threshold none/θq, seed group): success, "
+        "safety violations (by kind), interventions, switch step, completion time; mean ± sd "
+        "over groups, plus the backup-only baseline. Writes RUN/evaluation/ (report.json, "
+        "tables/*.md|csv, figures/). Resumes: cells with a current result file are skipped; "
+        "cells that cannot be run are listed (exit status 3).",
+    )
+    p.add_argument("run_dir", help="run directory (after rollouts and calibrate --grid)")
+    p.add_argument("--no-progress", action="store_true")
+    add_config_flags(p, components=False)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..pipeline.cli_args import Bar, config_from_args
+    from ..pipeline.evaluate import cell_specs
+    from ..pipeline.run_dir import RunDir
+    from ..pipeline.stages import stage_evaluate, thresholds_of
+
+    rd = RunDir(args.run_dir)
+    cfg = config_from_args(args, rd.config())
+    rd.write_config(cfg)
+    bar = Bar(len(cell_specs(cfg, thresholds_of(rd, cfg))), "evaluate", not args.no_progress)
+    report = stage_evaluate(rd, cfg, print, bar)
+    bar.close()
+    print((rd.evaluation / "tables" / "success.md").read_text(encoding="utf-8"))
+    print((rd.evaluation / "tables" / "violations.md").read_text(encoding="utf-8"))
+    return 0 if report.complete else 3

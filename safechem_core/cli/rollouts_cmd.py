@@ -1,0 +1,41 @@
+"""`safechem-shield rollouts --out RUN`: the ensemble alone, recorded for calibration."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def add_parser(sub: Any) -> None:
+    from ..pipeline.cli_args import add_config_flags
+
+    p = sub.add_parser(
+        "rollouts",
+        help="record the ensemble acting alone (per size, task, simulator) into a run directory",
+        description="N seeded episodes per task, simulator and ensemble size (M >= 2), all "
+        "envs stepped together; writes RUN/rollouts/<sim>/<task>/m<k>.hdf5 (robomimic layout "
+        "+ sigma2, member_actions, outcome attrs) and RUN/config.json. Up-to-date files are "
+        "skipped.",
+    )
+    p.add_argument("--out", required=True, help="run directory")
+    p.add_argument("--no-progress", action="store_true")
+    add_config_flags(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..pipeline.cli_args import Bar, config_from_args
+    from ..pipeline.run_dir import RunDir
+    from ..pipeline.stages import stage_rollouts
+
+    rd = RunDir(Path(args.out))
+    base = rd.config() if rd.config_path.exists() and not args.config else None
+    cfg = config_from_args(args, base)
+    rd.write_config(cfg)
+    n = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
+    bar = Bar(n * cfg.rollouts.shards, "rollouts", not args.no_progress)
+    stage_rollouts(rd, cfg, print, bar)
+    bar.close()
+    return 0

@@ -1,0 +1,1 @@
+"""The SAFE-CHEM pipeline: rollouts, calibration grid, shielded sweep, comparison, report."""

@@ -1,0 +1,204 @@
+"""Calibration from rollouts: KDE thresholds, the (window, n_peaks) grid, lead times.
+
+Per component, the thresholds come from the non-zero variances of the successful episodes
+(paper Eqs. 3-6, the registered calibrator). The grid (paper: w in {8, 9, 10} x n_peaks in
+1..10 at theta_0.90) is trajectory-level: a positive is a failed episode, "detected" means the
+switch rule fires at some step of it (offline, `safechem_core.switching.detect`). Per cell:
+detection rate, false-alarm rate, F1 and the lead time (steps from the first firing to the
+failure event, the episode's last step).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..atomic import write_text
+from ..datasets import file_sha256
+from ..errors import CalibrationError
+from ..plugins import get_host
+from ..schemas import Thresholds
+from ..switching import detect
+from .config import CalibrationReport, GridCell, PipelineConfig
+from .rollouts import RolloutSet, load_rollouts
+from .tables import csv_table, markdown_table
+
+
+def success_samples(rollouts: RolloutSet, components: list[int]) -> list[np.ndarray]:
+    """Per component, the non-zero sigma2 of the successful episodes (1-D arrays)."""
+    good = [s for s, ok in zip(rollouts.sigma2, rollouts.success) if ok]
+    if not good:
+        raise CalibrationError(
+            f"{rollouts.path}: none of the {len(rollouts.sigma2)} rollouts succeeded, so there "
+            "is no nominal variance to calibrate on. Fix: improve the policy or add episodes."
+        )
+    cols = []
+    for c in components:
+        v = np.concatenate([s[:, c] for s in good])
+        cols.append(v[v > 0.0])
+    return cols
+
+
+def grid_search(
+    rollouts: RolloutSet,
+    theta: np.ndarray,
+    components: list[int],
+    windows: list[int],
+    n_peaks: list[int],
+    min_components: int = 3,
+) -> list[GridCell]:
+    """Trajectory-level detection of failed episodes for every (window, n_peaks)."""
+    sig = rollouts.padded(components)
+    failed = ~rollouts.success
+    violation = np.array([k is not None for k in rollouts.violation_kind], dtype=bool)
+    event = rollouts.length - 1
+    cells = []
+    for w in windows:
+        for k in n_peaks:
+            if k > w + 1:
+                continue
+            det = detect(
+                sig,
+                theta,
+                window=w,
+                n_peaks=k,
+                min_components=min_components,
+                latch=True,
+                lengths=rollouts.length,
+            )
+            first = np.asarray(det.first_switch)
+            fired = first >= 0
+            tp = int(np.sum(fired & failed))
+            fp = int(np.sum(fired & ~failed))
+            fn = int(np.sum(~fired & failed))
+            n_pos, n_neg = int(failed.sum()), int((~failed).sum())
+            hit = fired & failed
+            lead = (event - first)[hit]
+            lead_v = (event - first)[hit & violation]
+            cells.append(
+                GridCell(
+                    window=w,
+                    n_peaks=k,
+                    detection_rate=tp / n_pos if n_pos else 0.0,
+                    false_alarm_rate=fp / n_neg if n_neg else 0.0,
+                    f1=2 * tp / (2 * tp + fp + fn) if (2 * tp + fp + fn) else 0.0,
+                    true_positives=tp,
+                    false_positives=fp,
+                    false_negatives=fn,
+                    lead_time_steps=float(lead.mean()) if lead.size else None,
+                    lead_time_violation_steps=float(lead_v.mean()) if lead_v.size else None,
+                    pre_emptive_fraction=float(np.mean(lead > 0)) if lead.size else None,
+                )
+            )
+    if not cells:
+        raise CalibrationError(
+            f"the grid windows={windows} x n_peaks={n_peaks} has no cell with n_peaks <= "
+            "window + 1. Fix: widen the windows or lower n_peaks."
+        )
+    return cells
+
+
+def choose(cells: list[GridCell]) -> GridCell:
+    """Highest F1; ties: fewer false alarms, longer lead time, larger window, more peaks."""
+    return max(
+        cells,
+        key=lambda c: (
+            round(c.f1, 12),
+            -c.false_alarm_rate,
+            c.lead_time_steps or 0.0,
+            c.window,
+            c.n_peaks,
+        ),
+    )
+
+
+def calibrate_rollouts(
+    cfg: PipelineConfig,
+    rollouts_path: str | os.PathLike[str],
+    out_dir: str | os.PathLike[str],
+    run_root: str | os.PathLike[str] | None = None,
+    figure: bool = True,
+) -> CalibrationReport:
+    """Calibrate one rollouts file; write thresholds.json, grid.{md,csv}, calibration.json.
+
+    Returns:
+        The `CalibrationReport` (also written as ``calibration.json`` in `out_dir`).
+    """
+    ro = load_rollouts(rollouts_path)
+    out = Path(out_dir)
+    root = Path(run_root) if run_root is not None else out
+    comps = list(cfg.components)
+    calibrator = get_host().create("calibrator", cfg.calibrator.name, **cfg.calibrator.config)
+    thresholds: Thresholds = calibrator.calibrate(
+        success_samples(ro, comps), tuple(cfg.quantiles), ro.checkpoint_hash, components=comps
+    )
+    theta = thresholds.theta_for(cfg.grid.quantile)
+    cells = grid_search(
+        ro, theta, comps, cfg.grid.windows, cfg.grid.n_peaks, cfg.grid.min_components
+    )
+    best = choose(cells)
+    thresholds = thresholds.model_copy(update={"window": best.window, "n_peaks": best.n_peaks})
+    th_path = out / "thresholds.json"
+    thresholds.save(th_path)
+    rows = [
+        [
+            c.window,
+            c.n_peaks,
+            c.detection_rate,
+            c.false_alarm_rate,
+            c.f1,
+            c.lead_time_steps,
+            c.lead_time_violation_steps,
+            c.pre_emptive_fraction,
+        ]
+        for c in cells
+    ]
+    head = [
+        "window",
+        "n_peaks",
+        "detection_rate",
+        "false_alarm_rate",
+        "F1",
+        "lead_time_steps",
+        "lead_time_violation_steps",
+        "pre_emptive_fraction",
+    ]
+    write_text(out / "grid.csv", csv_table(head, rows))
+    write_text(out / "grid.md", markdown_table(head, rows, bold_row=cells.index(best)))
+    report = CalibrationReport(
+        simulator=str(ro.attrs.get("simulator", "")),
+        task=str(ro.attrs.get("task", "")),
+        size=int(ro.attrs.get("size", 0)),
+        rollouts=_rel(Path(rollouts_path), root),
+        rollouts_sha256=file_sha256(rollouts_path),
+        checkpoint_hash=ro.checkpoint_hash,
+        n_episodes=len(ro.sigma2),
+        n_success=int(ro.success.sum()),
+        n_failed=int((~ro.success).sum()),
+        n_violations=sum(k is not None for k in ro.violation_kind),
+        thresholds=_rel(th_path, root),
+        thresholds_sha256=file_sha256(th_path),
+        grid_quantile=cfg.grid.quantile,
+        min_components=cfg.grid.min_components,
+        grid=cells,
+        window=best.window,
+        n_peaks=best.n_peaks,
+        chosen_f1=best.f1,
+    )
+    from ..atomic import write_json
+
+    write_json(out / "calibration.json", report.model_dump(mode="json"))
+    if figure:
+        from .figures import density_figure
+
+        density_figure(ro, thresholds, comps, out / "density.png")
+    return report
+
+
+def _rel(path: Path, root: Path) -> str:
+    try:
+        return str(path.resolve().relative_to(root.resolve()))
+    except ValueError:
+        return str(path)

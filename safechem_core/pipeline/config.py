@@ -1,0 +1,335 @@
+"""Pydantic models of the pipeline: its resolved config and the reports it writes.
+
+`PipelineConfig` is everything a run needs (components, counts, seeds, executor); it is written
+into the run directory resolved, so a run can be repeated exactly. The reports
+(`CalibrationReport`, `CellResult`, `EvaluationReport`, `ComparisonReport`) are the JSON
+artifacts; their schemas are exported to spec/schemas/.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from typing import Any, Literal
+
+from pydantic import Field, field_validator, model_validator
+
+from ..schemas import StrictModel
+
+#: the paper's quantiles (SAFE-CHEM Experiment II) and its grid (Table "cal_switching_logic")
+DEFAULT_QUANTILES: tuple[float, ...] = (0.90, 0.95, 0.99)
+PAPER_WINDOWS: tuple[int, ...] = (8, 9, 10)
+PAPER_N_PEAKS: tuple[int, ...] = tuple(range(1, 11))
+#: the paper's ensemble sizes (Experiment I)
+PAPER_SIZES: tuple[int, ...] = (1, 5, 10, 15)
+
+
+def config_hash(data: Any) -> str:
+    """sha256 of the canonical JSON of `data` (sorted keys, no whitespace)."""
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+class ComponentRef(StrictModel):
+    """A registered component by name plus its config.
+
+    String values in `config` may contain ``{task}`` and ``{simulator}``; they are filled per
+    cell (e.g. ``checkpoint: "run/checkpoints/{task}.pt"``).
+    """
+
+    name: str = Field(description="registered name, e.g. 'bc-rnn-ensemble', 'fsm', 'toy'")
+    config: dict[str, Any] = Field(default_factory=dict, description="the component's config")
+
+    def resolved(self, task: str, simulator: str) -> dict[str, Any]:
+        """`config` with ``{task}`` / ``{simulator}`` filled in string values."""
+        out: dict[str, Any] = {}
+        for key, value in self.config.items():
+            if isinstance(value, str):
+                value = value.replace("{task}", task).replace("{simulator}", simulator)
+            out[key] = value
+        return out
+
+
+class RolloutSettings(StrictModel):
+    """The ensemble acting alone, for calibration."""
+
+    n_episodes: int = Field(50, ge=1, description="episodes per task, simulator and size")
+    seed: int = Field(0, ge=0, description="episode i uses seed `seed + i`")
+    n_envs: int = Field(16, ge=1, le=4096, description="envs stepped together")
+    shards: int = Field(1, ge=1, description="split each rollout set into this many tasks")
+
+
+class GridSettings(StrictModel):
+    """The switching-logic grid search (paper: w in {8, 9, 10}, n_peaks in 1..10, theta_0.90)."""
+
+    windows: list[int] = Field(default_factory=lambda: list(PAPER_WINDOWS), min_length=1)
+    n_peaks: list[int] = Field(default_factory=lambda: list(PAPER_N_PEAKS), min_length=1)
+    quantile: float = Field(0.90, gt=0.0, lt=1.0, description="theta_q the grid detects with")
+    min_components: int = Field(3, ge=1, description="paper: more than two components")
+
+    @field_validator("windows", "n_peaks")
+    @classmethod
+    def _positive(cls, v: list[int]) -> list[int]:
+        if any(x < 0 for x in v) or len(set(v)) != len(v):
+            raise ValueError(f"{v}: values must be distinct and >= 0")
+        return sorted(v)
+
+
+def _default_thresholds() -> list[float | Literal["none"]]:
+    return ["none", *DEFAULT_QUANTILES]
+
+
+class EvaluationSettings(StrictModel):
+    """The shielded evaluation sweep (paper: sizes 1/5/10/15, 3 x 100 episodes per cell)."""
+
+    sizes: list[int] = Field(default_factory=lambda: list(PAPER_SIZES), min_length=1)
+    thresholds: list[float | Literal["none"]] = Field(
+        default_factory=_default_thresholds,
+        description="'none' (ensemble alone) and quantiles q of the calibrated theta_q",
+    )
+    n_groups: int = Field(3, ge=1, description="seed groups (mean +- sd over groups)")
+    episodes_per_group: int = Field(100, ge=1)
+    seed: int = Field(1_000_000, ge=0, description="group g, episode i: seed + g * n + i")
+    n_envs: int = Field(16, ge=1, le=4096)
+    backup_only: bool = Field(True, description="add the backup-only baseline row")
+    n_traces: int = Field(3, ge=0, description="episodes of group 0 whose sigma2 is kept")
+
+    @field_validator("sizes")
+    @classmethod
+    def _sizes(cls, v: list[int]) -> list[int]:
+        if any(k < 1 for k in v) or len(set(v)) != len(v):
+            raise ValueError(f"sizes {v}: must be distinct and >= 1")
+        return sorted(v)
+
+
+class ExecutorSettings(StrictModel):
+    """Where sweep cells and rollout shards run."""
+
+    kind: Literal["local", "ray"] = "local"
+    workers: int = Field(0, ge=0, description="local processes; 0: in this process, serially")
+    start_method: Literal["spawn", "fork", "forkserver"] = "spawn"
+    address: str | None = Field(None, description="Ray cluster address (None: a local Ray)")
+    retries: int = Field(1, ge=0, description="reruns of tasks whose worker died")
+    ray_num_cpus: int | None = Field(None, ge=1, description="CPUs of a local Ray")
+
+
+class PipelineConfig(StrictModel):
+    """Everything one pipeline run needs; stored resolved in the run directory."""
+
+    schema_version: Literal[1] = 1
+    simulators: list[str] = Field(default_factory=lambda: ["toy"], min_length=1)
+    tasks: list[str] = Field(default_factory=lambda: ["toy"], min_length=1)
+    simulator_config: dict[str, dict[str, Any]] = Field(
+        default_factory=dict, description="simulator name -> extra config fields"
+    )
+    max_episode_steps: int | None = Field(None, ge=1, description="None: the task's own")
+    estimator: ComponentRef = Field(default_factory=lambda: ComponentRef(name="toy-risky"))
+    size_field: str | None = Field(
+        None,
+        description="the estimator config field for the ensemble size (None: 'members' "
+        "or 'n_members', whichever its config has)",
+    )
+    backup: ComponentRef = Field(default_factory=lambda: ComponentRef(name="toy"))
+    backup_by_simulator: dict[str, ComponentRef] = Field(
+        default_factory=dict, description="simulator -> backup, overriding `backup`"
+    )
+    switcher: str = "peak-window"
+    calibrator: ComponentRef = Field(default_factory=lambda: ComponentRef(name="kde"))
+    quantiles: list[float] = Field(default_factory=lambda: list(DEFAULT_QUANTILES))
+    components: list[int] = Field(default_factory=lambda: list(range(7)))
+    latch: bool = True
+    rollouts: RolloutSettings = Field(default_factory=RolloutSettings)
+    grid: GridSettings = Field(default_factory=GridSettings)
+    evaluation: EvaluationSettings = Field(default_factory=EvaluationSettings)
+    executor: ExecutorSettings = Field(default_factory=ExecutorSettings)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> PipelineConfig:
+        if self.grid.quantile not in self.quantiles:
+            raise ValueError(
+                f"grid.quantile={self.grid.quantile} is not among quantiles {self.quantiles}"
+            )
+        for t in self.evaluation.thresholds:
+            if t != "none" and t not in self.quantiles:
+                raise ValueError(
+                    f"evaluation threshold {t} is not among quantiles "
+                    f"{self.quantiles}; add it there"
+                )
+        return self
+
+    def backup_for(self, simulator: str) -> ComponentRef:
+        """The backup controller used in `simulator`."""
+        return self.backup_by_simulator.get(simulator, self.backup)
+
+    def calibration_sizes(self) -> list[int]:
+        """Sizes that get calibrated: M >= 2 (one member has zero variance)."""
+        return [k for k in self.evaluation.sizes if k >= 2]
+
+
+# ------------------------------------------------------------------------------ reports
+
+
+class GridCell(StrictModel):
+    """One (window, n_peaks) cell of the calibration grid."""
+
+    window: int
+    n_peaks: int
+    detection_rate: float = Field(description="detected failed episodes / failed episodes")
+    false_alarm_rate: float = Field(description="detected successful / successful episodes")
+    f1: float
+    true_positives: int
+    false_positives: int
+    false_negatives: int
+    lead_time_steps: float | None = Field(
+        None,
+        description="mean steps from the first firing to the failure event (detected "
+        "failures); None when no failure was detected",
+    )
+    lead_time_violation_steps: float | None = Field(
+        None, description="the same over safety violations only"
+    )
+    pre_emptive_fraction: float | None = Field(
+        None, description="share of detected failures where the switch fired before the event"
+    )
+
+
+class CalibrationReport(StrictModel):
+    """What `calibrate` found for one simulator, task and ensemble size."""
+
+    simulator: str
+    task: str
+    size: int
+    rollouts: str = Field(description="the rollouts file (relative to the run directory)")
+    rollouts_sha256: str
+    checkpoint_hash: str | None
+    n_episodes: int
+    n_success: int
+    n_failed: int
+    n_violations: int
+    thresholds: str = Field(description="the thresholds file (relative)")
+    thresholds_sha256: str
+    grid_quantile: float
+    min_components: int
+    grid: list[GridCell]
+    window: int = Field(description="the chosen window")
+    n_peaks: int = Field(description="the chosen n_peaks")
+    chosen_f1: float
+
+
+class Stat(StrictModel):
+    """mean +- sd over seed groups (sd with ddof=1; 0 for one group; None if undefined)."""
+
+    mean: float | None
+    sd: float | None
+    n: int = Field(description="groups that had a value")
+
+
+class CellResult(StrictModel):
+    """One sweep cell: one seed group of one (simulator, task, size, threshold) row."""
+
+    cell_id: str
+    config_hash: str
+    simulator: str
+    task: str
+    mode: Literal["ensemble", "hybrid", "backup"]
+    size: int | None
+    threshold: float | Literal["none"] | None
+    group: int
+    seeds: list[int]
+    thresholds_sha256: str | None = None
+    window: int | None = None
+    n_peaks: int | None = None
+    n_episodes: int
+    success: list[bool]
+    violation_kind: list[str | None]
+    switched: list[bool]
+    switch_step: list[int]
+    length: list[int]
+    fault: list[str | None]
+    traces: list[dict[str, Any]] = Field(
+        default_factory=list, description="a few episodes: seed, sigma2 (T, A), switch_step"
+    )
+    wall_s: float = 0.0
+
+
+class RowSummary(StrictModel):
+    """One table row: a (simulator, task, mode, size, threshold) aggregated over groups."""
+
+    simulator: str
+    task: str
+    mode: Literal["ensemble", "hybrid", "backup"]
+    size: int | None
+    threshold: float | Literal["none"] | None
+    groups: int
+    episodes: int
+    success_rate: Stat
+    violation_rate: Stat
+    violation_by_kind: dict[str, Stat]
+    intervention_rate: Stat
+    mean_switch_step: Stat
+    completion_time_s: Stat
+    missing_groups: list[int] = Field(default_factory=list)
+
+
+class EvaluationReport(StrictModel):
+    """The evaluation sweep of a run (schema in spec/schemas/EvaluationReport.json)."""
+
+    schema_version: Literal[1] = 1
+    config_hash: str
+    simulators: list[str]
+    tasks: list[str]
+    sizes: list[int]
+    thresholds: list[float | Literal["none"]]
+    n_groups: int
+    episodes_per_group: int
+    rows: list[RowSummary]
+    missing_cells: list[str] = Field(
+        default_factory=list, description="cells with no result (a worker died); never hidden"
+    )
+    complete: bool
+    thresholds_source: dict[str, str] = Field(
+        default_factory=dict, description="'sim/task/m<k>' -> thresholds file used"
+    )
+
+
+class ComparisonRow(StrictModel):
+    """One row of the cross-simulator comparison."""
+
+    task: str
+    mode: Literal["ensemble", "hybrid", "backup"]
+    size: int | None
+    threshold: float | Literal["none"] | None
+    by_simulator: dict[str, RowSummary | None]
+    success_diff: float | None = Field(None, description="target minus source success rate")
+    violation_diff: float | None = None
+
+
+class ComparisonReport(StrictModel):
+    """The same ensemble and thresholds evaluated in several simulators."""
+
+    schema_version: Literal[1] = 1
+    source_simulator: str = Field(description="where the thresholds were calibrated")
+    simulators: list[str]
+    rows: list[ComparisonRow]
+    complete: bool
+
+
+class StageRecord(StrictModel):
+    """One stage of a run in the manifest."""
+
+    name: str
+    finished_utc: str
+    artifacts: dict[str, str] = Field(default_factory=dict, description="relative path -> sha256")
+    wall_s: float = 0.0
+
+
+class RunManifest(StrictModel):
+    """What a run used: versions, the config hash, every artifact's sha256."""
+
+    schema_version: Literal[1] = 1
+    created_utc: str
+    config_hash: str
+    versions: dict[str, str | None]
+    command: list[str] = Field(default_factory=list)
+    inputs: dict[str, str] = Field(default_factory=dict, description="input path -> sha256")
+    stages: dict[str, StageRecord] = Field(default_factory=dict)

@@ -1,0 +1,171 @@
+"""`safechem-shield demo`: the whole pipeline into one run directory, on built-in defaults.
+
+Real components (default, lift in MuJoCo): scripted demos -> train (quick preset) -> rollouts
+-> calibrate (grid) -> evaluate -> report. With ``--sim toy`` the demos and training steps are
+replaced by the ``toy-risky`` estimator (no learning, no physics), which makes the same chain
+run in seconds; that is what the tests use.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .config import EvaluationReport, PipelineConfig
+from .report import build_report
+from .run_dir import RunDir
+from .stages import stage_calibrate, stage_evaluate, stage_rollouts
+
+
+@dataclass
+class DemoSizes:
+    """The demo's counts (each is a CLI flag)."""
+
+    demos: int = 150
+    members: int = 5
+    epochs: int | None = None
+    rollouts: int = 50
+    sizes: tuple[int, ...] = (1, 5)
+    groups: int = 2
+    episodes: int = 20
+
+
+def toy_config(**evaluation: Any) -> PipelineConfig:
+    """The toy components end to end (``--sim toy``)."""
+    return PipelineConfig.model_validate(
+        {
+            "simulators": ["toy"],
+            "tasks": ["toy"],
+            "estimator": {"name": "toy-risky", "config": {}},
+            "backup": {"name": "toy", "config": {}},
+            "rollouts": {"n_episodes": 60, "n_envs": 16},
+            "evaluation": {
+                "sizes": [1, 5],
+                "n_groups": 2,
+                "episodes_per_group": 20,
+                "n_envs": 16,
+                **evaluation,
+            },
+        }
+    )
+
+
+def real_config(run: RunDir, sims: list[str], tasks: list[str], sizes: DemoSizes) -> PipelineConfig:
+    """The trained ensemble (one checkpoint per task) with the FSM backup."""
+    return PipelineConfig.model_validate(
+        {
+            "simulators": sims,
+            "tasks": tasks,
+            "estimator": {
+                "name": "bc-rnn-ensemble",
+                "config": {"checkpoint": str(run.root / "checkpoints" / "{task}.pt")},
+            },
+            "backup": {"name": "fsm", "config": {}},
+            "rollouts": {"n_episodes": sizes.rollouts, "n_envs": 16},
+            "evaluation": {
+                "sizes": [k for k in sizes.sizes if k <= sizes.members],
+                "n_groups": sizes.groups,
+                "episodes_per_group": sizes.episodes,
+                "n_envs": 16,
+            },
+        }
+    )
+
+
+def make_demos_and_train(
+    run: RunDir, sim: str, tasks: list[str], sizes: DemoSizes, say: Callable[[str], None]
+) -> None:
+    """Scripted demonstrations and a quick ensemble per task (through the CLI commands)."""
+    from ..cli import main as cli_main
+    from ..errors import SafechemError
+
+    for task in tasks:
+        demos = run.root / "demos" / f"{task}.hdf5"
+        ckpt = run.root / "checkpoints" / f"{task}.pt"
+        if not demos.exists():
+            say(f"demos: {sizes.demos} scripted demonstrations of {task} in {sim}")
+            rc = cli_main(
+                [
+                    "demos",
+                    "--sim",
+                    sim,
+                    "--task",
+                    task,
+                    "--n",
+                    str(sizes.demos),
+                    "--out",
+                    str(demos),
+                ]
+            )
+            if rc != 0:
+                raise SafechemError(f"`safechem-shield demos` failed for {task} (exit {rc})")
+        if not ckpt.exists():
+            say(f"train: {sizes.members} members, quick preset, on {demos}")
+            argv = [
+                "train",
+                "--dataset",
+                str(demos),
+                "--out",
+                str(ckpt),
+                "--preset",
+                "quick",
+                "--members",
+                str(sizes.members),
+            ]
+            if sizes.epochs is not None:
+                argv += ["--epochs", str(sizes.epochs)]
+            rc = cli_main(argv)
+            if rc != 0:
+                raise SafechemError(f"`safechem-shield train` failed for {task} (exit {rc})")
+        run.record_stage(f"train:{task}", [demos, ckpt])
+
+
+def run_demo(
+    run: RunDir,
+    cfg: PipelineConfig,
+    *,
+    say: Callable[[str], None] = print,
+    progress: bool = True,
+    before: Callable[[], None] | None = None,
+) -> EvaluationReport:
+    """rollouts -> calibrate -> evaluate -> report on `run` (after `before`, e.g. training)."""
+    from .cli_args import Bar
+
+    t0 = time.perf_counter()
+    if before is not None:
+        before()
+    run.write_config(cfg)
+    n_ro = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
+    bar = Bar(n_ro * cfg.rollouts.shards, "rollouts", progress)
+    stage_rollouts(run, cfg, say, bar)
+    bar.close()
+    stage_calibrate(run, cfg, say)
+    from .evaluate import cell_specs
+    from .stages import thresholds_of
+
+    bar = Bar(len(cell_specs(cfg, thresholds_of(run, cfg))), "evaluate", progress)
+    report = stage_evaluate(run, cfg, say, bar)
+    bar.close()
+    build_report(run)
+    say(f"done in {time.perf_counter() - t0:.0f} s: {run.report}")
+    return report
+
+
+def summary_table(run: RunDir) -> str:
+    """The success and violation tables as printed at the end of the demo."""
+    tables = run.evaluation / "tables"
+    out = []
+    for name, title in (("success", "success rate %"), ("violations", "safety violations %")):
+        p = tables / f"{name}.md"
+        if p.exists():
+            out.append(f"{title}\n{p.read_text(encoding='utf-8')}")
+    return "\n".join(out)
+
+
+def demo_dir(out: str | None) -> RunDir:
+    from .run_dir import default_run_dir
+
+    return RunDir(Path(out) if out else default_run_dir())

@@ -1,0 +1,143 @@
+"""Where tasks run: in this process, in local worker processes, or as Ray tasks.
+
+Every task is a plain picklable call `fn(*args)`. `run_tasks` returns one result per task, in
+order; a task whose worker died (or raised) is retried `retries` times in a fresh pool and is
+otherwise reported in `TaskOutcome.error` — never silently dropped.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from ..errors import DependencyNotInstalled, require
+from .config import ExecutorSettings
+
+
+@dataclass
+class TaskOutcome:
+    """One task's result or the reason it has none."""
+
+    key: str
+    result: Any = None
+    error: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+
+Task = tuple[str, Callable[..., Any], tuple[Any, ...]]
+
+
+def run_tasks(
+    tasks: Sequence[Task],
+    settings: ExecutorSettings,
+    on_done: Callable[[TaskOutcome], None] | None = None,
+) -> list[TaskOutcome]:
+    """Run `(key, fn, args)` tasks; return their outcomes in the order given."""
+    outcomes: dict[str, TaskOutcome] = {}
+    pending = list(tasks)
+    for _attempt in range(settings.retries + 1):
+        if not pending:
+            break
+        if settings.kind == "ray":
+            done = _run_ray(pending, settings, on_done)
+        elif settings.workers == 0:
+            done = _run_inline(pending, on_done)
+        else:
+            done = _run_pool(pending, settings, on_done)
+        outcomes.update(done)
+        pending = [t for t in pending if not outcomes[t[0]].ok]
+    return [outcomes[key] for key, _, _ in tasks]
+
+
+def _run_inline(
+    tasks: Sequence[Task], on_done: Callable[[TaskOutcome], None] | None
+) -> dict[str, TaskOutcome]:
+    out: dict[str, TaskOutcome] = {}
+    for key, fn, args in tasks:
+        try:
+            res = TaskOutcome(key, fn(*args))
+        except Exception as exc:
+            res = TaskOutcome(key, error=_describe(exc))
+        out[key] = res
+        if on_done is not None:
+            on_done(res)
+    return out
+
+
+def _run_pool(
+    tasks: Sequence[Task],
+    settings: ExecutorSettings,
+    on_done: Callable[[TaskOutcome], None] | None,
+) -> dict[str, TaskOutcome]:
+    out: dict[str, TaskOutcome] = {}
+    ctx = mp.get_context(settings.start_method)
+    workers = max(1, min(settings.workers, len(tasks)))
+    # a worker that dies breaks the pool: every unfinished task is reported and retried
+    with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        futures = {pool.submit(fn, *args): key for key, fn, args in tasks}
+        for fut in cf.as_completed(futures):
+            key = futures[fut]
+            try:
+                res = TaskOutcome(key, fut.result())
+            except cf.process.BrokenProcessPool as exc:
+                res = TaskOutcome(key, error=f"worker process died ({exc})")
+            except Exception as exc:
+                res = TaskOutcome(key, error=_describe(exc))
+            out[key] = res
+            if on_done is not None:
+                on_done(res)
+    return out
+
+
+def _run_ray(
+    tasks: Sequence[Task],
+    settings: ExecutorSettings,
+    on_done: Callable[[TaskOutcome], None] | None,
+) -> dict[str, TaskOutcome]:
+    ray = require("ray", "ray")
+    if not ray.is_initialized():
+        if settings.address:
+            ray.init(address=settings.address, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(num_cpus=settings.ray_num_cpus, include_dashboard=False, log_to_driver=False)
+    remote = ray.remote(max_retries=0)(_call)
+    refs = {remote.remote(fn, args): key for key, fn, args in tasks}
+    out: dict[str, TaskOutcome] = {}
+    waiting = list(refs)
+    while waiting:
+        ready, waiting = ray.wait(waiting, num_returns=1)
+        ref = ready[0]
+        key = refs[ref]
+        try:
+            res = TaskOutcome(key, ray.get(ref))
+        except Exception as exc:  # RayTaskError, WorkerCrashedError, ...
+            res = TaskOutcome(key, error=_describe(exc))
+        out[key] = res
+        if on_done is not None:
+            on_done(res)
+    return out
+
+
+def _call(fn: Callable[..., Any], args: tuple[Any, ...]) -> Any:
+    return fn(*args)
+
+
+def _describe(exc: BaseException) -> str:
+    last = traceback.format_exception_only(type(exc), exc)[-1].strip()
+    return last[:500]
+
+
+def ray_available() -> bool:
+    """Whether Ray can be imported."""
+    try:
+        require("ray", "ray")
+    except DependencyNotInstalled:
+        return False
+    return True

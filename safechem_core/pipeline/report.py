@@ -1,0 +1,128 @@
+"""One static HTML page with every table and figure of a run (figures inlined as base64 PNG,
+no scripts, no external links: it reads offline)."""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+
+from ..atomic import write_text
+from .run_dir import RunDir
+
+_CSS = """body{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#222}
+table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:13px}
+td,th{border:1px solid #bbb;padding:3px 7px;text-align:right}th{background:#eee}
+img{max-width:100%;border:1px solid #ddd;margin:.3em 0}h2{border-bottom:2px solid #446}
+.warn{background:#fdd;padding:.5em;border:1px solid #c66}code{background:#f4f4f4}"""
+
+
+def _md_table_to_html(text: str) -> str:
+    lines = [ln for ln in text.strip().splitlines() if ln.startswith("|")]
+    if len(lines) < 2:
+        return f"<pre>{html.escape(text)}</pre>"
+    out = ["<table>"]
+    for i, ln in enumerate(lines):
+        if i == 1:
+            continue
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        tag = "th" if i == 0 else "td"
+        row = []
+        for c in cells:
+            bold = c.startswith("**") and c.endswith("**")
+            c = html.escape(c.strip("*"))
+            row.append(f"<{tag}>{'<b>' + c + '</b>' if bold else c}</{tag}>")
+        out.append("<tr>" + "".join(row) + "</tr>")
+    out.append("</table>")
+    return "\n".join(out)
+
+
+def _img(path: Path) -> str:
+    data = base64.b64encode(path.read_bytes()).decode()
+    return (
+        f'<figure><img alt="{html.escape(path.name)}" src="data:image/png;base64,{data}">'
+        f"<figcaption>{html.escape(path.name)}</figcaption></figure>"
+    )
+
+
+def _section(title: str, parts: list[str]) -> str:
+    return f"<h2>{html.escape(title)}</h2>\n" + "\n".join(parts) if parts else ""
+
+
+def build_report(run: RunDir) -> Path:
+    """Write RUN/report.html from whatever stages the run has finished."""
+    root = run.root
+    body: list[str] = [f"<h1>SAFE-CHEM run <code>{html.escape(root.name)}</code></h1>"]
+    if run.manifest_path.exists():
+        man = json.loads(run.manifest_path.read_text(encoding="utf-8"))
+        vers = ", ".join(f"{k} {v}" for k, v in man.get("versions", {}).items() if v)
+        body.append(
+            f"<p>config hash <code>{man.get('config_hash', '')[:16]}</code>; "
+            f"{html.escape(vers)}</p>"
+        )
+    ev = run.evaluation
+    if (ev / "report.json").exists():
+        rep = json.loads((ev / "report.json").read_text(encoding="utf-8"))
+        if rep.get("missing_cells"):
+            body.append(
+                f'<p class="warn">INCOMPLETE: {len(rep["missing_cells"])} cell(s) have '
+                "no result: " + html.escape(", ".join(rep["missing_cells"][:20])) + "</p>"
+            )
+    names = {
+        "success": "Task success rate (%) by ensemble size and threshold",
+        "violations": "Safety-violation rate (%) by ensemble size and threshold",
+        "ensemble_size": "Success rate of the ensemble alone by size",
+        "details": "Every row: interventions, switch step, completion time",
+    }
+    parts = [
+        f"<h3>{html.escape(title)}</h3>"
+        + _md_table_to_html((ev / "tables" / f"{name}.md").read_text(encoding="utf-8"))
+        for name, title in names.items()
+        if (ev / "tables" / f"{name}.md").exists()
+    ]
+    parts += [_img(p) for p in sorted((ev / "figures").glob("*.png"))]
+    body.append(_section("Evaluation", parts))
+    parts = []
+    for cal in sorted((root / "calibration").glob("*/*/m*")):
+        label = "/".join(cal.relative_to(root / "calibration").parts)
+        if (cal / "grid.md").exists():
+            info = json.loads((cal / "calibration.json").read_text(encoding="utf-8"))
+            parts.append(
+                f"<h3>{html.escape(label)}: window={info['window']}, n_peaks="
+                f"{info['n_peaks']} (F1 {info['chosen_f1']:.3f}; "
+                f"{info['n_success']} successful / {info['n_failed']} failed "
+                "rollouts)</h3>"
+            )
+            parts.append(_md_table_to_html((cal / "grid.md").read_text(encoding="utf-8")))
+        th = cal / "thresholds.json"
+        if th.exists():
+            t = json.loads(th.read_text(encoding="utf-8"))
+            rows = [
+                "| q | " + " | ".join(f"θ[{c}]" for c in t["components"]) + " |",
+                "|" + "---|" * (len(t["components"]) + 1),
+            ]
+            rows += [
+                f"| {q} | " + " | ".join(f"{v:.3g}" for v in t["theta"][i]) + " |"
+                for i, q in enumerate(t["quantiles"])
+            ]
+            parts.append(_md_table_to_html("\n".join(rows)))
+        if (cal / "density.png").exists():
+            parts.append(_img(cal / "density.png"))
+    body.append(_section("Calibration (grid search and thresholds)", parts))
+    cmp_md = run.compare / "comparison.md"
+    if cmp_md.exists():
+        body.append(
+            _section(
+                "Cross-simulator comparison",
+                [_md_table_to_html(cmp_md.read_text(encoding="utf-8"))],
+            )
+        )
+    page = (
+        "<!DOCTYPE html>\n<html><head><meta charset='utf-8'><title>SAFE-CHEM run "
+        f"{html.escape(root.name)}</title><style>{_CSS}</style></head><body>\n"
+        + "\n".join(b for b in body if b)
+        + "\n</body></html>\n"
+    )
+    write_text(run.report, page)
+    return run.report

@@ -1,0 +1,335 @@
+"""The batched episode loop every pipeline stage shares.
+
+`run_episodes` steps `n_envs` environments together, one policy call per control step for all
+of them. An env whose episode ends is reset on its own (masked reset) and refilled with the next
+episode until every requested seed has run. Episode i always uses its own seed; with a simulator
+that supports per-env seeds (`TaskEnv.seeds_per_env`) an episode is the same whatever slot it
+runs in, so results do not depend on `n_envs`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+
+from ..interfaces import BackupController, TaskEnv, TaskState, UncertaintyEstimator
+from ..layout import ACTION_DIM
+
+
+@dataclass
+class StepOut:
+    """A policy's action and diagnostics for one step (`n` envs).
+
+    Attributes:
+        action: `(n, 8)`.
+        sigma2: `(n, A)` ensemble variance or None (no ensemble ran).
+        member_actions: `(M, n, 8)` or None.
+        switched: `(n,)` bool, under backup control; switch_step: `(n,)` int, -1 if not.
+        fault: per env, None or what handed over.
+    """
+
+    action: np.ndarray
+    sigma2: np.ndarray | None = None
+    member_actions: np.ndarray | None = None
+    switched: np.ndarray | None = None
+    switch_step: np.ndarray | None = None
+    fault: list[str | None] | None = None
+
+
+class Policy(Protocol):
+    """What `run_episodes` drives: an ensemble alone, a Shield, or a backup alone."""
+
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None: ...
+
+    def act(self, obs: np.ndarray, state: TaskState) -> StepOut: ...
+
+
+@dataclass
+class Timings:
+    """Wall time by part of the loop (s)."""
+
+    policy_s: float = 0.0
+    estimator_s: float = 0.0
+    physics_s: float = 0.0
+    reset_s: float = 0.0
+    other_s: float = 0.0
+    steps: int = 0
+
+    def add(self, other: Timings) -> None:
+        for name in self.__dataclass_fields__:
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+
+
+class EnsemblePolicy:
+    """The ensemble acting alone (no intervention): its mean action every step."""
+
+    def __init__(self, estimator: UncertaintyEstimator) -> None:
+        self.estimator = estimator
+        self.estimator_s = 0.0
+
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        self.estimator.reset(n_envs=n_envs, mask=mask)
+
+    def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
+        t0 = time.perf_counter()
+        out = self.estimator.predict(obs)
+        self.estimator_s += time.perf_counter() - t0
+        return StepOut(
+            np.asarray(out.action), np.asarray(out.sigma2), np.asarray(out.member_actions)
+        )
+
+
+class ShieldPolicy:
+    """The Shield (estimator + switcher + backup)."""
+
+    def __init__(self, shield: Any) -> None:
+        self.shield = shield
+        self.estimator_s = 0.0
+
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        self.shield.reset(n_envs=n_envs, mask=mask)
+
+    def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
+        action, info = self.shield.step(obs, state)
+        self.estimator_s += info.estimator_time_s
+        return StepOut(
+            action, info.sigma2, info.member_actions, info.switched, info.switch_step, info.fault
+        )
+
+
+class BackupPolicy:
+    """The backup controller alone, from the first step (the baseline row)."""
+
+    def __init__(self, backup: BackupController) -> None:
+        self.backup = backup
+        self.estimator_s = 0.0
+        self._n = 0
+
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        if n_envs is not None:
+            self._n = n_envs
+        self.backup.reset(n_envs=n_envs, mask=mask)
+
+    def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
+        out = self.backup.act(state, obs, np.ones(state.n_envs, dtype=bool))
+        n = state.n_envs
+        return StepOut(
+            np.asarray(out.action), switched=np.ones(n, bool), switch_step=np.zeros(n, np.int64)
+        )
+
+
+@dataclass
+class EpisodeResult:
+    """One finished episode.
+
+    Attributes:
+        seed: its seed; success / violation_kind / length: outcome (length in control steps).
+        switched, switch_step: whether and when (step index, -1: never) the backup took over.
+        obs `(T, 29)`, actions `(T, 8)`, sigma2 `(T, A)`, member_actions `(T, M, 8)`,
+        rewards `(T,)`: per-step records (None unless recorded).
+    """
+
+    seed: int
+    success: bool
+    violation_kind: str | None
+    length: int
+    switched: bool = False
+    switch_step: int = -1
+    fault: str | None = None
+    obs: np.ndarray | None = None
+    actions: np.ndarray | None = None
+    sigma2: np.ndarray | None = None
+    member_actions: np.ndarray | None = None
+    rewards: np.ndarray | None = None
+
+
+@dataclass
+class _Slot:
+    episode: int = -1  # index into seeds, -1: idle
+    steps: int = 0
+    obs: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    sigma2: list[np.ndarray] = field(default_factory=list)
+    members: list[np.ndarray] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    trace: list[np.ndarray] = field(default_factory=list)
+
+    def clear(self) -> None:
+        self.steps = 0
+        for name in ("obs", "actions", "sigma2", "members", "rewards", "trace"):
+            getattr(self, name).clear()
+
+
+def reset_slots(env: TaskEnv, seeds_by_slot: dict[int, int]) -> np.ndarray:
+    """Reset the given slots, each from its own episode seed; return the batch's obs `(n, 29)`.
+
+    With `env.seeds_per_env` one call does it (the episode does not depend on the slot);
+    otherwise one masked reset per slot (the episode is the seed's draw for that slot).
+    """
+    n = env.n_envs
+    mask = np.zeros(n, dtype=bool)
+    mask[list(seeds_by_slot)] = True
+    if getattr(env, "seeds_per_env", False):
+        seeds = np.zeros(n, dtype=np.int64)
+        for j, s in seeds_by_slot.items():
+            seeds[j] = s
+        batch_obs, _ = env.reset(seed=seeds, mask=None if mask.all() else mask)
+        return np.asarray(batch_obs)
+    last: Any = None
+    for j, s in seeds_by_slot.items():
+        one = np.zeros(n, dtype=bool)
+        one[j] = True
+        last, _ = env.reset(seed=int(s), mask=None if n == 1 else one)
+    return np.asarray(last)
+
+
+def run_episodes(
+    env: TaskEnv,
+    policy: Policy,
+    seeds: Sequence[int],
+    *,
+    record: bool = False,
+    trace_seeds: Sequence[int] = (),
+    progress: Any = None,
+    timings: Timings | None = None,
+) -> list[EpisodeResult]:
+    """Run one episode per seed on `env` (all its envs stepped together).
+
+    Args:
+        env: the batch of `n_envs` environments.
+        policy: see `Policy`.
+        seeds: episode seeds, in order; the results come back in the same order.
+        record: keep the per-step obs, actions, sigma2, member actions and rewards.
+        trace_seeds: seeds whose `sigma2` is kept even without `record` (for figures).
+        progress: optional callable `(n_done)` after each finished episode.
+        timings: accumulates wall time by part.
+
+    Returns:
+        One `EpisodeResult` per seed.
+    """
+    n = env.n_envs
+    tm = timings if timings is not None else Timings()
+    results: list[EpisodeResult | None] = [None] * len(seeds)
+    slots = [_Slot() for _ in range(n)]
+    traced = set(int(s) for s in trace_seeds)
+    next_ep = 0
+    first: dict[int, int] = {}
+    for j in range(n):
+        # idle slots (fewer episodes than envs) replay the last seed; their steps are ignored
+        first[j] = int(seeds[min(next_ep, len(seeds) - 1)])
+        if next_ep < len(seeds):
+            slots[j].episode = next_ep
+            next_ep += 1
+    t0 = time.perf_counter()
+    obs = reset_slots(env, first)
+    policy.reset(n_envs=n)
+    tm.reset_s += time.perf_counter() - t0
+    done_count = 0
+    est0 = getattr(policy, "estimator_s", 0.0)
+    while any(s.episode >= 0 for s in slots):
+        t1 = time.perf_counter()
+        state = env.task_state()
+        out = policy.act(obs, state)
+        t2 = time.perf_counter()
+        action = np.asarray(out.action, dtype=np.float64)
+        idle = np.array([s.episode < 0 for s in slots])
+        if idle.any():  # hold idle envs where they are
+            action = action.copy()
+            action[idle, :7] = state.joint_pos[idle]
+            action[idle, 7] = state.finger_pos[idle].sum(axis=1)
+        for j, s in enumerate(slots):
+            if s.episode < 0:
+                continue
+            if record:
+                s.obs.append(obs[j].copy())
+                s.actions.append(action[j].copy())
+                if out.sigma2 is not None:
+                    s.sigma2.append(np.asarray(out.sigma2[j]).copy())
+                if out.member_actions is not None:
+                    s.members.append(np.asarray(out.member_actions[:, j]).copy())
+            elif out.sigma2 is not None and int(seeds[s.episode]) in traced:
+                s.trace.append(np.asarray(out.sigma2[j]).copy())
+        t3 = time.perf_counter()
+        obs, reward, terminated, truncated, info = env.step(action)
+        t4 = time.perf_counter()
+        success = np.asarray(info.get("success", np.zeros(n, bool)), dtype=bool)
+        violation = np.asarray(info.get("safety_violation", np.zeros(n, bool)), dtype=bool)
+        kinds = list(info.get("violation_kind", [None] * n))
+        done = np.asarray(terminated, bool) | np.asarray(truncated, bool) | success | violation
+        refill: dict[int, int] = {}
+        for j, s in enumerate(slots):
+            if s.episode < 0:
+                continue
+            s.steps += 1
+            if record:
+                s.rewards.append(float(reward[j]))
+            if not done[j]:
+                continue
+            ep = s.episode
+            results[ep] = _finish(
+                s,
+                int(seeds[ep]),
+                bool(success[j]),
+                (kinds[j] or "violation") if violation[j] else None,
+                s.steps,
+                out,
+                j,
+                record,
+            )
+            done_count += 1
+            if progress is not None:
+                progress(done_count)
+            s.clear()
+            if next_ep < len(seeds):
+                s.episode = next_ep
+                refill[j] = int(seeds[next_ep])
+                next_ep += 1
+            else:
+                s.episode = -1
+        t5 = time.perf_counter()
+        if refill:
+            obs = reset_slots(env, refill)
+            mask = np.zeros(n, dtype=bool)
+            mask[list(refill)] = True
+            policy.reset(mask=mask)
+        t6 = time.perf_counter()
+        tm.policy_s += t2 - t1
+        tm.physics_s += t4 - t3
+        tm.reset_s += t6 - t5
+        tm.other_s += (t3 - t2) + (t5 - t4)
+        tm.steps += 1
+    tm.estimator_s += getattr(policy, "estimator_s", 0.0) - est0
+    assert all(r is not None for r in results)
+    return [r for r in results if r is not None]
+
+
+def _finish(
+    s: _Slot,
+    seed: int,
+    success: bool,
+    kind: str | None,
+    length: int,
+    out: StepOut,
+    j: int,
+    record: bool,
+) -> EpisodeResult:
+    switched = bool(out.switched[j]) if out.switched is not None else False
+    switch_step = int(out.switch_step[j]) if out.switch_step is not None else -1
+    fault = out.fault[j] if out.fault is not None else None
+    res = EpisodeResult(seed, success, kind, length, switched, switch_step, fault)
+    if record:
+        t = len(s.actions)
+        res.obs = np.asarray(s.obs).reshape(t, -1)
+        res.actions = np.asarray(s.actions).reshape(t, ACTION_DIM)
+        res.rewards = np.asarray(s.rewards)
+        if s.sigma2:
+            res.sigma2 = np.asarray(s.sigma2)
+        if s.members:
+            res.member_actions = np.asarray(s.members)
+    elif s.trace:
+        res.sigma2 = np.asarray(s.trace)
+    return res
