@@ -4,7 +4,8 @@
 
 Both compute the same counts / flags / switch (checked); the naive version keeps the whole
 history and re-counts the last window + 1 steps every step (vectorised over envs and
-components, so the comparison is about the algorithm, not Python loops).
+components, so the comparison is about the algorithm, not Python loops). The naive version skips
+all input validation, which dominates the switcher's cost at n_envs = 1.
 """
 
 from __future__ import annotations
@@ -31,9 +32,9 @@ class NaiveRescan:
     def update(self, sigma2: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         self.hist[self.t] = sigma2
         lo = max(0, self.t - self.window)
-        counts = np.count_nonzero(~(self.hist[lo : self.t + 1] < theta), axis=0)
+        counts = (~(self.hist[lo : self.t + 1] < theta)).sum(axis=0)
         flagged = counts >= self.n_peaks
-        self.switched |= np.count_nonzero(flagged, axis=1) >= self.min_components
+        self.switched |= flagged.sum(axis=1) >= self.min_components
         self.t += 1
         return counts, self.switched.copy()
 

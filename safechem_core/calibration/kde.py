@@ -288,19 +288,18 @@ def _binned_grid(
     cut = _upper_cut(mean, std, h, q_max) + _TAIL_H * h
     if cut < b - _TAIL_H * h:
         b = cut
-        x = x[x <= b]
+        x = x[x < b - h]  # the dropped samples lie > 11 h above every candidate root
     n_grid = int(min(_MAX_BINS, max(n_bins, np.ceil((b - a) / h * _BINS_PER_H) + 1)))
     delta = (b - a) / (n_grid - 1)
     t = x - a
     t *= 1.0 / delta
-    idx = t.astype(np.intp)
-    np.clip(idx, 0, n_grid - 2, out=idx)
+    idx = t.astype(np.intp)  # in [0, n_grid - 2]: every kept sample is > h inside [a, b]
     t -= idx
     frac_sum = np.bincount(idx, weights=t, minlength=n_grid)
     w = np.bincount(idx, minlength=n_grid) - frac_sum
     w[1:] += frac_sum[:-1]
-    t -= t * t  # t (1 - t), the second-order binning term, at the cell midpoints
-    w2 = np.bincount(idx, weights=t, minlength=n_grid)
+    t *= t  # sum t (1 - t) = sum t - sum t^2: the second-order term, at the cell midpoints
+    w2 = frac_sum - np.bincount(idx, weights=t, minlength=n_grid)
     half = int(min(np.ceil(_TAIL_H * h / delta), n_grid))
     d = np.arange(-half, half + 1) * (delta / h)
     step = (d > 0).astype(np.float64)
@@ -332,7 +331,9 @@ def _binned_quantiles(x: np.ndarray, qs: np.ndarray, n_bins: int) -> tuple[np.nd
     Returns the thresholds `(Q,)` and Scott's bandwidth h.
     """
     mean = float(x.mean())
-    std = float(np.sqrt(np.dot(x - mean, x - mean) / (x.size - 1)))
+    dev = x - mean
+    std = float(np.sqrt(np.dot(dev, dev) / (x.size - 1)))
+    del dev
     h = x.size ** (-0.2) * std
     grid, F, f = _binned_grid(x, h, n_bins, float(qs.max()), mean, std)
     k = np.clip(np.searchsorted(F, qs, side="left") - 1, 0, grid.size - 2)

@@ -202,7 +202,7 @@ class PeakWindowSwitcher(Switcher):
         crossed = ~(s < th)
         counts = self._win.push(crossed)
         flagged = counts >= self.n_peaks
-        now = np.count_nonzero(flagged, axis=1) >= self.min_components
+        now = flagged.sum(axis=1) >= self.min_components  # (count_nonzero(axis) is slower)
         if now.any():
             first = now & (self._switch_step < 0)
             self._switch_step[first] = self._steps[first]
