@@ -5,8 +5,12 @@ constraint: each step it asks for ``v = positionGain · (q* − q) / dt`` (with 
 so the error decays by ``(1 − positionGain)`` per step, a first-order lag of time constant
 ``dt / positionGain``. The MuJoCo servo ``kp (q* − q) − kv q̇`` with ``kv = kp / 10`` is
 overdamped with its slow pole at ``kp / kv``, i.e. a lag of ``kv / kp`` = 0.1 s. So we set
-``positionGain = dt · kp / kv`` and the force limit to the torque limit: both engines follow a
-target along the same first-order curve, and both hold a target with no gravity sag.
+``positionGain = 1 − exp(−dt · kp / kv)`` and the force limit to the torque limit: both engines
+follow a target along the same first-order curve, and both hold a target with no gravity sag.
+What PyBullet's motor lacks is the servo's inertial term (``I q̈ / kp``): while accelerating,
+the two engines differ by a few mrad (see tests/pybullet); at rest they agree to ~1e-4 rad.
+Pick a PyBullet step that divides the 20 ms control period (4 ms or 2 ms, not 1/240 s), or
+the two engines' clocks drift apart.
 
 Use a DIRECT client (`connect_direct`); nothing here opens a window.
 """
@@ -49,12 +53,12 @@ def servo_gains(
         gain), each position gain ``dt / τ`` with τ the MuJoCo servo's lag (see module doc).
     """
     kp, kv = np.asarray(description.kp), np.asarray(description.kv)
-    tau = np.where(kp > 0, kv / kp, 0.0)
-    arm = np.minimum(1.0, timestep / np.maximum(tau, 1e-9))
+    # the error shrinks by (1 − gain) per step; exp(−dt/τ) is the continuous lag's decay
+    arm = 1.0 - np.exp(-timestep * kp / np.maximum(kv, 1e-12))
     f = description.fingers
     # width servo on w = q_l + q_r against the finger damping: τ = (kv + c/2) / kp
     tau_g = (f.gripper_kv + f.joint_damping / 2.0) / f.gripper_kp
-    return arm, np.ones(7), float(min(1.0, timestep / tau_g)), 1.0
+    return arm, np.ones(7), float(1.0 - np.exp(-timestep / tau_g)), 1.0
 
 
 @dataclass

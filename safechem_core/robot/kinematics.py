@@ -186,12 +186,15 @@ class Kinematics:
         tol_rot: float,
         damping: float,
         max_step: float,
+        abandon_stalled: bool = True,
     ) -> tuple[Array, NDArray[np.bool_], Array, Array, NDArray[np.int64]]:
         """One IK attempt from ``q`` (n, 7): Levenberg-Marquardt-damped least squares.
 
         λ shrinks after a step that lowered the error and grows (the step is undone) after
         one that did not; joints pinned at a limit and pushed outwards drop out of the step
-        (an active set), so clamping does not stall the other joints.
+        (an active set), so clamping does not stall the other joints. With
+        ``abandon_stalled``, a sample whose error stops falling is given up early (a restart
+        from elsewhere is cheaper than crawling out of a local minimum).
         """
         q = q.copy()
         n = q.shape[0]
@@ -234,7 +237,7 @@ class Kinematics:
             # give up where the damping exploded or the error stopped falling (a local
             # minimum against the limits): a restart from elsewhere is cheaper
             alive = ~done[active] & (lam[active] < 1e6)
-            if (it + 1) % _STALL_WINDOW == 0:
+            if abandon_stalled and (it + 1) % _STALL_WINDOW == 0:
                 alive &= cost[active] < _STALL_RATIO * checkpoint[active]
                 checkpoint[active] = cost[active]
             active = active[alive]
@@ -266,7 +269,9 @@ class Kinematics:
         Each iteration solves ``dq = Jᵀ (J Jᵀ + λ² I)⁻¹ e`` for the pose error ``e``
         (position, and the rotation vector of ``R_target · Rᵀ`` when ``target_quat`` is
         given), scales ``dq`` to at most ``max_step`` rad, and clamps ``q`` to the limits.
-        Targets not solved after ``max_iters`` restart from seeded random in-limit angles.
+        Targets not solved after ``max_iters`` (or whose error stopped halving every 15
+        iterations, while restarts remain) restart from seeded random in-limit angles; the
+        last attempt always runs to ``max_iters``.
 
         Args:
             target_pos: TCP positions (..., 3), m, base frame.
@@ -308,6 +313,7 @@ class Kinematics:
             q[todo], ok, pe, re, its = self._solve(
                 q[todo], pos_t[todo], None if rot_t is None else rot_t[todo],
                 max_iters, tol_pos, tol_rot, damping, max_step,
+                abandon_stalled=attempt < restarts,  # the last attempt runs to max_iters
             )  # fmt: skip
             done[todo], pos_err[todo], rot_err[todo] = ok, pe, re
             iterations[todo] += its

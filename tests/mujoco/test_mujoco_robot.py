@@ -134,7 +134,7 @@ def test_joints_never_leave_the_limits(robot) -> None:  # type: ignore[no-untype
     model, h = robot
     data = _reset(model, h)
     rng = np.random.default_rng(2)
-    worst = 0.0
+    worst = -np.inf
     for _ in range(6):
         target = rng.choice([-10.0, 10.0], size=7)  # far outside every limit
         lo, hi = _hold(model, data, h, target, 0.08, 1.0)

@@ -26,7 +26,7 @@ HOME = np.array(DESC.home)
 @pytest.fixture()
 def robot():  # type: ignore[no-untyped-def]
     client = connect_direct()
-    p.setTimeStep(1.0 / 240.0, physicsClientId=client)
+    p.setTimeStep(0.004, physicsClientId=client)
     try:
         yield load_fp3(client)
     finally:
@@ -125,7 +125,7 @@ def test_held_targets_tcp_equals_fk_and_joints_track(robot) -> None:  # type: ig
 
 def test_joints_stay_within_the_limits(robot) -> None:  # type: ignore[no-untyped-def]
     rng = np.random.default_rng(2)
-    worst = 0.0
+    worst = -np.inf
     for _ in range(6):
         lo, hi = _step_to(robot, rng.choice([-10.0, 10.0], size=7))
         worst = max(worst, float(np.max(LOWER - lo)), float(np.max(hi - UPPER)))
@@ -159,7 +159,7 @@ def test_wrist_sensor_reads_the_hand_weight(robot) -> None:  # type: ignore[no-u
 
 
 def test_parity_with_mujoco() -> None:
-    """Same targets, MuJoCo (dt 2 ms) and PyBullet (dt 1/240 s), at the 50 Hz control rate."""
+    """Same targets, MuJoCo (dt 2 ms) and PyBullet (dt 4 ms), at the 50 Hz control rate."""
     mujoco = pytest.importorskip("mujoco")
     from safechem_mujoco.robot import build_robot_spec
 
@@ -172,7 +172,7 @@ def test_parity_with_mujoco() -> None:
     data.ctrl[ai] = [*HOME, 0.08]
     client = connect_direct()
     try:
-        p.setTimeStep(1.0 / 240.0, physicsClientId=client)
+        p.setTimeStep(0.004, physicsClientId=client)
         robot = load_fp3(client)
         held_q, held_x, moving_q, moving_x = [], [], [], []
         start = HOME
