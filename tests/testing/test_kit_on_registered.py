@@ -38,7 +38,7 @@ BACKUP_ENVS: dict[str, Callable[[], safechem_core.TaskEnv]] = {
     "hold": lambda: safechem_core.make_env("toy", "toy", n_envs=2, seed=0),
 }
 
-ESTIMATORS_HERE = {"toy"}
+ESTIMATORS_HERE = {"toy", "toy-risky"}
 
 
 def _registered(kind: str) -> list[str]:
