@@ -22,6 +22,12 @@ EXPORTED_MODELS: list[str] = [
     "safechem_core.ensemble.config:BcRnnEnsembleConfig",
     "safechem_core.bridge.config:BridgeConfig",
     "safechem_core.bridge.config:BridgeCounters",
+    "safechem_core.pipeline.config:PipelineConfig",
+    "safechem_core.pipeline.config:CalibrationReport",
+    "safechem_core.pipeline.config:CellResult",
+    "safechem_core.pipeline.config:EvaluationReport",
+    "safechem_core.pipeline.config:ComparisonReport",
+    "safechem_core.pipeline.config:RunManifest",
 ]
 
 

@@ -288,7 +288,7 @@ class EvaluationReport(StrictModel):
     )
     complete: bool
     thresholds_source: dict[str, str] = Field(
-        default_factory=dict, description="'sim/task/m<k>' -> thresholds file used"
+        default_factory=dict, description="'sim/task/m<k>' -> sha256 of the thresholds used"
     )
 
 

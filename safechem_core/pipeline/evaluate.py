@@ -291,7 +291,11 @@ def run_sweep(
         rows=summarise(cells, specs),
         missing_cells=missing,
         complete=not missing,
-        thresholds_source={f"{s}/{t}/m{k}": str(p) for (s, t, k), p in sorted(thresholds.items())},
+        thresholds_source={
+            f"{s}/{t}/m{k}": file_sha256(p)
+            for (s, t, k), p in sorted(thresholds.items())
+            if p.exists()
+        },
     )
     write_json(out / "report.json", report.model_dump(mode="json"))
     if errors:

@@ -1,0 +1,95 @@
+"""The pipeline commands end to end on the toy components (demo, calibrate --grid, evaluate,
+compare, report)."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from safechem_core.cli import main
+
+
+@pytest.mark.usefixtures("host")
+def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
+    run = tmp_path / "run"
+    flags = [
+        "--rollouts",
+        "30",
+        "--groups",
+        "2",
+        "--episodes",
+        "6",
+        "--n-envs",
+        "4",
+        "--thresholds",
+        "none,0.9",
+        "--no-progress",
+    ]
+    assert main(["demo", "--sim", "toy", "--out", str(run), *flags]) == 0
+    out = capsys.readouterr().out
+    assert "success rate %" in out and "safety violations %" in out
+    for rel in (
+        "config.json",
+        "manifest.json",
+        "rollouts/toy/toy/m5.hdf5",
+        "calibration/toy/toy/m5/thresholds.json",
+        "calibration/toy/toy/m5/grid.md",
+        "calibration/toy/toy/m5/density.png",
+        "evaluation/report.json",
+        "evaluation/tables/success.csv",
+        "evaluation/tables/violations.md",
+        "evaluation/figures/sweep__toy__toy.png",
+        "report.html",
+    ):
+        assert (run / rel).is_file(), rel
+    man = json.loads((run / "manifest.json").read_text())
+    assert set(man["stages"]) == {"rollouts", "calibrate", "evaluate"}
+    assert man["versions"]["numpy"] and man["stages"]["calibrate"]["artifacts"]
+    page = (run / "report.html").read_text()
+    assert page.count("data:image/png;base64,") >= 3
+    assert not re.search(r"(src|href)=\"https?://", page)  # reads offline
+    assert "<table>" in page and "window=" in page
+
+    report = (run / "evaluation" / "report.json").read_bytes()
+    # the same command again resumes: nothing changes
+    assert main(["evaluate", str(run), "--no-progress"]) == 0
+    assert (run / "evaluation" / "report.json").read_bytes() == report
+    assert main(["calibrate", str(run), "--grid"]) == 0
+    assert "| window | n_peaks |" in capsys.readouterr().out
+    assert main(["compare", str(run), "--source", "toy", "--sims", "toy"]) == 0
+    assert (run / "compare" / "comparison.md").is_file()
+    assert main(["report", str(run)]) == 0
+    assert "Cross-simulator comparison" in (run / "report.html").read_text()
+
+
+@pytest.mark.usefixtures("host")
+def test_demo_twice_with_the_same_seeds_gives_identical_reports(tmp_path) -> None:
+    flags = [
+        "--sim",
+        "toy",
+        "--rollouts",
+        "20",
+        "--groups",
+        "2",
+        "--episodes",
+        "5",
+        "--thresholds",
+        "none,0.95",
+        "--no-progress",
+    ]
+    for name in ("a", "b"):
+        assert main(["demo", "--out", str(tmp_path / name), *flags]) == 0
+    for rel in (
+        "evaluation/report.json",
+        "evaluation/tables/success.md",
+        "calibration/toy/toy/m5/thresholds.json",
+        "calibration/toy/toy/m5/grid.csv",
+    ):
+        assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
+
+
+def test_not_a_run_directory_is_a_clear_error(tmp_path, capsys) -> None:
+    assert main(["report", str(tmp_path)]) == 2
+    assert "not a run directory" in capsys.readouterr().err

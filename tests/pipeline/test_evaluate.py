@@ -1,0 +1,130 @@
+"""The sweep: reproducible, resumable, honest about cells that have no result."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydantic import Field
+
+from safechem_core.hookspecs import hookimpl
+from safechem_core.pipeline.config import PipelineConfig
+from safechem_core.pipeline.evaluate import cell_specs, run_sweep
+from safechem_core.pipeline.run_dir import RunDir
+from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thresholds_of
+from safechem_core.pipeline.toy import RiskyToyConfig, RiskyToyEstimator
+
+
+@pytest.fixture
+def calibrated(tmp_path, host, small_config) -> tuple[RunDir, PipelineConfig]:
+    run = RunDir(tmp_path / "run")
+    cfg = small_config()
+    run.write_config(cfg)
+    stage_rollouts(run, cfg)
+    stage_calibrate(run, cfg)
+    return run, cfg
+
+
+def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(calibrated, tmp_path) -> None:
+    run, cfg = calibrated
+    th = thresholds_of(run, cfg)
+    a = run_sweep(cfg, th, tmp_path / "a", figures=False)
+    b = run_sweep(cfg, th, tmp_path / "b", figures=False)
+    assert a.complete and not a.missing_cells
+    assert (tmp_path / "a" / "report.json").read_bytes() == (
+        tmp_path / "b" / "report.json"
+    ).read_bytes()
+    for name in ("success", "violations", "details"):
+        assert (tmp_path / "a" / "tables" / f"{name}.md").read_text() == (
+            tmp_path / "b" / "tables" / f"{name}.md"
+        ).read_text()
+    rows = {(r.mode, r.size, r.threshold): r for r in a.rows}
+    assert ("backup", None, None) in rows and ("hybrid", 1, 0.9) not in rows
+    alone = rows[("ensemble", 4, "none")]
+    assert alone.violation_rate.mean > 0  # the toy ensemble does drop things
+    for q in (0.9, 0.99):
+        hyb = rows[("hybrid", 4, q)]
+        assert hyb.success_rate.mean >= alone.success_rate.mean
+        assert hyb.violation_rate.mean <= alone.violation_rate.mean
+        assert hyb.intervention_rate.mean > 0 and hyb.mean_switch_step.mean > 0
+    assert rows[("ensemble", 4, "none")].intervention_rate.mean == 0
+
+
+def test_rerun_skips_current_cells_and_reruns_changed_ones(calibrated, tmp_path) -> None:
+    run, cfg = calibrated
+    th = thresholds_of(run, cfg)
+    out = tmp_path / "ev"
+    run_sweep(cfg, th, out, figures=False)
+    cells = sorted((out / "cells").glob("*.json"))
+    before = {p.name: p.stat().st_mtime_ns for p in cells}
+    run_sweep(cfg, th, out, figures=False)
+    assert {p.name: p.stat().st_mtime_ns for p in cells} == before  # nothing rerun
+    more = cfg.model_copy(
+        update={"evaluation": cfg.evaluation.model_copy(update={"episodes_per_group": 9})}
+    )
+    rep = run_sweep(more, th, out, figures=False)
+    assert all(p.stat().st_mtime_ns != before[p.name] for p in cells)  # all rerun
+    assert rep.rows[0].episodes == 18
+
+
+class CrashConfig(RiskyToyConfig):
+    marker: str = Field(description="crash (os._exit) once, when this file does not exist")
+
+
+class CrashOnce(RiskyToyEstimator):
+    def __init__(self, cfg: CrashConfig) -> None:
+        super().__init__(RiskyToyConfig(**cfg.model_dump(exclude={"marker"})))
+        self.marker = Path(cfg.marker)
+
+    def predict(self, obs: np.ndarray):  # type: ignore[no-untyped-def]
+        if not self.marker.exists():
+            self.marker.write_text("crashed")
+            os._exit(1)  # the worker process dies mid-cell
+        return super().predict(obs)
+
+
+@hookimpl
+def safechem_register(register) -> None:  # type: ignore[no-untyped-def]
+    register(kind="estimator", name="crash-once", factory=CrashOnce, config=CrashConfig)
+
+
+@pytest.mark.parametrize("retries", [1, 0])
+def test_a_killed_worker_is_resumed_or_reported(host, tmp_path, retries, small_config) -> None:
+    import sys
+
+    host.register_plugin(sys.modules[__name__], name="crash-test")
+    try:
+        cfg = PipelineConfig.model_validate(
+            {
+                **small_config().model_dump(mode="json"),
+                "estimator": {"name": "crash-once", "config": {"marker": str(tmp_path / "m")}},
+                "evaluation": {
+                    "sizes": [2],
+                    "thresholds": ["none"],
+                    "n_groups": 3,
+                    "episodes_per_group": 3,
+                    "n_envs": 2,
+                    "backup_only": False,
+                },
+                "executor": {"workers": 2, "start_method": "fork", "retries": retries},
+            }
+        )
+        rep = run_sweep(cfg, {}, tmp_path / "ev", figures=False)
+        expected = [s["cell_id"] for s in cell_specs(cfg, {})]
+        assert len(expected) == 3
+        if retries:
+            assert rep.complete and rep.rows[0].groups == 3
+        else:
+            assert not rep.complete and rep.missing_cells  # listed, not silently dropped
+            assert set(rep.missing_cells) <= set(expected)
+            assert rep.rows[0].missing_groups
+            text = (tmp_path / "ev" / "tables" / "success.md").read_text()
+            assert "missing groups" in text
+            assert (tmp_path / "ev" / "tables" / "MISSING.md").exists()
+            # a rerun resumes: only the missing cells run, then the table is whole
+            rep2 = run_sweep(cfg, {}, tmp_path / "ev", figures=False)
+            assert rep2.complete and rep2.rows[0].groups == 3
+    finally:
+        host.unregister_plugin("crash-test")

@@ -1,0 +1,72 @@
+"""Rollouts: the batched loop refills finished envs; results do not depend on n_envs."""
+
+from __future__ import annotations
+
+import h5py
+import numpy as np
+import pytest
+
+from safechem_core.datasets import read_robomimic
+from safechem_core.pipeline.config import PipelineConfig
+from safechem_core.pipeline.rollouts import collect_rollouts, load_rollouts
+from safechem_core.pipeline.runner import EnsemblePolicy, run_episodes
+from safechem_core.plugins import create
+
+
+def _run(n_envs: int, seeds: list[int]) -> list:
+    env = create("simulator", "toy", task="toy", n_envs=n_envs)
+    est = create("estimator", "toy-risky", n_members=4)
+    return run_episodes(env, EnsemblePolicy(est), seeds, record=True)
+
+
+@pytest.mark.usefixtures("host")
+def test_results_do_not_depend_on_n_envs() -> None:
+    seeds = list(range(100, 123))
+    ref = _run(1, seeds)
+    assert [r.seed for r in ref] == seeds
+    assert not all(r.success for r in ref) and any(r.success for r in ref)
+    for n in (4, 16, 40):
+        other = _run(n, seeds)
+        for a, b in zip(ref, other):
+            assert (a.seed, a.success, a.violation_kind, a.length) == (
+                b.seed,
+                b.success,
+                b.violation_kind,
+                b.length,
+            )
+            np.testing.assert_array_equal(a.sigma2, b.sigma2)
+            np.testing.assert_array_equal(a.obs, b.obs)
+
+
+@pytest.mark.usefixtures("host")
+def test_episode_i_is_the_single_env_episode_of_seed_i() -> None:
+    """Each refilled slot runs exactly what a fresh one-env reset with that seed runs."""
+    batch = _run(3, [7, 8, 9, 10, 11])
+    for r in batch:
+        alone = _run(1, [r.seed])[0]
+        np.testing.assert_array_equal(alone.actions, r.actions)
+
+
+@pytest.mark.usefixtures("host")
+def test_rollouts_file_is_robomimic_plus_extras(tmp_path) -> None:
+    cfg = PipelineConfig(rollouts={"n_episodes": 9, "n_envs": 4, "seed": 5})
+    path = collect_rollouts(cfg, "toy", "toy", 3, tmp_path / "ro.hdf5")
+    ds = read_robomimic(path)  # the robomimic reader accepts it
+    assert len(ds.episodes) == 9
+    ro = load_rollouts(path)
+    assert ro.seed.tolist() == list(range(5, 14))
+    with h5py.File(path, "r") as fh:
+        data = fh["data"]
+        assert data.attrs["checkpoint_hash"].endswith("+members=3")
+        for i in range(9):
+            g = data[f"demo_{i}"]
+            t = int(g.attrs["length"])
+            assert g["actions"].shape == (t, 8)
+            assert g["sigma2"].shape == (t, 8)
+            assert g["member_actions"].shape == (t, 3, 8)
+            # sigma2 is the members' population variance (paper Eq. 2), recomputed here
+            m = g["member_actions"][()]
+            np.testing.assert_allclose(g["sigma2"][()], m.var(axis=1), atol=1e-15)
+            assert bool(g.attrs["success"]) == (g.attrs["violation_kind"] == "") or (
+                not g.attrs["success"]
+            )
