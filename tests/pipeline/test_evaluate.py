@@ -32,6 +32,7 @@ def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(calibrated, tmp
     th = thresholds_of(run, cfg)
     a = run_sweep(cfg, th, tmp_path / "a", figures=False)
     b = run_sweep(cfg, th, tmp_path / "b", figures=False)
+    assert b == a
     assert a.complete and not a.missing_cells
     assert (tmp_path / "a" / "report.json").read_bytes() == (
         tmp_path / "b" / "report.json"
