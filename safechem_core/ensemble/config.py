@@ -116,11 +116,11 @@ PRESETS: dict[str, dict[str, Any]] = {
 
 
 def train_config(preset: str = "quick", **overrides: Any) -> BcRnnTrainConfig:
-    """A preset with `overrides` applied (None values are ignored), validated."""
+    """A preset with `overrides` applied (an explicit None sets the field to None), validated."""
     if preset not in PRESETS:
         raise ConfigError(f"unknown preset {preset!r}. Fix: use one of {sorted(PRESETS)}.")
     data = dict(PRESETS[preset])
-    data.update({k: v for k, v in overrides.items() if v is not None})
+    data.update(overrides)
     cfg: BcRnnTrainConfig = validate_model(BcRnnTrainConfig, data, source=f"preset {preset!r}")
     return cfg
 

@@ -218,7 +218,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             z = self._z[layer]
             start = d0 if layer == 0 else h
             h_new, c_new = lstm_cell_step(z, self._w[layer], self._b[layer], self._c[layer])
-            self._c[layer] = c_new
+            self._c[layer].copy_(c_new)
             z[:, :, start:] = h_new
             if layer + 1 < self.shape.n_layers:
                 self._z[layer + 1][:, :, :h] = h_new

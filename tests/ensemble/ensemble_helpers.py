@@ -1,0 +1,84 @@
+"""Helpers for the ensemble tests: untrained random ensembles and synthetic datasets."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from safechem_core.datasets import Episode, write_robomimic  # noqa: E402
+from safechem_core.ensemble.checkpoint import EnsembleCheckpoint  # noqa: E402
+from safechem_core.ensemble.config import train_config  # noqa: E402
+from safechem_core.ensemble.model import MemberNet, NetShape, stack_members  # noqa: E402
+
+
+def make_members(shape: NetShape, n_members: int, seed: int = 0) -> list[MemberNet]:
+    """`n_members` independently initialised member networks with non-trivial biases."""
+    torch.manual_seed(seed)
+    members = []
+    for _ in range(n_members):
+        net = MemberNet(shape)
+        with torch.no_grad():
+            for p in net.parameters():
+                p.add_(0.3 * torch.randn_like(p))  # biases away from the default init
+        members.append(net)
+    return members
+
+
+def random_checkpoint(
+    n_members: int = 3, hidden: int = 16, layers: int = 2, modes: int = 3, seed: int = 0
+) -> tuple[EnsembleCheckpoint, list[MemberNet]]:
+    """An untrained ensemble checkpoint with random normalisation, and its member networks."""
+    shape = NetShape(obs_dim=29, action_dim=8, hidden_dim=hidden, n_layers=layers, n_modes=modes)
+    members = make_members(shape, n_members, seed)
+    tensors = stack_members(members)
+    rng = np.random.default_rng(seed)
+    tensors["obs_mean"] = torch.as_tensor(rng.normal(size=29), dtype=torch.float32)
+    tensors["obs_std"] = torch.as_tensor(rng.uniform(0.5, 2.0, size=29), dtype=torch.float32)
+    tensors["act_mean"] = torch.as_tensor(rng.normal(size=8), dtype=torch.float32)
+    tensors["act_std"] = torch.as_tensor(rng.uniform(0.1, 1.0, size=8), dtype=torch.float32)
+    cfg = train_config(
+        "quick", n_members=n_members, hidden_dim=hidden, n_layers=layers, n_modes=modes
+    )
+    meta = {"obs_dim": 29, "action_dim": 8, "n_members": n_members, "dataset": {"path": "none"}}
+    return EnsembleCheckpoint(config=cfg, tensors=tensors, meta=meta), members
+
+
+def smooth_policy(seed: int = 0) -> Callable[[np.ndarray], np.ndarray]:
+    """A known smooth map obs (T, 29) -> action (T, 8): tanh(W obs) + sin terms."""
+    rng = np.random.default_rng(seed)
+    w = rng.normal(size=(8, 29)) / np.sqrt(29)
+    u = rng.normal(size=(8, 29)) / np.sqrt(29)
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        return np.tanh(obs @ w.T) + 0.3 * np.sin(obs @ u.T)
+
+    return policy
+
+
+def synthetic_episodes(
+    n_demos: int, length: int, seed: int, policy: Callable[[np.ndarray], np.ndarray]
+) -> list[Episode]:
+    """Demos whose observations are random walks and whose action is `policy(obs)`."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(n_demos):
+        start = rng.normal(scale=0.7, size=29)
+        obs = start + np.cumsum(rng.normal(scale=0.25, size=(length, 29)), axis=0)
+        out.append(Episode(name=f"demo_{i}", obs=obs, actions=policy(obs)))
+    return out
+
+
+def write_synthetic(
+    path: Path, n_demos: int = 60, length: int = 40, n_valid: int = 10, seed: int = 0
+) -> tuple[Path, list[Episode]]:
+    """A robomimic file of synthetic demos (the last `n_valid` in mask/valid)."""
+    eps = synthetic_episodes(n_demos, length, seed, smooth_policy(seed))
+    names = [e.name for e in eps]
+    masks = {"train": names[: n_demos - n_valid], "valid": names[n_demos - n_valid :]}
+    write_robomimic(path, eps, {"simulator": "synthetic", "task": "smooth"}, masks=masks)
+    return path, eps

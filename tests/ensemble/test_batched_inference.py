@@ -1,0 +1,122 @@
+"""The batched estimator equals each member run as its own `nn.LSTM` model (+ head) to 1e-5."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from ensemble_helpers import random_checkpoint  # noqa: E402
+
+from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
+
+
+def reference_actions(
+    members: list, tensors: dict, obs_seq: np.ndarray, resets: np.ndarray, mode: str, k: int
+) -> np.ndarray:
+    """`(T, M, N, 8)` per-member actions, each member an nn.LSTM run env by env, segment by
+    segment (a fresh zero state at every reset), GMM decoded straight from the definition."""
+    steps, n_envs, _ = obs_seq.shape
+    obs_mean, obs_std = tensors["obs_mean"].double(), tensors["obs_std"].double()
+    act_mean, act_std = tensors["act_mean"].double(), tensors["act_std"].double()
+    out = np.zeros((steps, len(members), n_envs, 8))
+    for m, net in enumerate(members):
+        for e in range(n_envs):
+            starts = [t for t in range(steps) if resets[t, e]] + [steps]
+            for s0, s1 in zip(starts[:-1], starts[1:]):
+                x = (torch.as_tensor(obs_seq[s0:s1, e]) - obs_mean) / obs_std
+                with torch.no_grad():
+                    raw, _ = net(x.float()[None])  # (1, L, out), zero initial state
+                raw = raw[0].double()
+                means = raw[:, : k * 8].reshape(-1, k, 8)
+                logits = raw[:, 2 * k * 8 :]
+                if mode == "best_mode":
+                    best = logits.argmax(dim=-1)
+                    a = means[torch.arange(means.shape[0]), best]
+                else:
+                    a = (torch.softmax(logits, -1)[..., None] * means).sum(dim=1)
+                out[s0:s1, m, e] = (a * act_std + act_mean).numpy()
+    return out
+
+
+@pytest.mark.parametrize("mode", ["best_mode", "mixture_mean"])
+@pytest.mark.parametrize("layers", [1, 2])
+def test_batched_equals_per_member_lstm_with_resets(mode: str, layers: int) -> None:
+    modes = 3
+    ckpt, members = random_checkpoint(n_members=4, hidden=24, layers=layers, modes=modes)
+    est = BcRnnEnsemble(ckpt, "h", device="cpu", action_mode=mode, hidden_reset="never")
+    rng = np.random.default_rng(1)
+    steps, n_envs = 14, 5
+    obs_seq = np.cumsum(rng.normal(size=(steps, n_envs, 29)), axis=0)
+    resets = np.zeros((steps, n_envs), dtype=bool)
+    resets[0] = True
+    resets[3, 1] = resets[7, 1] = resets[5, 2] = resets[11, 4] = resets[12, 0] = True
+    est.reset(n_envs=n_envs)
+    got = []
+    for t in range(steps):
+        if t > 0 and resets[t].any():
+            est.reset(mask=resets[t])
+        got.append(est.predict(obs_seq[t]))
+    ref = reference_actions(members, ckpt.tensors, obs_seq, resets, mode, modes)
+    member_actions = np.stack([o.member_actions for o in got])
+    np.testing.assert_allclose(member_actions, ref, atol=1e-5, rtol=0)
+    for t, o in enumerate(got):
+        np.testing.assert_allclose(o.action, ref[t].mean(axis=0), atol=1e-5)
+        np.testing.assert_allclose(o.sigma2, np.var(ref[t], axis=0), atol=1e-5)
+
+
+def test_hidden_reset_every_horizon_matches_segmented_reference() -> None:
+    ckpt, members = random_checkpoint(n_members=3, hidden=16)
+    est = BcRnnEnsemble(ckpt, "h", device="cpu", hidden_reset=4)
+    rng = np.random.default_rng(2)
+    steps, n_envs = 11, 3
+    obs_seq = rng.normal(size=(steps, n_envs, 29))
+    est.reset(n_envs=n_envs)
+    est.predict(obs_seq[0])
+    est.predict(obs_seq[1])
+    est.reset(mask=np.array([False, True, False]))  # env 1's horizon restarts at step 2
+    got = [est.predict(obs_seq[t]) for t in range(2, steps)]
+    resets = np.zeros((steps, n_envs), dtype=bool)
+    resets[[0, 4, 8], :] = True
+    resets[:, 1] = False
+    resets[[0, 2, 6, 10], 1] = True
+    ref = reference_actions(members, ckpt.tensors, obs_seq, resets, "best_mode", 3)
+    np.testing.assert_allclose(np.stack([o.member_actions for o in got]), ref[2:], atol=1e-5)
+
+
+def test_first_k_members_are_the_first_k() -> None:
+    ckpt, _ = random_checkpoint(n_members=5)
+    full = BcRnnEnsemble(ckpt, "abc", device="cpu")
+    part = BcRnnEnsemble(ckpt, "abc", device="cpu", members=2)
+    obs = np.random.default_rng(3).normal(size=(4, 29))
+    full.reset(4)
+    part.reset(4)
+    a, b = full.predict(obs), part.predict(obs)
+    assert part.n_members == 2 and b.member_actions.shape == (2, 4, 8)
+    np.testing.assert_array_equal(b.member_actions, a.member_actions[:2])
+    assert full.checkpoint_hash == "abc" and part.checkpoint_hash == "abc+members=2"
+
+
+def test_outputs_are_float64_finite_and_far_inputs_stay_finite() -> None:
+    ckpt, _ = random_checkpoint()
+    est = BcRnnEnsemble(ckpt, "h", device="cpu")
+    est.reset(2)
+    out = est.predict(np.full((2, 29), 1e6))
+    assert out.action.dtype == np.float64 and np.isfinite(out.member_actions).all()
+
+
+def test_bad_inputs_are_clear_errors() -> None:
+    ckpt, _ = random_checkpoint()
+    est = BcRnnEnsemble(ckpt, "h", device="cpu")
+    est.reset(2)
+    with pytest.raises(ValueError, match=r"expected \(n_envs, 29\)"):
+        est.predict(np.zeros((2, 28)))
+    bad = np.zeros((2, 29))
+    bad[1, 4] = np.nan
+    with pytest.raises(ValueError, match=r"obs\[1, 4\]"):
+        est.predict(bad)
+    with pytest.raises(ValueError, match="reset for 2"):
+        est.predict(np.zeros((3, 29)))
+    with pytest.raises(ValueError, match="mask has shape"):
+        est.reset(mask=np.ones(3, dtype=bool))

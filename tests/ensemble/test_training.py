@@ -1,0 +1,128 @@
+"""Training: the strategies agree, subsets and normalisation are right, and it learns."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from ensemble_helpers import write_synthetic  # noqa: E402
+
+from safechem_core.datasets import read_robomimic  # noqa: E402
+from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
+from safechem_core.ensemble.checkpoint import load_checkpoint  # noqa: E402
+
+TINY = {"hidden_dim": 8, "n_modes": 2, "n_members": 3, "epochs": 2, "steps_per_epoch": 3,
+        "batch_size": 8, "seq_length": 6, "num_threads": 1}
+
+
+@pytest.fixture(scope="module")
+def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path, _ = write_synthetic(tmp_path_factory.mktemp("ds") / "small.hdf5", n_demos=24,
+                              length=12, n_valid=4)
+    return path
+
+
+def _tensors(path: Path) -> dict:
+    ckpt, _ = load_checkpoint(path)
+    return ckpt.tensors
+
+
+def test_sequential_and_grouped_train_the_same_ensemble(small_dataset: Path,
+                                                        tmp_path: Path) -> None:
+    out = {}
+    for strategy in ("sequential", "grouped"):
+        cfg = train_config("quick", strategy=strategy, **TINY)
+        res = train_ensemble(small_dataset, cfg, tmp_path / f"{strategy}.pt")
+        assert res.strategy == strategy
+        out[strategy] = _tensors(res.checkpoint)
+    for name, value in out["sequential"].items():
+        torch.testing.assert_close(out["grouped"][name], value, atol=2e-5, rtol=1e-4,
+                                   msg=f"tensor {name} differs between strategies")
+
+
+@pytest.mark.slow
+def test_processes_strategy_trains_the_same_ensemble(small_dataset: Path, tmp_path: Path) -> None:
+    seq = train_ensemble(small_dataset, train_config("quick", strategy="sequential", **TINY),
+                         tmp_path / "seq.pt")
+    par = train_ensemble(small_dataset, train_config("quick", strategy="processes", n_workers=2,
+                                                     **TINY), tmp_path / "par.pt")
+    a, b = _tensors(seq.checkpoint), _tensors(par.checkpoint)
+    for name in a:
+        torch.testing.assert_close(b[name], a[name], atol=1e-6, rtol=1e-6)
+    assert [r["train_nll"] for r in par.final()] == pytest.approx(
+        [r["train_nll"] for r in seq.final()], rel=1e-5)
+
+
+def test_subsets_normalisation_logs_and_identity(small_dataset: Path, tmp_path: Path) -> None:
+    cfg = train_config("quick", **TINY)
+    res = train_ensemble(small_dataset, cfg, tmp_path / "ens.pt")
+    ckpt, digest = load_checkpoint(res.checkpoint)
+    assert digest == res.content_hash
+    ds = read_robomimic(small_dataset)
+    train_names = ds.masks["train"]
+    subsets = ckpt.meta["member_demos"]
+    assert len(subsets) == 3
+    for names in subsets:  # 25 % of the 20 train demos, no valid demo, no repeats
+        assert len(names) == 5 and len(set(names)) == 5 and set(names) <= set(train_names)
+    assert len({tuple(s) for s in subsets}) == 3  # each member its own subset
+    again = train_ensemble(small_dataset, cfg, tmp_path / "again.pt")
+    assert load_checkpoint(again.checkpoint)[0].meta["member_demos"] == subsets
+    train_obs = np.concatenate([ep.obs for ep in ds.split("train")])
+    np.testing.assert_allclose(ckpt.tensors["obs_mean"].numpy(), train_obs.mean(0), atol=1e-5)
+    np.testing.assert_allclose(ckpt.tensors["act_std"].numpy(),
+                               np.concatenate([e.actions for e in ds.split("train")]).std(0),
+                               rtol=1e-5)
+    assert ckpt.meta["dataset"]["sha256"] == ds.sha256
+    assert ckpt.meta["dataset"]["n_valid"] == 4
+    rows = list(csv.DictReader(open(res.log_dir / "member_02.csv", encoding="utf-8")))
+    assert [int(r["epoch"]) for r in rows] == [1, 2]
+    assert all(np.isfinite(float(r["valid_nll"])) for r in rows)
+    summary = json.loads((res.log_dir / "summary.json").read_text())
+    assert summary["content_hash"] == res.content_hash and len(summary["final"]) == 3
+
+
+def test_same_seed_same_weights(small_dataset: Path, tmp_path: Path) -> None:
+    cfg = train_config("quick", **TINY)
+    a = _tensors(train_ensemble(small_dataset, cfg, tmp_path / "a.pt").checkpoint)
+    b = _tensors(train_ensemble(small_dataset, cfg, tmp_path / "b.pt").checkpoint)
+    c = _tensors(train_ensemble(small_dataset, cfg.model_copy(update={"seed": 1}),
+                                tmp_path / "c.pt").checkpoint)
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert not torch.equal(a["w0"], c["w0"])
+
+
+def _r2(pred: np.ndarray, truth: np.ndarray) -> float:
+    """Mean over action components of 1 - SS_res / SS_tot."""
+    ss_res = ((pred - truth) ** 2).sum(axis=0)
+    ss_tot = ((truth - truth.mean(axis=0)) ** 2).sum(axis=0)
+    return float(np.mean(1.0 - ss_res / ss_tot))
+
+
+@pytest.mark.slow
+def test_quick_ensemble_learns_a_smooth_policy_and_is_unsure_far_away(tmp_path: Path) -> None:
+    path, eps = write_synthetic(tmp_path / "smooth.hdf5", n_demos=400, length=25, n_valid=20)
+    cfg = train_config("quick", epochs=8, steps_per_epoch=40, lr=3e-3, num_threads=1)
+    res = train_ensemble(path, cfg, tmp_path / "smooth.pt")
+    est = BcRnnEnsemble.load(res.checkpoint, device="cpu")
+    held = eps[-20:]  # mask/valid: never trained on
+    obs = np.stack([e.obs for e in held], axis=1)  # (T, N, 29)
+    truth = np.stack([e.actions for e in held], axis=1)
+    est.reset(n_envs=obs.shape[1])
+    inside = [est.predict(o) for o in obs]
+    pred = np.stack([o.action for o in inside])
+    r2 = _r2(pred.reshape(-1, 8), truth.reshape(-1, 8))
+    # far outside the data: every coordinate pushed 6 units (several data stds) outwards
+    est.reset(n_envs=obs.shape[1])
+    outside = [est.predict(o + 6.0 * np.sign(o)) for o in obs]
+    var_in = np.mean([o.sigma2[:, :7].mean() for o in inside])
+    var_out = np.mean([o.sigma2[:, :7].mean() for o in outside])
+    print(f"held-out R2 {r2:.3f}; variance far/held-out {var_out / var_in:.1f}x "
+          f"({var_out:.3g} vs {var_in:.3g}); trained in {res.seconds:.1f} s")
+    assert r2 >= 0.9
+    assert var_out >= 3.0 * var_in
