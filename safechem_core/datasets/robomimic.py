@@ -300,7 +300,8 @@ def check_robomimic(
         total = fh["data"].attrs.get("total")
     if total is None or int(total) != ds.n_samples:
         raise DatasetError(
-            f"{p}: data.attrs['total'] is {total!r} but the demos hold {ds.n_samples} samples. "
+            f"{p}: data.attrs['total'] is {None if total is None else int(total)} but the demos "
+            f"hold {ds.n_samples} samples. "
             "Fix: set total to the sum of num_samples."
         )
     for ep in ds.episodes:
