@@ -1,0 +1,195 @@
+"""`PybulletTaskEnv`: `n_envs` PyBullet environments of one lab task, one DIRECT client each.
+
+Per control step (50 Hz) each env gets its joint / gripper targets (POSITION_CONTROL motors
+with the description's matched gains and force limits, `safechem_pybullet.robot`) and runs
+``substeps`` ``stepSimulation`` calls. Everything that is not physics (action checks, episode
+draws and bookkeeping, success / safety tests, observation, `TaskState`, info) is the core's
+`safechem_core.tasks.batched_env.BatchedTaskEnv`, shared with MuJoCo.
+
+One client per env keeps the envs fully independent (a masked reset or a diverging env never
+touches another) and each env's trajectory independent of `n_envs`;
+``bench/bench_sims.py`` measures it against one client holding all robots.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from safechem_core.errors import SimulationError, require
+from safechem_core.layout import GRIPPER_OPEN_M
+from safechem_core.robot import RobotDescription
+from safechem_core.tasks import Episode, TaskSpec
+from safechem_core.tasks.batched_env import BatchedTaskEnv, RawState, control_substeps
+from safechem_core.tasks.scenery import CAMERAS
+
+from .config import PybulletConfig
+from .scene import PybulletScene, build_scene
+
+p = require("pybullet", "pybullet")
+
+__all__ = ["PybulletTaskEnv"]
+
+
+def _wxyz(q: Any) -> tuple[float, float, float, float]:
+    x, y, z, w = q
+    return (w, x, y, z)
+
+
+class PybulletTaskEnv(BatchedTaskEnv):
+    """`n_envs` environments of one task in PyBullet (see `TaskEnv` for the contract).
+
+    Args:
+        task: task name or spec.
+        n_envs: batch size.
+        seed: seed of the first reset without a seed (None: OS entropy).
+        max_episode_steps: truncation (None: the task's own).
+        timestep_s: physics step (s); must divide 0.02 s.
+        solver_iterations: PyBullet solver iterations per physics step.
+        description: robot description (None: FP3).
+        render_size: (width, height) of `render` frames (px).
+        camera: viewpoint of `render` (``"overview"`` or ``"side"``).
+    """
+
+    simulator = "pybullet"
+
+    def __init__(
+        self,
+        task: str | TaskSpec,
+        n_envs: int = 1,
+        seed: int | None = None,
+        *,
+        max_episode_steps: int | None = None,
+        timestep_s: float = 0.002,
+        solver_iterations: int = 50,
+        description: RobotDescription | None = None,
+        render_size: tuple[int, int] = (480, 360),
+        camera: str = "overview",
+    ) -> None:
+        super().__init__(
+            task, n_envs, seed, max_episode_steps=max_episode_steps, description=description
+        )
+        if camera not in CAMERAS:
+            raise SimulationError(
+                f"camera {camera!r} is not in the scene; use one of {list(CAMERAS)}"
+            )
+        self.substeps = control_substeps(timestep_s)
+        self.timestep_s = float(timestep_s)
+        self._render_size = render_size
+        self._camera = camera
+        self.scenes: list[PybulletScene] = []
+        try:
+            for _ in range(self.n_envs):
+                self.scenes.append(
+                    build_scene(
+                        self.spec,
+                        self.description,
+                        timestep_s=timestep_s,
+                        solver_iterations=solver_iterations,
+                    )
+                )
+        except BaseException:
+            self._close()
+            raise
+        d = self.description
+        c = float(np.cos(d.hand_rot_z))
+        s = float(np.sin(d.hand_rot_z))
+        # PyBullet reports the wrist joint's reaction in the hand frame (turned hand_rot_z about
+        # the flange z), its torque about the hand's centre of mass (the hand's principal axes
+        # are its frame's axes in the description); MuJoCo's sensor is at the flange origin
+        self._hand_to_flange = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        self._hand_com = self._hand_to_flange @ np.asarray(d.hand.com, dtype=float)
+
+    @classmethod
+    def from_config(cls, cfg: PybulletConfig) -> PybulletTaskEnv:
+        """The plugin factory: build from a validated `PybulletConfig`."""
+        return cls(
+            cfg.task,
+            cfg.n_envs,
+            cfg.seed,
+            max_episode_steps=cfg.max_episode_steps,
+            timestep_s=cfg.timestep_s,
+            solver_iterations=cfg.solver_iterations,
+            render_size=(cfg.render_width, cfg.render_height),
+            camera=cfg.camera,
+        )
+
+    # ------------------------------------------------------------------ engine hooks
+    def _reset_env(self, i: int, episode: Episode) -> None:
+        sc = self.scenes[i]
+        c = sc.client_id
+        p.restoreState(stateId=sc.state_id, physicsClientId=c)
+        sc.robot.reset(self.home, GRIPPER_OPEN_M)
+        identity = (0.0, 0.0, 0.0, 1.0)
+        p.resetBasePositionAndOrientation(
+            sc.object_id, list(episode.object_start_m), identity, physicsClientId=c
+        )
+        p.resetBaseVelocity(sc.object_id, [0.0] * 3, [0.0] * 3, physicsClientId=c)
+        p.resetBasePositionAndOrientation(
+            sc.start_fixture_id, list(episode.start_fixture_m), identity, physicsClientId=c
+        )
+        if sc.goal_fixture_id >= 0 and episode.goal_fixture_m is not None:
+            p.resetBasePositionAndOrientation(
+                sc.goal_fixture_id, list(episode.goal_fixture_m), identity, physicsClientId=c
+            )
+        # contacts of the new layout, so the first read sees them (no time passes)
+        p.performCollisionDetection(physicsClientId=c)
+
+    def _control_step(self, targets: np.ndarray) -> None:
+        n = self.substeps
+        for sc, a in zip(self.scenes, targets):
+            sc.robot.set_joint_targets(a[:7], float(a[7]))
+            c = sc.client_id
+            for _ in range(n):
+                p.stepSimulation(physicsClientId=c)
+
+    def _read_env(self, i: int, raw: RawState) -> None:
+        sc = self.scenes[i]
+        r, c = sc.robot, sc.client_id
+        states = p.getJointStates(r.body_id, self._joint_list(r), physicsClientId=c)
+        raw.joint_pos[i] = [s[0] for s in states[:7]]
+        raw.joint_vel[i] = [s[1] for s in states[:7]]
+        raw.finger_pos[i] = [states[7][0], states[8][0]]
+        wrench = np.asarray(states[9][2], dtype=float)
+        force = self._hand_to_flange @ wrench[:3]
+        raw.wrist_force[i] = force
+        raw.wrist_torque[i] = self._hand_to_flange @ wrench[3:] + np.cross(self._hand_com, force)
+        tcp = p.getLinkState(
+            r.body_id, r.tcp_link_index, computeForwardKinematics=True, physicsClientId=c
+        )
+        raw.tcp_pos[i] = tcp[4]
+        raw.tcp_quat[i] = _wxyz(tcp[5])
+        pos, quat = p.getBasePositionAndOrientation(sc.object_id, physicsClientId=c)
+        lin, ang = p.getBaseVelocity(sc.object_id, physicsClientId=c)
+        raw.object_pos[i] = pos
+        raw.object_quat[i] = _wxyz(quat)
+        raw.object_linvel[i] = lin
+        raw.object_angvel[i] = ang
+        for k, link in enumerate(r.finger_indices.tolist()):
+            raw.finger_contacts[i, k] = bool(
+                p.getContactPoints(
+                    bodyA=r.body_id, bodyB=sc.object_id, linkIndexA=link, physicsClientId=c
+                )
+            )
+
+    def _joint_list(self, r: Any) -> list[int]:
+        lst = getattr(self, "_joints_cache", None)
+        if lst is None:
+            lst = [*r.joint_indices.tolist(), *r.finger_indices.tolist(), r.wrist_joint_index]
+            self._joints_cache = lst
+        return lst
+
+    def _render_env(self, i: int) -> np.ndarray:
+        from .render import render_frame
+
+        w, h = self._render_size
+        return render_frame(self.scenes[i].client_id, self._camera, w, h)
+
+    def _close(self) -> None:
+        for sc in self.scenes:
+            try:
+                p.disconnect(physicsClientId=sc.client_id)
+            except p.error:  # already gone
+                pass
+        self.scenes = []
