@@ -53,6 +53,10 @@ class PybulletTaskEnv(BatchedTaskEnv):
     """
 
     simulator = "pybullet"
+    # PyBullet has no rotor armature: an FP3 joint sent to a far target reaches ~5 rad/s and
+    # its torque-limited servo runs it into the hard stop (seen: 0.05 rad past the command
+    # band); with targets moving at most 0.8 of the velocity limits it stays within 1e-3 rad
+    target_rate_limit = 0.8
 
     def __init__(
         self,

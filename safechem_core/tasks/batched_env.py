@@ -9,6 +9,12 @@ A simulator plugin subclasses it and implements four small hooks:
 * `_read_env(i, raw)`: copy env ``i``'s current state into row ``i`` of the `RawState`;
 * optionally `_render_env(i)` and `_close()`.
 
+A simulator whose servos cannot stop a joint before its hard limit when a far target is
+commanded (PyBullet: no rotor armature, see `safechem_pybullet.env`) sets
+`target_rate_limit`: the joint targets then move by at most that fraction of the joint
+velocity limits per second from the last command (a rate limiter like libfranka's; the scripted
+plans of `safechem_core.tasks.scripted` stay below 0.8 of the limits, so they are unaffected).
+
 The base class owns the rest, once for every engine: action validation and clipping, the
 episode draws (`EpisodeSampler`), episode bookkeeping (`reset`, `reset_to`, masks, step
 counts, truncation), the task's success / safety tests (`TaskMonitor`), the observation in
@@ -112,6 +118,9 @@ class BatchedTaskEnv(TaskEnv):
     bounds and `home`), then build their engine state.
     """
 
+    #: None, or the fraction of the joint velocity limits the joint targets may move at
+    target_rate_limit: float | None = None
+
     def __init__(
         self,
         task: str | TaskSpec,
@@ -129,9 +138,18 @@ class BatchedTaskEnv(TaskEnv):
         self.max_episode_steps = int(max_episode_steps or self.spec.max_episode_steps)
         self.description = description if description is not None else load_description()
         d = self.description
-        self._low = np.r_[np.asarray(d.joint_lower, dtype=float), 0.0]
-        self._high = np.r_[np.asarray(d.joint_upper, dtype=float), GRIPPER_OPEN_M]
+        # targets are clipped to the description's command band (the joint limits minus a
+        # guard band), so that servo overshoot never carries a joint past its limit
+        self._low = np.r_[np.asarray(d.command_lower, dtype=float), 0.0]
+        self._high = np.r_[np.asarray(d.command_upper, dtype=float), GRIPPER_OPEN_M]
         self.home = np.asarray(d.home, dtype=float)
+        self._target = np.tile(self.home, (self.n_envs, 1))  # last commanded joint targets
+        rate = self.target_rate_limit
+        self._max_target_step = (
+            None
+            if rate is None
+            else rate * np.asarray(d.joint_vel_limit, dtype=float) * self.control_dt_s
+        )
         self.sampler = EpisodeSampler(self.spec, self.n_envs, seed)
         self.monitor = TaskMonitor(self.spec, self.n_envs)
         self.episodes: list[Episode | None] = [None] * self.n_envs
@@ -158,7 +176,7 @@ class BatchedTaskEnv(TaskEnv):
         """An RGB frame `(H, W, 3)` uint8 of env `i`."""
         return super().render(i)
 
-    def _close(self) -> None:  # noqa: B027 - optional hook
+    def _close(self) -> None:
         """Free engine resources."""
 
     # ------------------------------------------------------------------ bounds
@@ -211,6 +229,7 @@ class BatchedTaskEnv(TaskEnv):
             self._reset_env(i, ep)
             self.episodes[i] = ep
             self.steps[i] = 0
+            self._target[i] = self.home
             self._read_env(i, self.raw)
         self._reset_done = True
         self.layout = layout_arrays(self.spec, [e for e in self.episodes if e is not None])
@@ -240,7 +259,11 @@ class BatchedTaskEnv(TaskEnv):
                 f"action rows {rows} contain NaN or inf; they never reach the physics. Fix: "
                 "check the policy's output (e.g. hold the current joints instead)"
             )
-        return np.clip(a, self._low, self._high)
+        a = np.clip(a, self._low, self._high)
+        if self._max_target_step is not None:
+            lim = self._max_target_step
+            a[:, :7] = np.clip(a[:, :7], self._target - lim, self._target + lim)
+        return a
 
     def step(
         self, action: np.ndarray
@@ -248,7 +271,9 @@ class BatchedTaskEnv(TaskEnv):
         """One 50 Hz control step of every env; see `TaskEnv.step`."""
         if not self._reset_done:
             raise SimulationError("step() before reset(); call env.reset(seed=...) first")
-        self._control_step(self._validate(action))
+        targets = self._validate(action)
+        self._control_step(targets)
+        self._target = targets[:, :7].copy()
         for i in range(self.n_envs):
             self._read_env(i, self.raw)
         ok = self.raw.finite_rows()
