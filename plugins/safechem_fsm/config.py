@@ -19,22 +19,34 @@ class FsmConfig(StrictModel):
         None, description="task served ('lift', 'pick_place', 'insertion'); None: TaskState.task"
     )
     speed: float = Field(
-        0.45, gt=0.0, le=1.0, description="free motions: fraction of the joint velocity limits"
+        0.65, gt=0.0, le=1.0, description="free motions: fraction of the joint velocity limits"
     )
     precise_speed: float = Field(
-        0.2, gt=0.0, le=1.0, description="reach / place / insert: fraction of the velocity limits"
+        0.25, gt=0.0, le=1.0, description="reach / place / insert: fraction of the velocity limits"
     )
     min_motion_s: float = Field(0.3, ge=0.0, description="shortest motion between waypoints (s)")
     side_pitch_deg: float = Field(
         30.0, ge=0.0, le=60.0, description="side grasps: downward pitch of the approach axis"
     )
-    pre_dist_m: float = Field(0.08, gt=0.0, le=0.3, description="pre-grasp stand-off (m)")
-    pre_height_m: float = Field(0.05, ge=0.0, le=0.3, description="first approach height (m)")
+    pre_dist_m: float = Field(0.07, gt=0.0, le=0.3, description="pre-grasp stand-off (m)")
+    pre_height_m: float = Field(
+        0.10, ge=0.0, le=0.3, description="first approach waypoint above the pre-grasp (m)"
+    )
     arrive_tol_m: float = Field(0.006, gt=0.0, description="TCP distance that counts as arrived")
     settle_steps: int = Field(
         10, ge=0, description="control steps to wait after a motion before moving on anyway"
     )
-    close_steps: int = Field(12, ge=1, description="steps to squeeze before lifting")
+    grip_squeeze_m: float = Field(
+        0.01, ge=0.0, le=0.08, description="closed command = object diameter minus this (m)"
+    )
+    tcp_speed_mps: float = Field(0.5, gt=0.0, description="free motions: peak TCP speed (m/s)")
+    reach_tcp_speed_mps: float = Field(
+        0.2, gt=0.0, description="reach and retreat around the object: peak TCP speed (m/s)"
+    )
+    precise_tcp_speed_mps: float = Field(
+        0.08, gt=0.0, description="place / insert a held object: peak TCP speed (m/s)"
+    )
+    close_steps: int = Field(10, ge=1, description="steps to squeeze before lifting")
     grasp_timeout_steps: int = Field(60, ge=1, description="steps without a grasp -> retry")
     release_steps: int = Field(12, ge=1, description="steps to open before retreating")
     lost_steps: int = Field(3, ge=1, description="steps without a grasp that mean it was lost")
@@ -55,8 +67,11 @@ class FsmDemoConfig(FsmConfig):
     """
 
     seed: int = Field(0, ge=0, description="seed of the demonstrator's own generator")
-    speed: float = Field(0.8, gt=0.0, le=1.0, description="free motions (fraction of limits)")
+    speed: float = Field(0.85, gt=0.0, le=1.0, description="free motions (fraction of limits)")
     precise_speed: float = Field(0.4, gt=0.0, le=1.0, description="precise motions")
+    tcp_speed_mps: float = Field(0.8, gt=0.0)
+    reach_tcp_speed_mps: float = Field(0.35, gt=0.0)
+    precise_tcp_speed_mps: float = Field(0.15, gt=0.0)
     min_motion_s: float = Field(0.15, ge=0.0)
     settle_steps: int = Field(4, ge=0)
     close_steps: int = Field(8, ge=1)

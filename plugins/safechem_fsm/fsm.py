@@ -33,6 +33,14 @@ from .config import FsmConfig
 from .ik import CasadiIK, shared_ik
 
 _INFER, _HOLD, _CLEAR = ph.PHASE_ID["infer"], ph.PHASE_ID["hold"], ph.PHASE_ID["clear"]
+#: joint-limit margin a planned grasp posture should keep (rad)
+_MARGIN_RAD = 0.1
+#: steeper side-grasp pitches tried (added to the style's) when the margin is not kept:
+#: objects close to the base at bench height fold the elbow to its limit otherwise
+_PITCH_STEPS_DEG = (0.0, 12.0, 24.0, 36.0)
+#: largest joint change between neighbouring approach waypoints (rad): beyond it the IK
+#: switched arm posture and the straight approach would become a swing
+_JUMP_RAD = 0.8
 _WAITS = frozenset({"grasp", "release", "hold_goal", "done", "hold"})
 
 
@@ -86,6 +94,8 @@ class FsmController(BackupController):
         self.target_pos = np.zeros((n, 3))
         self.target_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
         self.grasp_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        self.q_grasp = np.zeros((n, 7))
+        self.q_pre = np.zeros((n, 7))
         self.offset_local = np.zeros((n, 3))
         self.lost = np.zeros(n, dtype=np.int64)
         self.retries = np.zeros(n, dtype=np.int64)
@@ -324,7 +334,8 @@ class FsmController(BackupController):
         self.target_quat[i] = state.tcp_quat[i]
         self.motion_k[i] = self.motion_n[i] = 1.0
         grasped = bool(state.grasped[i])
-        self.gripper[i] = 0.0 if grasped else float(np.clip(state.finger_pos[i].sum(), 0, 0.08))
+        closed = self._closed_width(state, self._task_spec(state), i)
+        self.gripper[i] = closed if grasped else float(np.clip(state.finger_pos[i].sum(), 0, 0.08))
 
     def _enter(
         self, i: int, name: str, state: TaskState, spec: TaskSpec, reason: str | None = None
@@ -344,7 +355,11 @@ class FsmController(BackupController):
         pos, quat, grip, precise = wp
         seeds = [self.q_goal[i]]
         if name == "approach":
-            seeds = self._approach_seeds(i, state)
+            # solved backwards from the grasp pose (grasp <- pre-grasp <- approach), so all
+            # three waypoints share the grasp's arm posture
+            seeds = [self.q_pre[i], self.q_goal[i]]
+        elif name in ("pregrasp", "reach"):
+            seeds = [self.q_grasp[i], self.q_goal[i]]
         best = None
         for seed in seeds:
             sol = self.ik.solve(pos, quat, seed)
@@ -362,30 +377,56 @@ class FsmController(BackupController):
             return
         self.target_pos[i], self.target_quat[i] = pos, quat
         self.gripper[i] = grip
-        self._plan_motion(i, best.q, precise)
+        self._plan_motion(i, best.q, precise, float(np.linalg.norm(pos - state.tcp_pos[i])))
+
+    def _closed_width(self, state: TaskState, spec: TaskSpec, i: int) -> float:
+        """The gripper command that squeezes the object (m): its diameter minus the squeeze."""
+        radius = state.layout.get("object_radius_m")
+        r = float(radius[i]) if radius is not None else spec.object.radius_m
+        return max(0.0, 2.0 * r - self.config.grip_squeeze_m)
 
     def _approach_seeds(self, i: int, state: TaskState) -> list[np.ndarray]:
-        """IK seeds for the first waypoint: a natural posture facing the object, then the
-        current joints."""
-        phi = float(np.arctan2(state.object_pos[i, 1], state.object_pos[i, 0]))
+        """IK seeds for the grasp: a natural posture facing the object, then the current
+        joints."""
+        return self._approach_seeds_for(i, state.object_pos[i], state.joint_pos[i])
+
+    def _approach_seeds_for(
+        self, i: int, point: np.ndarray, current: np.ndarray | None = None
+    ) -> list[np.ndarray]:
+        phi = float(np.arctan2(point[1], point[0]))
         if self._spec is not None and self._spec.grasp.kind == "side":
             nominal = np.array([phi, 0.6, 0.0, -2.4, 0.0, 4.0, 0.78])
         else:
             nominal = np.array([phi, 0.3, 0.0, -2.2, 0.0, 2.5, 0.78])
-        return [np.clip(nominal, self._lower, self._upper), state.joint_pos[i].copy()]
+        seeds = [np.clip(nominal, self._lower, self._upper)]
+        if current is not None:
+            seeds.append(np.asarray(current, dtype=float).copy())
+        return seeds
 
     def _plan_wait(self, i: int) -> None:
         self.q_from[i] = self.q_cmd[i]
         self.q_goal[i] = self.q_cmd[i]
         self.motion_k[i] = self.motion_n[i] = 1.0
 
-    def _plan_motion(self, i: int, q_goal: np.ndarray, precise: bool) -> None:
+    def _plan_motion(self, i: int, q_goal: np.ndarray, precise: bool, dist_m: float) -> None:
+        """A min-jerk joint motion to `q_goal` whose peak joint speeds stay under the speed
+        fraction of the limits and whose peak TCP speed (over the `dist_m` straight-line
+        distance) stays under the TCP speed cap."""
         cfg = self.config
         base = cfg.precise_speed if precise else float(self.style.speed[i])
-        speed = min(1.0, base * float(self.speed_scale[i]))  # never beyond the limits
+        scale = float(self.speed_scale[i])
+        speed = min(1.0, base * scale)  # never beyond the limits
+        name = ph.PHASES[self.phase[i]]
+        v_tcp = scale * (
+            cfg.precise_tcp_speed_mps
+            if name in ("lower", "insert")
+            else cfg.reach_tcp_speed_mps
+            if precise
+            else cfg.tcp_speed_mps
+        )
         dq = np.abs(q_goal - self.q_cmd[i])
         # a min-jerk profile peaks at 1.875x its mean velocity
-        t = 1.875 * float(np.max(dq / (speed * self._vmax)))
+        t = 1.875 * max(float(np.max(dq / (speed * self._vmax))), dist_m / v_tcp)
         self.q_from[i] = self.q_cmd[i]
         self.q_goal[i] = q_goal
         self.motion_k[i] = 0.0
@@ -404,7 +445,7 @@ class FsmController(BackupController):
     ) -> tuple[np.ndarray, np.ndarray, float, bool] | None:
         """(TCP position, TCP quaternion, gripper width, precise) of phase `name`, or None for
         a phase that waits in place."""
-        opened, closed = GRIPPER_OPEN_M, 0.0
+        opened, closed = GRIPPER_OPEN_M, self._closed_width(state, spec, i)
         st = self.style
         obj = state.object_pos[i]
         side = spec.grasp.kind == "side"
@@ -416,10 +457,7 @@ class FsmController(BackupController):
             return None
         if name in ("approach", "pregrasp", "reach"):
             if name == "approach":
-                self.grasp_quat[i] = ph.grasp_quat(spec, obj[:2], st, i)
-                if side and not self._side_flip_ok(i, state, spec):
-                    st.flip[i] = ~st.flip[i]
-                    self.grasp_quat[i] = ph.grasp_quat(spec, obj[:2], st, i)
+                self._plan_grasp(i, state, spec)
             quat = self.grasp_quat[i]
             g = ph.grasp_point(spec, obj, st, i)
             if side:
@@ -485,23 +523,81 @@ class FsmController(BackupController):
             return pos, quat, opened, False
         raise ValueError(f"phase {name!r} has no waypoint")
 
-    def _side_flip_ok(self, i: int, state: TaskState, spec: TaskSpec) -> bool:
-        """Whether the chosen side-grasp hand orientation is the better of the two (joint
-        margin at the grasp pose); the demonstrator's preference wins unless it is much worse."""
+    def _plan_grasp(self, i: int, state: TaskState, spec: TaskSpec) -> None:
+        """Choose env `i`'s grasp orientation and solve grasp <- pre-grasp <- approach.
+
+        Side grasps have two hand orientations (flipped 180 degrees about the approach axis)
+        and a pitch: the style's pitch is tried first, steeper ones when the arm would come
+        within `_MARGIN_RAD` of a joint limit (objects close to the base). Among the options
+        the posture closest to the natural one facing the object wins, the style's hand
+        orientation unless it is clearly worse (0.3 rad). The chain is solved backwards from
+        the grasp so that the three waypoints share one arm posture.
+        """
         obj = state.object_pos[i]
-        g = ph.grasp_point(spec, obj, self.style, i)
-        margins = []
-        for flip in (bool(self.style.flip[i]), not bool(self.style.flip[i])):
-            az = float(np.arctan2(obj[1], obj[0]) + self.style.yaw[i])
-            quat = ph.side_quat(az, float(self.style.pitch[i]), flip)
-            best = -1.0
-            for seed in self._approach_seeds(i, state):
-                sol = self.ik.solve(g, quat, seed)
-                if sol.success:
-                    best = max(best, float(np.min(np.minimum(sol.q - self._lower,
-                                                             self._upper - sol.q))))
-            margins.append(best)
-        return margins[0] >= 0.0 and margins[0] >= margins[1] - 0.15
+        st = self.style
+        nominal = self._approach_seeds(i, state)[0]
+        side = spec.grasp.kind == "side"
+        flips = [bool(st.flip[i]), not bool(st.flip[i])] if side else [bool(st.flip[i])]
+        pitch0 = float(st.pitch[i])
+        pitches = [pitch0 + np.radians(d) for d in _PITCH_STEPS_DEG] if side else [pitch0]
+        best: tuple[float, float, bool, np.ndarray, np.ndarray, np.ndarray] | None = None
+        g = ph.grasp_point(spec, obj, st, i)
+        for pitch in pitches:
+            for k, flip in enumerate(flips):
+                st.flip[i], st.pitch[i] = flip, pitch
+                quat = ph.grasp_quat(spec, obj[:2], st, i)
+                chain = self._solve_chain(i, g, quat, spec)
+                if chain is None:
+                    continue
+                q_g, q_pre, margin = chain
+                score = float(np.linalg.norm(q_g - nominal)) + (0.3 if k else 0.0)
+                score += 10.0 * max(0.0, _MARGIN_RAD - margin)
+                if best is None or score < best[0]:
+                    best = (score, pitch, flip, quat, q_g, q_pre)
+            if best is not None and self._margin_ok(best):
+                break
+        if best is None:  # unreachable: the approach waypoint's IK will report it
+            st.flip[i], st.pitch[i] = flips[0], pitch0
+            self.grasp_quat[i] = ph.grasp_quat(spec, obj[:2], st, i)
+            self.q_grasp[i] = self.q_pre[i] = nominal
+            return
+        _, st.pitch[i], st.flip[i], self.grasp_quat[i], self.q_grasp[i], self.q_pre[i] = best
+
+    def _margin_ok(self, best: tuple[float, float, bool, np.ndarray, np.ndarray, np.ndarray]) -> bool:
+        q_g, q_pre = best[4], best[5]
+        return min(self._margin(q_g), self._margin(q_pre)) >= _MARGIN_RAD
+
+    def _margin(self, q: np.ndarray) -> float:
+        return float(np.min(np.minimum(q - self._lower, self._upper - q)))
+
+    def _solve_chain(
+        self, i: int, g: np.ndarray, quat: np.ndarray, spec: TaskSpec
+    ) -> tuple[np.ndarray, np.ndarray, float] | None:
+        """IK of grasp, pre-grasp and approach (each seeded by the one after it); None if one
+        fails. Returns the grasp and pre-grasp joints and the chain's smallest limit margin."""
+        st = self.style
+        up = np.array([0.0, 0.0, 1.0])
+        best_g = None
+        for seed in self._approach_seeds_for(i, g):
+            sol = self.ik.solve(g, quat, seed)
+            if sol.success:
+                best_g = sol
+                break
+        if best_g is None:
+            return None
+        if spec.grasp.kind == "side":
+            pre = g - float(st.pre_dist[i]) * ph.approach_axis(quat)
+        else:
+            pre = g + float(st.pre_dist[i]) * up
+        sol_pre = self.ik.solve(pre, quat, best_g.q)
+        if not sol_pre.success or np.max(np.abs(sol_pre.q - best_g.q)) > _JUMP_RAD:
+            return None  # the short approach would swing through another arm posture
+        app = pre + float(st.pre_height[i]) * up if spec.grasp.kind == "side" else pre
+        sol_app = self.ik.solve(app, quat, sol_pre.q)
+        if not sol_app.success or np.max(np.abs(sol_app.q - sol_pre.q)) > _JUMP_RAD:
+            return None
+        margin = min(self._margin(best_g.q), self._margin(sol_pre.q), self._margin(sol_app.q))
+        return best_g.q, sol_pre.q, margin
 
     def describe(self) -> dict[str, Any]:
         """The phases and their end conditions, for documentation and reports."""

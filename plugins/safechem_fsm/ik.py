@@ -29,7 +29,7 @@ from safechem_core.robot.rotations import matrix_from_quat, quat_angle, quat_fro
 #: pose error scale ε (m): an error of ε costs 1
 _EPS_M = 1e-3
 #: weight ρ converting rotation error to an equivalent distance (m / rad)
-_RHO_M = 0.1
+_RHO_M = 0.3
 
 
 @dataclass(frozen=True)
@@ -88,6 +88,7 @@ class CasadiIK:
         tol_pos_m / tol_rot_rad: residuals under which a solve counts as a success.
         max_iter: IPOPT iterations per solve.
         cache_size: solved (target, seed) pairs kept.
+        restarts: starting postures tried when the warm start ends in a poor local minimum.
     """
 
     def __init__(
@@ -95,12 +96,13 @@ class CasadiIK:
         description: RobotDescription | None = None,
         *,
         limit_margin_rad: float = 0.03,
-        seed_weight: float = 1e-2,
-        limit_weight: float = 1e-2,
+        seed_weight: float = 1e-3,
+        limit_weight: float = 2e-3,
         tol_pos_m: float = 2e-4,
         tol_rot_rad: float = 2e-3,
         max_iter: int = 150,
         cache_size: int = 4096,
+        restarts: int = 8,
     ) -> None:
         ca = require("casadi", "fsm")
         self.description = description if description is not None else load_description()
@@ -130,6 +132,10 @@ class CasadiIK:
             "ipopt.acceptable_tol": 1e-8,
         }
         self._solver = ca.nlpsol("fsm_ik", "ipopt", {"x": q, "p": p, "f": cost}, opts)
+        rng = np.random.default_rng(7)
+        self._restarts = [self.home] + [
+            rng.uniform(self.lower, self.upper) for _ in range(max(0, restarts - 1))
+        ]
         self._cache: dict[tuple[float, ...], IkSolution] = {}
         self._cache_size = cache_size
         self.n_solves = 0
@@ -145,8 +151,8 @@ class CasadiIK:
     ) -> IkSolution:
         """IK of one TCP pose, warm-started from `seed` `(7,)` (default: home).
 
-        If the warm start ends in a poor local minimum, the home pose is tried as well and
-        the better solution kept.
+        If the warm start ends in a poor local minimum, the home pose and fixed pseudo-random
+        postures are tried (the regulariser still pulls towards `seed`); the best is kept.
         """
         pos = np.asarray(pos, dtype=float)
         quat = np.asarray(quat, dtype=float)
@@ -157,10 +163,14 @@ class CasadiIK:
             return IkSolution(hit.q.copy(), hit.success, hit.pos_err, hit.rot_err, 0.0)
         start = time.perf_counter()
         best = self._solve_from(pos, quat, q0, q0)
-        if not best.success and seed is not None:
-            other = self._solve_from(pos, quat, self.home, q0)
+        # a poor local minimum: restart from home, then from fixed pseudo-random postures
+        # (deterministic), still pulled towards the warm start
+        for x0 in self._restarts if not best.success else ():
+            other = self._solve_from(pos, quat, x0, q0)
             if other.pos_err + _RHO_M * other.rot_err < best.pos_err + _RHO_M * best.rot_err:
                 best = other
+            if best.success:
+                break
         elapsed = time.perf_counter() - start
         self.solve_time_s += elapsed
         sol = IkSolution(best.q, best.success, best.pos_err, best.rot_err, elapsed)
