@@ -16,10 +16,12 @@ Body frames are the description's modified-DH link frames, so MuJoCo's poses equ
 * bodies ``base``, ``link1..link7``, ``hand``, ``finger_left_body`` / ``finger_right_body``;
   pad geoms ``pad_left`` / ``pad_right``.
 
-Every moving body has ``gravcomp = 1`` (DESIGN.md §7: holding joint targets must mean the same
-pose in every engine). Robot geoms use ``contype = 2, conaffinity = 1``: they collide with
-anything of the default ``contype = conaffinity = 1`` (floor, lab objects) but never with each
-other. The position servos need an implicit integrator: `add_fp3` sets ``implicitfast`` unless
+Pads use a contact time constant of 2 physics steps (set ``spec.option.timestep`` before
+calling `add_fp3`). Every moving body has ``gravcomp = 1`` (DESIGN.md §7: holding joint
+targets must mean the same pose in every engine). Robot geoms use ``contype = 2,
+conaffinity = 1``: they collide with anything of the default ``contype = conaffinity = 1``
+(floor, lab objects) but never with each other. The position servos need an implicit
+integrator: `add_fp3` sets ``implicitfast`` unless
 the spec already uses an implicit one.
 """
 
@@ -257,6 +259,9 @@ def add_fp3(
             friction=list(f.pad_friction),
             condim=f.pad_condim,
             priority=1,  # the pad's friction and condim win over the touched object's
+            # contact as stiff as the step allows (2 steps): with MuJoCo's default 20 ms a
+            # 70 N squeeze sinks the pads ~9 mm into a vial, with 2 steps ~1.5 mm
+            solref=[2.0 * spec.option.timestep, 1.0],
             rgba=list(_RGBA_PAD),
         )
         pad.contype, pad.conaffinity = ROBOT_CONTYPE, ROBOT_CONAFFINITY

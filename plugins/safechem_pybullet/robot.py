@@ -6,7 +6,9 @@ so the error decays by ``(1 − positionGain)`` per step, a first-order lag of t
 ``dt / positionGain``. The MuJoCo servo ``kp (q* − q) − kv q̇`` with ``kv = kp / 10`` is
 overdamped with its slow pole at ``kp / kv``, i.e. a lag of ``kv / kp`` = 0.1 s. So we set
 ``positionGain = 1 − exp(−dt · kp / kv)`` and the force limit to the torque limit: both engines
-follow a target along the same first-order curve, and both hold a target with no gravity sag.
+follow a target along the same first-order curve. Gravity is compensated as MuJoCo's
+``gravcomp`` does it, by lifting each link with its weight (`PybulletRobot.step`), so it does
+not use up the motors' torque limits.
 What PyBullet's motor lacks is the servo's inertial term (``I q̈ / kp``): while accelerating,
 the two engines differ by a few mrad (see tests/pybullet); at rest they agree to ~1e-4 rad.
 Pick a PyBullet step that divides the 20 ms control period (4 ms or 2 ms, not 1/240 s), or
@@ -30,9 +32,22 @@ from safechem_core.robot import RobotDescription, load_description
 
 from .urdf import write_urdf
 
-__all__ = ["PybulletRobot", "connect_direct", "load_fp3", "servo_gains"]
+__all__ = [
+    "PAD_CONTACT_DAMPING",
+    "PAD_CONTACT_STIFFNESS",
+    "PybulletRobot",
+    "connect_direct",
+    "load_fp3",
+    "servo_gains",
+]
 
 Array = NDArray[np.float64]
+
+#: finger contact stiffness (N/m) and damping (N·s/m). Bullet's default rigid contact lets a
+#: 70 N squeeze of a 20 g vial tunnel ~9 mm into the glass at dt 4 ms; a compliant contact
+#: sinks ~1 mm per finger at 70 N, like the MuJoCo pads (~1.5 mm), and grasps reliably.
+PAD_CONTACT_STIFFNESS = 5.0e4
+PAD_CONTACT_DAMPING = 400.0
 
 
 def connect_direct() -> int:
@@ -90,6 +105,32 @@ class PybulletRobot:
     velocity_gains: Array = field(repr=False)
     gripper_gains: tuple[float, float] = field(repr=False)
     _p: Any = field(repr=False)
+    gravity_compensation: bool = True
+    _links: list[int] = field(default_factory=list, repr=False)
+    _lift: list[list[float]] = field(default_factory=list, repr=False)
+
+    def apply_gravity_compensation(self) -> None:
+        """Push each arm link up with its weight at its COM, for the next `stepSimulation` only.
+
+        The counterpart of MuJoCo's body ``gravcomp = 1`` (DESIGN.md §7): gravity no longer
+        eats into the motors' torque limits, so a far target is reached in the same time in
+        both engines. PyBullet clears external forces after each step: call this before every
+        ``stepSimulation`` (or use `step`). No-op when ``gravity_compensation`` is False.
+        """
+        if not self.gravity_compensation:
+            return
+        p = self._p
+        states = p.getLinkStates(self.body_id, self._links, computeForwardKinematics=True,
+                                 physicsClientId=self.client_id)  # fmt: skip
+        for link, state, lift in zip(self._links, states, self._lift):
+            p.applyExternalForce(self.body_id, link, lift, state[0], p.WORLD_FRAME,
+                                 physicsClientId=self.client_id)  # fmt: skip
+
+    def step(self, n_steps: int = 1) -> None:
+        """Advance the client ``n_steps`` physics steps, compensating gravity before each."""
+        for _ in range(n_steps):
+            self.apply_gravity_compensation()
+            self._p.stepSimulation(physicsClientId=self.client_id)
 
     def set_joint_targets(self, q: ArrayLike, width: float) -> None:
         """Command joint targets ``q`` (7,) rad and the opening ``width`` (m, 0..0.08).
@@ -164,7 +205,11 @@ class PybulletRobot:
         return self.link_pose(self.tcp_link_index)
 
     def wrist_wrench(self) -> Array:
-        """Force (N) and torque (N·m) at the flange→hand joint, (6,), PyBullet's joint frame."""
+        """Force (N) and torque (N·m) at the flange→hand joint, (6,), PyBullet's joint frame.
+
+        At rest it reads the weight of the hand and fingers (the compensation lifts the arm
+        links only), as MuJoCo's ``wrist_force`` does.
+        """
         state = self._p.getJointState(self.body_id, self.wrist_joint_index,
                                       physicsClientId=self.client_id)  # fmt: skip
         return np.array(state[2])
@@ -175,6 +220,8 @@ def load_fp3(
     description: RobotDescription | None = None,
     base_pos: ArrayLike = (0.0, 0.0, 0.0),
     base_quat: ArrayLike = (1.0, 0.0, 0.0, 0.0),
+    *,
+    gravity_compensation: bool = True,
 ) -> PybulletRobot:
     """Generate the URDF, load it (fixed base) into ``client_id`` and set it up.
 
@@ -188,6 +235,9 @@ def load_fp3(
         description: robot description; None for the FP3.
         base_pos: base position (m).
         base_quat: base orientation (w, x, y, z).
+        gravity_compensation: lift every link by its weight before each step (as MuJoCo's
+            ``gravcomp``); takes effect through `PybulletRobot.step` or
+            `PybulletRobot.apply_gravity_compensation`, using the client's gravity at load.
     """
     p = require("pybullet", "pybullet")
     d = description if description is not None else load_description()
@@ -227,8 +277,21 @@ def load_fp3(
         velocity_gains=arm_kv,
         gripper_gains=(grip_kp, grip_kv),
         _p=p,
+        gravity_compensation=gravity_compensation,
     )
-    # the fingers are one link each in PyBullet: pad friction for the whole finger
+    params = p.getPhysicsEngineParameters(physicsClientId=client_id)
+    gravity = np.array([params[f"gravityAcceleration{axis}"] for axis in "XYZ"])
+    # the arm links only: the hand and fingers hang on the wrist joint, so its reaction (the
+    # wrist force/torque reading) carries their weight as MuJoCo's wrist_force does (MuJoCo's
+    # gravcomp acts in joint space and leaves the body forces alone); the arm motors carry
+    # the hand's few N·m, well inside their limits
+    for i in range(7):
+        link = int(robot.joint_indices[i])
+        mass = p.getDynamicsInfo(body, link, physicsClientId=client_id)[0]
+        robot._links.append(link)
+        robot._lift.append((-mass * gravity).tolist())
+    # the fingers are one link each in PyBullet: pad friction for the whole finger, and a
+    # compliant contact (see PAD_CONTACT_STIFFNESS)
     for link in robot.finger_indices.tolist():
         p.changeDynamics(
             body,
@@ -236,6 +299,8 @@ def load_fp3(
             lateralFriction=d.fingers.pad_friction[0],
             spinningFriction=d.fingers.pad_friction[1],
             rollingFriction=d.fingers.pad_friction[2],
+            contactStiffness=PAD_CONTACT_STIFFNESS,
+            contactDamping=PAD_CONTACT_DAMPING,
             physicsClientId=client_id,
         )
     gear = p.createConstraint(

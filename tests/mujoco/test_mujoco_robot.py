@@ -11,7 +11,7 @@ from safechem_mujoco.robot import add_fp3, build_robot_spec  # noqa: E402
 
 from safechem_core.robot import kinematics as kin  # noqa: E402
 from safechem_core.robot import load_description  # noqa: E402
-from safechem_core.robot.rotations import quat_angle, quat_from_matrix  # noqa: E402
+from safechem_core.robot.rotations import quat_angle, quat_from_matrix, tilt_angle  # noqa: E402
 
 DESC = load_description()
 LOWER, UPPER = np.array(DESC.joint_lower), np.array(DESC.joint_upper)
@@ -187,3 +187,45 @@ def test_prefix_builds_two_robots(robot) -> None:  # type: ignore[no-untyped-def
     assert spec_deg.compiler.degree
     add_fp3(spec_deg)
     np.testing.assert_allclose(spec_deg.compile().jnt_range[:7], np.c_[LOWER, UPPER])
+
+
+def test_pads_grasp_and_lift_a_vial() -> None:
+    """A 20 g vial (r 12 mm) on a stand between the pads: close, lift 10 cm, it comes along."""
+    spec, h = build_robot_spec(timestep=DT)
+    tcp, _ = kin.fk(np.array(DESC.home))
+    radius, half_h = 0.012, 0.03
+    stand_top = tcp[2] - half_h
+    spec.worldbody.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        size=[0.05, 0.05, stand_top / 2],
+        pos=[tcp[0], tcp[1], stand_top / 2],
+    )
+    vial = spec.worldbody.add_body(name="vial", pos=[tcp[0], tcp[1], stand_top + half_h])
+    vial.add_freejoint()
+    vial.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[radius, half_h, 0], mass=0.02, condim=4
+    )
+    model = spec.compile()
+    data = _reset(model, h)
+    _hold(model, data, h, DESC.home, 0.08, 0.2)
+    z0 = data.body("vial").xpos[2]
+    _hold(model, data, h, DESC.home, 0.0, 0.4)
+    fingers = data.qpos[h.finger_qpos_indices(model)]
+    # the pads stop at the glass (soft contact: they sink in by ~1.5 mm each)
+    assert 2 * radius - 0.004 < fingers.sum() < 2 * radius
+    lift = kin.ik(
+        tcp + np.array([0.0, 0.0, 0.1]), kin.fk(np.array(DESC.home))[1], np.array(DESC.home)
+    )
+    assert lift.success
+    for s in np.linspace(0, 1, 50):
+        target = np.array(DESC.home) + s * (lift.q - np.array(DESC.home))
+        _hold(model, data, h, target, 0.0, 0.02)
+    _hold(model, data, h, lift.q, 0.0, 0.5)
+    rise = data.body("vial").xpos[2] - z0
+    tilt = float(tilt_angle(data.body("vial").xquat))
+    print(
+        f"\nvial lifted {rise * 1e3:.1f} mm (TCP 100 mm), tilt {np.degrees(tilt):.2f} deg, "
+        f"grip width {fingers.sum() * 1e3:.1f} mm"
+    )
+    assert rise == pytest.approx(0.1, abs=0.005)
+    assert tilt < np.radians(2.0)

@@ -15,7 +15,7 @@ from safechem_pybullet.urdf import LINK_NAMES, urdf_string, write_urdf  # noqa: 
 
 from safechem_core.robot import kinematics as kin  # noqa: E402
 from safechem_core.robot import load_description  # noqa: E402
-from safechem_core.robot.rotations import quat_angle, quat_from_matrix  # noqa: E402
+from safechem_core.robot.rotations import quat_angle, quat_from_matrix, tilt_angle  # noqa: E402
 
 DESC = load_description()
 LOWER, UPPER = np.array(DESC.joint_lower), np.array(DESC.joint_upper)
@@ -37,7 +37,7 @@ def _step(robot, seconds: float) -> tuple[np.ndarray, np.ndarray]:  # type: igno
     dt = p.getPhysicsEngineParameters(physicsClientId=robot.client_id)["fixedTimeStep"]
     lo, hi = np.full(7, np.inf), np.full(7, -np.inf)
     for _ in range(round(seconds / dt)):
-        p.stepSimulation(physicsClientId=robot.client_id)
+        robot.step()
         q = robot.joint_positions()
         lo, hi = np.minimum(lo, q), np.maximum(hi, q)
     return lo, hi
@@ -152,18 +152,34 @@ def test_gripper_width_command(robot) -> None:  # type: ignore[no-untyped-def]
         np.testing.assert_allclose(robot.finger_positions(), [width / 2] * 2, atol=2e-4)
 
 
-def test_wrist_sensor_reads_the_hand_weight(robot) -> None:  # type: ignore[no-untyped-def]
-    _step(robot, 0.5)
+def test_wrist_sensor_and_gravity_compensation() -> None:
     weight = (DESC.hand.mass + 2 * DESC.fingers.mass) * 9.81
-    assert np.linalg.norm(robot.wrist_wrench()[:3]) == pytest.approx(weight, rel=1e-2)
+    for compensate in (False, True):
+        client = connect_direct()
+        try:
+            p.setTimeStep(0.004, physicsClientId=client)
+            robot = load_fp3(client, gravity_compensation=compensate)
+            robot.step(250)
+            force = np.linalg.norm(robot.wrist_wrench()[:3])
+            sag = np.abs(robot.joint_positions() - HOME).max()
+        finally:
+            p.disconnect(client)
+        # the wrist joint carries the hand's weight either way (only arm links are lifted)
+        assert force == pytest.approx(weight, rel=1e-2)
+        assert sag < 1e-3  # PyBullet's motors hold the pose either way
 
 
 def test_parity_with_mujoco() -> None:
-    """Same targets, MuJoCo (dt 2 ms) and PyBullet (dt 4 ms), at the 50 Hz control rate."""
+    """Same targets, MuJoCo (dt 2 ms) and PyBullet (dt 4 ms), at the 50 Hz control rate.
+
+    (a) far targets set at once and held 2 s (the parity requirement: 1e-3 rad, 1 mm);
+    (b) 1 s min-jerk moves then 1 s holds, reporting the worst gap while moving.
+    """
     mujoco = pytest.importorskip("mujoco")
     from safechem_mujoco.robot import build_robot_spec
 
     spec, h = build_robot_spec(timestep=0.002)
+    spec.delete(spec.geom("floor"))  # PyBullet has none: paths between targets may dip below
     model = spec.compile()
     data = mujoco.MjData(model)
     qa, ai = h.qpos_indices(model), h.actuator_indices(model)
@@ -174,31 +190,77 @@ def test_parity_with_mujoco() -> None:
     try:
         p.setTimeStep(0.004, physicsClientId=client)
         robot = load_fp3(client)
-        held_q, held_x, moving_q, moving_x = [], [], [], []
-        start = HOME
+
+        def control_step(cmd: np.ndarray, width: float) -> tuple[float, float]:
+            robot.set_joint_targets(cmd, width)
+            data.ctrl[ai] = [*cmd, width]
+            robot.step(5)
+            for _ in range(10):
+                mujoco.mj_step(model, data)
+            mujoco.mj_forward(model, data)
+            dq = float(np.abs(robot.joint_positions() - data.qpos[qa]).max())
+            dx = float(np.linalg.norm(robot.tcp_pose()[0] - data.site(h.tcp_site).xpos))
+            return dq, dx
+
+        held = []
+        for target in _targets(5, seed=4):
+            for _ in range(100):
+                dq, dx = control_step(target, 0.04)
+            held.append((dq, dx))
+        held_q, held_x = np.max(held, axis=0)
+        moving, settled = [], []
+        start = target
         for target in _targets(6, seed=3, spread=0.7):
-            for step in range(100):  # 1 s ramp to the target at 50 Hz, then 1 s hold
-                cmd = start + (target - start) * min(1.0, (step + 1) / 50)
-                width = 0.08 - 0.06 * min(1.0, (step + 1) / 50)
-                robot.set_joint_targets(cmd, width)
-                data.ctrl[ai] = [*cmd, width]
-                for _ in range(5):
-                    p.stepSimulation(physicsClientId=client)
-                for _ in range(10):
-                    mujoco.mj_step(model, data)
-                mujoco.mj_forward(model, data)
-                dq = np.abs(robot.joint_positions() - data.qpos[qa]).max()
-                dx = np.linalg.norm(robot.tcp_pose()[0] - data.site(h.tcp_site).xpos)
-                (moving_q if step < 50 else held_q).append(dq)
-                (moving_x if step < 50 else held_x).append(dx)
+            for step in range(100):
+                s = min(1.0, (step + 1) / 50)
+                cmd = start + (target - start) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+                gap = control_step(cmd, 0.08 - 0.06 * s)
+                (moving if step < 50 else settled).append(gap)
             start = target
-            held_q.append(dq)
+        move_q, move_x = np.max(moving, axis=0)
+        end_q, end_x = gap
         print(
-            f"\nMuJoCo vs PyBullet, same targets: after 1 s hold max |dq| {held_q[-1]:.2e} rad, "
-            f"max |dx| {dx * 1e3:.3f} mm; worst while ramping |dq| {max(moving_q):.2e} rad, "
-            f"|dx| {max(moving_x) * 1e3:.2f} mm"
+            f"\nMuJoCo vs PyBullet, far targets held 2 s: |dq| {held_q:.2e} rad, |dx| "
+            f"{held_x * 1e3:.3f} mm; min-jerk moves: worst while moving |dq| {move_q:.2e} rad, "
+            f"|dx| {move_x * 1e3:.2f} mm, 1 s after |dq| {end_q:.2e} rad, |dx| {end_x * 1e3:.3f} mm"
         )
-        finals = held_q[-1]
-        assert finals < 1e-3 and dx < 1e-3
+        assert held_q < 1e-3 and held_x < 1e-3
+        assert end_q < 1e-3 and end_x < 1e-3
+        assert move_q < 0.02 and move_x < 0.02  # the servo's inertial lag (see robot.py)
     finally:
         p.disconnect(client)
+
+
+def test_pads_grasp_and_lift_a_vial(robot) -> None:  # type: ignore[no-untyped-def]
+    """A 20 g vial (r 12 mm) on a stand between the pads: close, lift 10 cm, it comes along."""
+    c = robot.client_id
+    tcp, quat = kin.fk(HOME)
+    radius, half_h = 0.012, 0.03
+    top = tcp[2] - half_h
+    stand = p.createCollisionShape(p.GEOM_BOX, halfExtents=[0.05, 0.05, top / 2],
+                                   physicsClientId=c)  # fmt: skip
+    p.createMultiBody(0, stand, basePosition=[tcp[0], tcp[1], top / 2], physicsClientId=c)
+    shape = p.createCollisionShape(p.GEOM_CYLINDER, radius=radius, height=2 * half_h,
+                                   physicsClientId=c)  # fmt: skip
+    vial = p.createMultiBody(0.02, shape, basePosition=[tcp[0], tcp[1], top + half_h],
+                             physicsClientId=c)  # fmt: skip
+    _step(robot, 0.2)
+    z0 = p.getBasePositionAndOrientation(vial, physicsClientId=c)[0][2]
+    robot.set_joint_targets(HOME, 0.0)
+    _step(robot, 0.4)
+    width = robot.finger_positions().sum()
+    assert 2 * radius - 0.003 < width < 2 * radius  # compliant pads sink in ~1 mm each
+    lift = kin.ik(tcp + np.array([0.0, 0.0, 0.1]), quat, HOME)
+    assert lift.success
+    for s in np.linspace(0, 1, 50):
+        robot.set_joint_targets(HOME + s * (lift.q - HOME), 0.0)
+        _step(robot, 0.02)
+    _step(robot, 0.5)
+    pos, (x, y, z, w) = p.getBasePositionAndOrientation(vial, physicsClientId=c)
+    tilt = float(tilt_angle([w, x, y, z]))
+    print(
+        f"\nPyBullet vial lifted {(pos[2] - z0) * 1e3:.1f} mm, tilt {np.degrees(tilt):.2f} deg, "
+        f"grip width {width * 1e3:.1f} mm"
+    )
+    assert pos[2] - z0 == pytest.approx(0.1, abs=0.005)
+    assert tilt < np.radians(2.0)
