@@ -45,6 +45,7 @@ if TYPE_CHECKING:
     import mujoco
 
 __all__ = [
+    "LIMIT_SOLIMP",
     "LIMIT_SOLREF",
     "ROBOT_CONAFFINITY",
     "ROBOT_CONTYPE",
@@ -61,6 +62,9 @@ ROBOT_CONAFFINITY = 1
 #: so a joint driven into its stop at full torque stays inside the limit; 0.005 s is still
 #: 2.5 steps at dt = 2 ms (MuJoCo wants >= 2 steps)
 LIMIT_SOLREF = (0.005, 1.0)
+#: joint-limit impedance near 1 (MuJoCo's default 0.9-0.95): when the arm is wedged against the
+#: bench by saturated servos, the limit wins over the contact instead of sharing the violation
+LIMIT_SOLIMP = (0.99, 0.999, 0.001, 0.5, 2.0)
 _RGBA_ARM = (0.92, 0.92, 0.95, 1.0)
 _RGBA_HAND = (0.25, 0.25, 0.28, 1.0)
 _RGBA_PAD = (0.1, 0.1, 0.1, 1.0)
@@ -210,6 +214,7 @@ def add_fp3(
             # the limit pushes back from the edge of the command band (see fp3.toml)
             margin=d.joint_limit_margin * angle,
             solref_limit=list(LIMIT_SOLREF),
+            solimp_limit=list(LIMIT_SOLIMP),
         )
         act = spec.add_actuator(
             name=f"{p}act{i + 1}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT
