@@ -112,16 +112,18 @@ def test_driven_to_targets_site_equals_fk_and_joints_track(robot) -> None:  # ty
     model, h = robot
     targets = _collision_free_targets(model, h, 6, seed=1)
     data = _reset(model, h)
-    errors = []
+    errors, gaps = [], []
     for target in targets:
         _hold(model, data, h, target, 0.08, 1.5)
         q = data.qpos[h.qpos_indices(model)]
         pos, quat = kin.fk(q)
         site_quat = quat_from_matrix(data.site(h.tcp_site).xmat.reshape(3, 3))
-        assert np.max(np.abs(data.site(h.tcp_site).xpos - pos)) < 1e-5
-        assert quat_angle(site_quat, quat) < 1e-5
+        gaps.append((np.max(np.abs(data.site(h.tcp_site).xpos - pos)), quat_angle(site_quat, quat)))
+        assert gaps[-1][0] < 1e-5 and gaps[-1][1] < 1e-5
         errors.append(np.abs(q - target))
     err = np.array(errors)
+    pos_gap, rot_gap = np.max(gaps, axis=0)
+    print(f"\nMuJoCo tcp site vs fk(qpos): {pos_gap:.1e} m, {rot_gap:.1e} rad")
     print(
         f"\nMuJoCo steady-state joint error after 1.5 s: max {err.max():.2e} rad, "
         f"mean {err.mean():.2e} rad (per joint max {err.max(0).round(6).tolist()})"
