@@ -21,6 +21,11 @@ class MujocoConfig(SimulatorConfig):
         le=CONTROL_DT_S,
         description="physics step (s); 2 ms holds light glassware, 10 ms let a vial tip out",
     )
+    rate_limit: bool = Field(
+        True,
+        description="move each joint target at most its velocity limit x 0.02 s per control "
+        "step (as libfranka's rate limiter does for joint-position commands)",
+    )
     render_width: int = Field(480, ge=16, le=4096, description="frame width of render() (px)")
     render_height: int = Field(360, ge=16, le=4096, description="frame height of render() (px)")
     camera: str = Field("overview", description="camera of render(): 'overview' or 'side'")

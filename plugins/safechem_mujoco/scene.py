@@ -6,7 +6,8 @@ free body (its pose is ``data.qpos``). Collision bits: the scenery (bench, floor
 uses ``contype = 1, conaffinity = 2`` so it touches the object (1, 1) and the robot (2, 1)
 but not itself; the robot's own bits come from `safechem_mujoco.robot`.
 
-The privileged state is read from sensors (one ``data.sensordata`` copy per env per step):
+Fixture shapes, colours and cameras come from `safechem_core.tasks.scenery`, shared with
+every simulator. The privileged state is read from sensors (``data.sensordata``):
 ``tcp_pos``, ``tcp_quat``, ``object_pos``, ``object_quat``, ``object_linvel``,
 ``object_angvel``, ``q1..q7``, ``dq1..dq7``, ``finger_left_pos``, ``finger_right_pos`` and the
 robot's ``wrist_force`` / ``wrist_torque``.
@@ -23,6 +24,7 @@ import numpy as np
 from safechem_core.errors import require
 from safechem_core.robot import RobotDescription
 from safechem_core.tasks import FixtureSpec, TaskSpec
+from safechem_core.tasks.scenery import CAMERA_FOVY_DEG, CAMERAS, RGBA, fixture_primitives
 
 from .robot import Fp3Handles, add_fp3
 
@@ -31,18 +33,6 @@ if TYPE_CHECKING:
 
 SCENERY_CONTYPE = 1
 SCENERY_CONAFFINITY = 2
-_RGBA = {
-    "table": (0.55, 0.45, 0.35, 1.0),
-    "floor": (0.3, 0.3, 0.32, 1.0),
-    "stand": (0.6, 0.62, 0.65, 1.0),
-    "balance": (0.85, 0.85, 0.82, 1.0),
-    "pan": (0.75, 0.75, 0.78, 1.0),
-    "hotplate": (0.9, 0.9, 0.9, 1.0),
-    "plate": (0.65, 0.65, 0.68, 1.0),
-    "rack": (0.2, 0.45, 0.8, 1.0),
-    "vial": (0.7, 0.85, 0.95, 0.6),
-    "beaker": (0.75, 0.9, 0.95, 0.6),
-}
 #: state sensors the scene adds, in sensordata order (name, dimension)
 STATE_SENSORS: tuple[tuple[str, int], ...] = (
     ("tcp_pos", 3),
@@ -71,65 +61,22 @@ class SceneHandles:
     cameras: tuple[str, ...]
 
 
-def _scenery_geom(body: mujoco.MjsBody, kind: str, **kw: object) -> mujoco.MjsGeom:
+def _scenery_geom(body: mujoco.MjsBody, colour: str, **kw: object) -> mujoco.MjsGeom:
     geom = body.add_geom(**kw)
     geom.contype, geom.conaffinity = SCENERY_CONTYPE, SCENERY_CONAFFINITY
-    geom.rgba = list(_RGBA[kind])
+    geom.rgba = list(RGBA[colour])
     return geom
 
 
 def _add_fixture(spec: mujoco.MjSpec, name: str, fixture: FixtureSpec) -> str:
-    """A mocap body whose frame is the footprint centre on the bench (z = 0)."""
+    """A mocap body (frame: the footprint centre on the bench) with the fixture's shapes."""
     mj = require("mujoco", "mujoco")
-    box, cyl = mj.mjtGeom.mjGEOM_BOX, mj.mjtGeom.mjGEOM_CYLINDER
+    kinds = {"box": mj.mjtGeom.mjGEOM_BOX, "cylinder": mj.mjtGeom.mjGEOM_CYLINDER}
     body = spec.worldbody.add_body(name=name, mocap=True)
-    fx, fy = fixture.footprint_m
-    top = fixture.top_height_m
-    if fixture.kind == "rack":
-        assert fixture.slot_radius_m is not None and fixture.slot_pitch_m is not None
-        assert fixture.n_slots is not None
-        floor = fixture.slot_floor_m
-        r, pitch, k = fixture.slot_radius_m, fixture.slot_pitch_m, fixture.n_slots // 2
-        wall_h = (top - floor) / 2
-        zc = floor + wall_h
+    for prim in fixture_primitives(fixture):
         _scenery_geom(
-            body, "rack", type=box, size=[fx / 2, fy / 2, floor / 2], pos=[0, 0, floor / 2]
+            body, prim.colour, type=kinds[prim.kind], size=list(prim.half_size), pos=list(prim.pos)
         )
-        side = (fx / 2 - r) / 2  # the two long walls on either side of the row of holes
-        for sx in (-1.0, 1.0):
-            _scenery_geom(
-                body, "rack", type=box, size=[side, fy / 2, wall_h], pos=[sx * (r + side), 0, zc]
-            )
-        # separators between holes, and the two end walls
-        edges = [(-fy / 2, -k * pitch - r)]
-        edges += [((i - 1) * pitch + r, i * pitch - r) for i in range(-k + 1, k + 1)]
-        edges += [(k * pitch + r, fy / 2)]
-        for lo, hi in edges:
-            _scenery_geom(
-                body, "rack", type=box, size=[r, (hi - lo) / 2, wall_h], pos=[0, (lo + hi) / 2, zc]
-            )
-        return name
-    if fixture.plate_radius_m is None:
-        _scenery_geom(
-            body, fixture.kind, type=box, size=[fx / 2, fy / 2, top / 2], pos=[0, 0, top / 2]
-        )
-        return name
-    plate_t = 0.01  # the pan / top plate: a 10 mm disc on the housing
-    _scenery_geom(
-        body,
-        fixture.kind,
-        type=box,
-        size=[fx / 2, fy / 2, (top - plate_t) / 2],
-        pos=[0, 0, (top - plate_t) / 2],
-    )
-    disc = "pan" if fixture.kind == "balance" else "plate"
-    _scenery_geom(
-        body,
-        disc,
-        type=cyl,
-        size=[fixture.plate_radius_m, plate_t / 2, 0],
-        pos=[0, 0, top - plate_t / 2],
-    )
     return name
 
 
@@ -157,8 +104,6 @@ def build_scene(
     spec.compiler.degree = False
     spec.option.timestep = timestep_s
     spec.option.integrator = mj.mjtIntegrator.mjINT_IMPLICITFAST
-    spec.visual.global_.offwidth = 1280
-    spec.visual.global_.offheight = 960
 
     world = spec.worldbody
     t = task.table
@@ -194,7 +139,7 @@ def build_scene(
         size=[obj.radius_m, obj.height_m / 2, 0.0],
         mass=obj.mass_kg,
         friction=[obj.friction, 0.005, 0.0001],
-        rgba=list(_RGBA[obj.kind]),
+        rgba=list(RGBA[obj.kind]),
         # the glassware's contact parameters win over the pads' and the supports' (priority):
         # with MuJoCo's default 20 ms time constant a 20 g vial squeezed with 70 N sinks ~1 cm
         # into the pads and slips; 2 physics steps is the stiffest stable choice
@@ -203,12 +148,10 @@ def build_scene(
         solref=[2.0 * timestep_s, 1.0],
     )
 
-    cams = {
-        "overview": ([1.55, 0.0, 1.05], [0.4, 0.0, 0.2]),
-        "side": ([0.5, -1.45, 0.6], [0.45, 0.0, 0.22]),
-    }
-    for name, (eye, target) in cams.items():
-        world.add_camera(name=name, pos=eye, quat=_look_at_quat(eye, target), fovy=45.0)
+    for name, (eye, target) in CAMERAS.items():
+        world.add_camera(
+            name=name, pos=list(eye), quat=_look_at_quat(eye, target), fovy=CAMERA_FOVY_DEG
+        )
 
     site, bodyobj = mj.mjtObj.mjOBJ_SITE, mj.mjtObj.mjOBJ_BODY
     for name, stype, otype, oname in (
@@ -241,5 +184,5 @@ def build_scene(
         object_joint="object_free",
         start_fixture=start,
         goal_fixture=goal,
-        cameras=tuple(cams),
+        cameras=tuple(CAMERAS),
     )

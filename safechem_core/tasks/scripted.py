@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -57,11 +58,13 @@ class JointPlan:
         actions: `(T, 8)` 7 joint targets (rad) + gripper width (m), one row per control step.
         phases: `(T,)` the waypoint name each step moves towards.
         waypoint_q: `(W, 7)` IK solution of every waypoint.
+        waypoint_end: `(W,)` index of the control step at which each waypoint is reached.
     """
 
     actions: np.ndarray
     phases: list[str] = field(default_factory=list)
     waypoint_q: np.ndarray = field(default_factory=lambda: np.zeros((0, 7)))
+    waypoint_end: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
 
     def steps_of(self, phase: str) -> np.ndarray:
         """Indices of the control steps of one phase."""
@@ -226,6 +229,41 @@ def roomy_ik(pos: np.ndarray, quat: np.ndarray, *, n_seeds: int = 256, seed: int
     return np.asarray(good[np.argmax(_limit_margin(good, kin.lower, kin.upper))], dtype=float)
 
 
+def _cartesian_segment(
+    kin: Any,
+    wp: Waypoint,
+    q_prev: np.ndarray,
+    pos_prev: np.ndarray,
+    quat_prev: np.ndarray,
+    n: int,
+) -> np.ndarray:
+    """`(n, 7)` IK along a min-jerk straight TCP line to `wp`, each step seeded by the last."""
+    from ..robot.rotations import quat_canonical
+
+    s = _min_jerk(n)[:, None]
+    q_a = quat_canonical(quat_prev)
+    q_b = quat_canonical(wp.quat)
+    if float(q_a @ q_b) < 0:
+        q_b = -q_b
+    pos = pos_prev + s * (np.asarray(wp.pos) - pos_prev)
+    quat = q_a + s * (q_b - q_a)  # normalised lerp: fine for the turns used here
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    q_seg = np.empty((n, 7))
+    q = q_prev
+    for k in range(n):
+        sol = kin.ik(pos[k], quat[k], q, restarts=0, max_iters=100, tol_pos=1e-6, tol_rot=1e-5)
+        if not bool(sol.success):
+            raise SimulationError(
+                f"scripted segment to {wp.name!r} leaves the reachable set at "
+                f"{np.round(pos[k], 4).tolist()} (IK residual {float(sol.pos_err):.1e} m, "
+                f"{float(sol.rot_err):.1e} rad). Fix: move the task's regions towards "
+                "0.45-0.65 m in front of the base."
+            )
+        q = np.asarray(sol.q, dtype=float)
+        q_seg[k] = q
+    return q_seg
+
+
 def plan_joint_targets(
     waypoints: Sequence[Waypoint],
     q_start: Sequence[float],
@@ -238,15 +276,17 @@ def plan_joint_targets(
     10 % of every joint's range from its limits, else by `roomy_ik`, and is reached on a
     straight joint-space line; the others along a straight TCP line (position + orientation
     lerp) with IK at every control step, each seeded by the previous step's solution so the
-    arm stays on one branch.
+    arm stays on one branch. Segments are stretched where needed so that no joint exceeds
+    80 % of its velocity limit.
 
     Raises:
         SimulationError: a pose on the way is out of reach (names the waypoint, the residual).
     """
     from ..robot import kinematics
-    from ..robot.rotations import quat_canonical
 
     kin = kinematics.kinematics_for(None)
+    # keep every joint under 80 % of its velocity limit (the simulators rate-limit targets)
+    vmax = 0.8 * np.asarray(kin.description.joint_vel_limit, dtype=float)
     q_prev = np.asarray(q_start, dtype=float)
     pos_prev, quat_prev = kin.fk(q_prev)
     rows: list[np.ndarray] = []
@@ -254,7 +294,6 @@ def plan_joint_targets(
     wq: list[np.ndarray] = []
     for wp in waypoints:
         n = max(1, round(wp.duration_s / dt_s))
-        s = _min_jerk(n)[:, None]
         if wp.joint_space:
             near = kin.ik(wp.pos, wp.quat, q_prev, restarts=0, max_iters=200)
             q_near = np.asarray(near.q, dtype=float)
@@ -262,34 +301,25 @@ def plan_joint_targets(
                 q_end = q_near  # the nearest solution, if it is comfortably inside the limits
             else:
                 q_end = roomy_ik(np.asarray(wp.pos, float), np.asarray(wp.quat, float))
-            q_seg = q_prev + s * (q_end - q_prev)
+            # min-jerk peaks at 1.875 x the mean speed
+            n = max(n, int(np.ceil(np.max(1.875 * np.abs(q_end - q_prev) / vmax) / dt_s)))
+            q_seg = q_prev + _min_jerk(n)[:, None] * (q_end - q_prev)
         else:
-            q_a = quat_canonical(quat_prev)
-            q_b = quat_canonical(wp.quat)
-            if float(q_a @ q_b) < 0:
-                q_b = -q_b
-            pos = pos_prev + s * (np.asarray(wp.pos) - pos_prev)
-            quat = q_a + s * (q_b - q_a)  # normalised lerp: fine for the turns used here
-            quat /= np.linalg.norm(quat, axis=1, keepdims=True)
-            q_seg = np.empty((n, 7))
-            q = q_prev
-            for k in range(n):
-                sol = kin.ik(
-                    pos[k], quat[k], q, restarts=0, max_iters=100, tol_pos=1e-6, tol_rot=1e-5
-                )
-                if not bool(sol.success):
-                    raise SimulationError(
-                        f"scripted segment to {wp.name!r} leaves the reachable set at "
-                        f"{np.round(pos[k], 4).tolist()} (IK residual {float(sol.pos_err):.1e} "
-                        f"m, {float(sol.rot_err):.1e} rad). Fix: move the task's regions "
-                        "towards 0.45-0.65 m in front of the base."
-                    )
-                q = np.asarray(sol.q, dtype=float)
-                q_seg[k] = q
+            while True:
+                q_seg = _cartesian_segment(kin, wp, q_prev, pos_prev, quat_prev, n)
+                speed = np.abs(np.diff(np.vstack([q_prev, q_seg]), axis=0)) / dt_s
+                if np.all(speed <= vmax) or n > 50 * max(1, round(wp.duration_s / dt_s)):
+                    break
+                n = int(np.ceil(n * float(np.max(speed / vmax)) * 1.05))
             q_end = q_seg[-1]
         grip = np.full((n, 1), wp.gripper_m)
         rows.append(np.concatenate([q_seg, grip], axis=1))
         phases.extend([wp.name] * n)
         wq.append(q_end)
         q_prev, pos_prev, quat_prev = q_end, np.asarray(wp.pos, dtype=float), wp.quat
-    return JointPlan(actions=np.concatenate(rows), phases=phases, waypoint_q=np.array(wq))
+    return JointPlan(
+        actions=np.concatenate(rows),
+        phases=phases,
+        waypoint_q=np.array(wq),
+        waypoint_end=np.cumsum([len(r) for r in rows]) - 1,
+    )
