@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         base = real_config(rd, sims, tasks, sizes)
 
         def before() -> None:
-            make_demos_and_train(rd, sims[0], tasks, sizes, print)
+            make_demos_and_train(rd, sims[0], tasks, sizes, print, not args.no_progress)
 
     ns = argparse.Namespace(
         rollout_episodes=args.rollouts,

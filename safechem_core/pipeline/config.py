@@ -286,6 +286,9 @@ class EvaluationReport(StrictModel):
     missing_cells: list[str] = Field(
         default_factory=list, description="cells with no result (a worker died); never hidden"
     )
+    uncalibrated: list[str] = Field(
+        default_factory=list, description="hybrid rows not run: their size has no thresholds"
+    )
     complete: bool
     thresholds_source: dict[str, str] = Field(
         default_factory=dict, description="'sim/task/m<k>' -> sha256 of the thresholds used"

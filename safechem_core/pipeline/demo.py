@@ -76,51 +76,35 @@ def real_config(run: RunDir, sims: list[str], tasks: list[str], sizes: DemoSizes
 
 
 def make_demos_and_train(
-    run: RunDir, sim: str, tasks: list[str], sizes: DemoSizes, say: Callable[[str], None]
+    run: RunDir,
+    sim: str,
+    tasks: list[str],
+    sizes: DemoSizes,
+    say: Callable[[str], None],
+    progress: bool = True,
 ) -> None:
-    """Scripted demonstrations and a quick ensemble per task (through the CLI commands)."""
-    from ..cli import main as cli_main
-    from ..errors import SafechemError
+    """Scripted demonstrations (`safechem_core.demos`) and a quick ensemble per task
+    (`safechem_core.ensemble`); existing files are kept (a rerun resumes)."""
+    from ..demos import collect_demos
+    from ..ensemble.config import train_config
+    from ..ensemble.train import train_ensemble
 
     for task in tasks:
         demos = run.root / "demos" / f"{task}.hdf5"
         ckpt = run.root / "checkpoints" / f"{task}.pt"
+        t0 = time.perf_counter()
         if not demos.exists():
             say(f"demos: {sizes.demos} scripted demonstrations of {task} in {sim}")
-            rc = cli_main(
-                [
-                    "demos",
-                    "--sim",
-                    sim,
-                    "--task",
-                    task,
-                    "--n",
-                    str(sizes.demos),
-                    "--out",
-                    str(demos),
-                ]
-            )
-            if rc != 0:
-                raise SafechemError(f"`safechem-shield demos` failed for {task} (exit {rc})")
+            rep = collect_demos(sim, task, sizes.demos, demos, n_envs=16, progress=progress)
+            say(f"demos: {rep.n_demos} of {rep.n_attempts} attempts in {rep.seconds:.0f} s")
         if not ckpt.exists():
-            say(f"train: {sizes.members} members, quick preset, on {demos}")
-            argv = [
-                "train",
-                "--dataset",
-                str(demos),
-                "--out",
-                str(ckpt),
-                "--preset",
-                "quick",
-                "--members",
-                str(sizes.members),
-            ]
+            overrides: dict[str, Any] = {"n_members": sizes.members}
             if sizes.epochs is not None:
-                argv += ["--epochs", str(sizes.epochs)]
-            rc = cli_main(argv)
-            if rc != 0:
-                raise SafechemError(f"`safechem-shield train` failed for {task} (exit {rc})")
-        run.record_stage(f"train:{task}", [demos, ckpt])
+                overrides["epochs"] = sizes.epochs
+            tcfg = train_config("quick", **overrides)
+            say(f"train: {tcfg.n_members} members x {tcfg.epochs} epochs (quick preset)")
+            train_ensemble(demos, tcfg, ckpt, progress=progress)
+        run.record_stage(f"train:{task}", [demos, ckpt], time.perf_counter() - t0)
 
 
 def run_demo(

@@ -37,8 +37,25 @@ def _q_label(q: float | str | None) -> str:
     return "none" if q in (None, "none") else f"q{float(q):.2f}"
 
 
-def cell_specs(cfg: PipelineConfig, thresholds: ThresholdsSource) -> list[dict[str, Any]]:
-    """Every cell of the sweep, each a JSON-able spec that fully determines its result."""
+def uncalibrated_rows(cfg: PipelineConfig, thresholds: ThresholdsSource) -> list[str]:
+    """Hybrid rows that cannot run because their size has no thresholds file."""
+    return [
+        f"{sim}/{task} M={k} θ{q}"
+        for sim in cfg.simulators for task in cfg.tasks for k in cfg.evaluation.sizes
+        for q in cfg.evaluation.thresholds
+        if q != "none" and k >= 2
+        and not (thresholds.get((sim, task, k)) is not None and thresholds[(sim, task, k)].exists())
+    ]  # fmt: skip
+
+
+def cell_specs(
+    cfg: PipelineConfig, thresholds: ThresholdsSource, strict: bool = False
+) -> list[dict[str, Any]]:
+    """Every cell of the sweep, each a JSON-able spec that fully determines its result.
+
+    A hybrid row whose thresholds are missing raises with `strict`, else is left out (and is
+    listed by `uncalibrated_rows`, which the report and the tables show).
+    """
     ev = cfg.evaluation
     specs = []
     for sim in cfg.simulators:
@@ -54,11 +71,14 @@ def cell_specs(cfg: PipelineConfig, thresholds: ThresholdsSource) -> list[dict[s
                 rows.append(("backup", None, None))
             for mode, size, thr in rows:
                 th_path = thresholds.get((sim, task, size)) if mode == "hybrid" and size else None
-                if mode == "hybrid" and th_path is None:
-                    raise ConfigError(
-                        f"no thresholds for {sim}/{task} with M={size}. Fix: run `safechem-shield "
-                        "calibrate` for this size (or drop the size from --sizes)."
-                    )
+                if mode == "hybrid" and (th_path is None or not th_path.exists()):
+                    if strict:
+                        raise ConfigError(
+                            f"no thresholds for {sim}/{task} with M={size}. Fix: run "
+                            "`safechem-shield calibrate --grid` for this size (or drop the "
+                            "size from --sizes)."
+                        )
+                    continue  # reported by `uncalibrated_rows`
                 for g in range(ev.n_groups):
                     base = ev.seed + g * ev.episodes_per_group
                     spec: dict[str, Any] = {
@@ -290,6 +310,7 @@ def run_sweep(
         episodes_per_group=cfg.evaluation.episodes_per_group,
         rows=summarise(cells, specs),
         missing_cells=missing,
+        uncalibrated=uncalibrated_rows(cfg, thresholds),
         complete=not missing,
         thresholds_source={
             f"{s}/{t}/m{k}": file_sha256(p)
@@ -341,7 +362,10 @@ def paper_tables(report: EvaluationReport) -> dict[str, tuple[list[str], list[li
                     for q in report.thresholds:
                         mode = "ensemble" if q == "none" else "hybrid"
                         r = index.get((s, t, mode, k, q))
-                        line.append(_pct(getattr(r, metric)) + _row_label(r) if r else "--")
+                        if r is not None:
+                            line.append(_pct(getattr(r, metric)) + _row_label(r))
+                        else:  # one member has no variance; n/c: no thresholds calibrated
+                            line.append("n/c" if mode == "hybrid" and k >= 2 else "--")
             body.append(line)
         base = [
             index.get((s, t, "backup", None, None)) for s in report.simulators for t in report.tasks
@@ -408,6 +432,13 @@ def write_tables(report: EvaluationReport, out: Path) -> None:
     for name, (head, body) in paper_tables(report).items():
         write_text(out / "tables" / f"{name}.md", markdown_table(head, body))
         write_text(out / "tables" / f"{name}.csv", csv_table(head, body))
+    if report.uncalibrated:
+        write_text(
+            out / "tables" / "UNCALIBRATED.md",
+            "hybrid rows not run (no thresholds: "
+            "no successful rollouts to calibrate on, or calibrate was not run):\n"
+            + "".join(f"- {c}\n" for c in report.uncalibrated),
+        )
     if report.missing_cells:
         write_text(
             out / "tables" / "MISSING.md",

@@ -69,6 +69,12 @@ def build_report(run: RunDir) -> Path:
                 f'<p class="warn">INCOMPLETE: {len(rep["missing_cells"])} cell(s) have '
                 "no result: " + html.escape(", ".join(rep["missing_cells"][:20])) + "</p>"
             )
+        if rep.get("uncalibrated"):
+            body.append(
+                '<p class="warn">not run (no thresholds; n/c in the tables): '
+                + html.escape(", ".join(rep["uncalibrated"][:20]))
+                + "</p>"
+            )
     names = {
         "success": "Task success rate (%) by ensemble size and threshold",
         "violations": "Safety-violation rate (%) by ensemble size and threshold",
@@ -86,6 +92,13 @@ def build_report(run: RunDir) -> Path:
     parts = []
     for cal in sorted((root / "calibration").glob("*/*/m*")):
         label = "/".join(cal.relative_to(root / "calibration").parts)
+        err = cal / "calibration_error.txt"
+        if err.exists():
+            parts.append(
+                f'<h3>{html.escape(label)}</h3><p class="warn">not calibrated: '
+                + html.escape(err.read_text(encoding="utf-8"))
+                + "</p>"
+            )
         if (cal / "grid.md").exists():
             info = json.loads((cal / "calibration.json").read_text(encoding="utf-8"))
             parts.append(

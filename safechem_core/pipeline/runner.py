@@ -180,6 +180,8 @@ def reset_slots(env: TaskEnv, seeds_by_slot: dict[int, int]) -> np.ndarray:
         batch_obs, _ = env.reset(seed=seeds, mask=None if mask.all() else mask)
         return np.asarray(batch_obs)
     last: Any = None
+    if mask.all() and n > 1:  # simulators may insist that the first reset covers every env
+        env.reset(seed=int(next(iter(seeds_by_slot.values()))))
     for j, s in seeds_by_slot.items():
         one = np.zeros(n, dtype=bool)
         one[j] = True

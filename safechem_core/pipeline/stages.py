@@ -7,6 +7,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from ..atomic import write_text
+from ..errors import CalibrationError
 from .calibrate import calibrate_rollouts
 from .config import CalibrationReport, EvaluationReport, PipelineConfig
 from .evaluate import ThresholdsSource, run_sweep
@@ -52,7 +54,15 @@ def stage_calibrate(
         for task in cfg.tasks:
             for k in cfg.calibration_sizes():
                 out = run.calibration(sim, task, k)
-                rep = calibrate_rollouts(cfg, run.rollouts(sim, task, k), out, run.root)
+                try:
+                    rep = calibrate_rollouts(cfg, run.rollouts(sim, task, k), out, run.root)
+                except CalibrationError as exc:
+                    # no thresholds for this size: its hybrid rows are reported as n/c
+                    (out / "thresholds.json").unlink(missing_ok=True)
+                    write_text(out / "calibration_error.txt", f"{exc}\n")
+                    say(f"NOT calibrated {sim}/{task} M={k}: {exc}")
+                    continue
+                (out / "calibration_error.txt").unlink(missing_ok=True)
                 reports.append(rep)
                 files += [
                     out / n

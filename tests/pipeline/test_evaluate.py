@@ -129,3 +129,22 @@ def test_a_killed_worker_is_resumed_or_reported(host, tmp_path, retries, small_c
             assert rep2.complete and rep2.rows[0].groups == 3
     finally:
         host.unregister_plugin("crash-test")
+
+
+def test_sizes_without_thresholds_are_reported_not_dropped(tmp_path, host, small_config) -> None:
+    from safechem_core.pipeline.stages import stage_evaluate
+
+    data = small_config().model_dump(mode="json")
+    data["estimator"] = {"name": "toy-risky", "config": {"risk": 1.0}}  # every episode drops
+    cfg = PipelineConfig.model_validate(data)
+    run = RunDir(tmp_path / "run")
+    run.write_config(cfg)
+    stage_rollouts(run, cfg)
+    assert stage_calibrate(run, cfg) == []  # nothing to calibrate on: no success
+    assert (run.calibration("toy", "toy", 4) / "calibration_error.txt").exists()
+    rep = stage_evaluate(run, cfg)
+    assert rep.uncalibrated == ["toy/toy M=4 θ0.9", "toy/toy M=4 θ0.99"]
+    assert not any(r.mode == "hybrid" for r in rep.rows)
+    success = (run.evaluation / "tables" / "success.md").read_text()
+    assert "n/c" in success
+    assert (run.evaluation / "tables" / "UNCALIBRATED.md").exists()
