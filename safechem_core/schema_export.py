@@ -28,6 +28,9 @@ EXPORTED_MODELS: list[str] = [
     "safechem_core.pipeline.config:EvaluationReport",
     "safechem_core.pipeline.config:ComparisonReport",
     "safechem_core.pipeline.config:RunManifest",
+    "safechem_core.tasks.spec:TaskSpec",
+    "safechem_core.tasks.episode:Episode",
+    "safechem_mujoco.config:MujocoConfig",
 ]
 
 
