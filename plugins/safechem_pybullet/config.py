@@ -19,10 +19,11 @@ class PybulletConfig(SimulatorConfig):
     """
 
     timestep_s: float = Field(
-        0.002,
+        0.001,
         gt=0.0,
         le=CONTROL_DT_S,
-        description="physics step (s); 2 ms (500 Hz) as MuJoCo; 4 ms still holds the vial",
+        description="physics step (s); 1 ms: at 2 ms the 70 N top grasp presses the vial "
+        "~5 mm into its support and some insertions fail",
     )
     solver_iterations: int = Field(
         50, ge=1, le=1000, description="PyBullet numSolverIterations per physics step"

@@ -45,7 +45,7 @@ class PybulletTaskEnv(BatchedTaskEnv):
         n_envs: batch size.
         seed: seed of the first reset without a seed (None: OS entropy).
         max_episode_steps: truncation (None: the task's own).
-        timestep_s: physics step (s); must divide 0.02 s.
+        timestep_s: physics step (s); must divide 0.02 s (see `PybulletConfig.timestep_s`).
         solver_iterations: PyBullet solver iterations per physics step.
         description: robot description (None: FP3).
         render_size: (width, height) of `render` frames (px).
@@ -65,7 +65,7 @@ class PybulletTaskEnv(BatchedTaskEnv):
         seed: int | None = None,
         *,
         max_episode_steps: int | None = None,
-        timestep_s: float = 0.002,
+        timestep_s: float = 0.001,
         solver_iterations: int = 50,
         description: RobotDescription | None = None,
         render_size: tuple[int, int] = (480, 360),

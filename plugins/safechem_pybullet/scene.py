@@ -100,7 +100,7 @@ def build_scene(
     task: TaskSpec,
     description: RobotDescription | None = None,
     *,
-    timestep_s: float = 0.002,
+    timestep_s: float = 0.001,
     solver_iterations: int = 50,
 ) -> PybulletScene:
     """A new DIRECT client holding one env of `task`, robot at home, snapshot saved."""
