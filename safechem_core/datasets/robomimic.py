@@ -152,7 +152,7 @@ def _read_obs(
                     f"{path}: demo {demo!r} has no observation key {group.name}/{src.key} "
                     f"(needed for block {block!r}); available keys: {available}. Fix: map it "
                     "with the obs_keys setting, e.g. --obs-keys "
-                    f"'{{\"{block}\": [\"<key>\"]}}'."
+                    f'\'{{"{block}": ["<key>"]}}\'.'
                 )
             arr = np.asarray(group[src.key][()], dtype=np.float64)
             if arr.ndim == 1:

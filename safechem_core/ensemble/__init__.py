@@ -44,6 +44,6 @@ __all__ = [
     "EnsembleCheckpoint",
     "TrainResult",
     "load_checkpoint",
-    "train_ensemble",
     "train_config",
+    "train_ensemble",
 ]

@@ -141,12 +141,24 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[EnsembleCheckpoint, s
     """
     p = Path(path)
     if not p.is_file():
-        raise CheckpointError(f"{p}: checkpoint not found. Fix: check the path (train one "
-                              "with `safechem-shield train`).")
+        raise CheckpointError(
+            f"{p}: checkpoint not found. Fix: check the path (train one "
+            "with `safechem-shield train`)."
+        )
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
-    except (pickle.UnpicklingError, RuntimeError, EOFError, zipfile.BadZipFile, ValueError,
-            OSError, KeyError, AttributeError, TypeError, IndexError) as exc:
+    except (
+        pickle.UnpicklingError,
+        RuntimeError,
+        EOFError,
+        zipfile.BadZipFile,
+        ValueError,
+        OSError,
+        KeyError,
+        AttributeError,
+        TypeError,
+        IndexError,
+    ) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(
             f"{p}: cannot be read as a torch checkpoint with weights_only=True "

@@ -88,7 +88,9 @@ class BcRnnTrainConfig(StrictModel):
         raise ValueError(f"device {v!r} is not 'auto', 'cpu', 'cuda' or 'cuda:<index>'")
 
 
-#: named starting points; every field can be overridden (`train_config`)
+#: named starting points; every field can be overridden (`train_config`). On the shared 2-core
+#: machine one torch thread trained ~8x faster than two (bench/bench_ensemble.py: threads fight
+#: the other tenants), so the CPU presets pin num_threads=1.
 PRESETS: dict[str, dict[str, Any]] = {
     # a few hundred demos train in a couple of minutes on 2 CPU cores
     "quick": {
@@ -96,19 +98,24 @@ PRESETS: dict[str, dict[str, Any]] = {
         "hidden_dim": 64,
         "n_modes": 5,
         "lr": 1e-3,
-        "epochs": 10,
+        "epochs": 20,
         "steps_per_epoch": 40,
         "batch_size": 64,
+        "num_threads": 1,
     },
-    # the best ensemble a 2-core machine trains in about half an hour
+    # the best ensemble a 2-core machine trains in about half an hour: 15 members so that the
+    # paper's sizes 1/5/10/15 can be evaluated; 15 x 1500 steps x 1600 samples at ~20k
+    # timestep-samples/s (measured at hidden 128, one thread)
     "cpu": {
-        "n_members": 10,
+        "n_members": 15,
         "hidden_dim": 128,
         "n_modes": 5,
         "lr": 1e-3,
         "epochs": 30,
         "steps_per_epoch": 50,
         "batch_size": 100,
+        "num_threads": 1,
+        "valid_every": 5,
     },
     # the paper's sizes (for a GPU)
     "paper": {"valid_every": 10},

@@ -98,7 +98,7 @@ def member_torch_seed(seed: int, member: int) -> int:
 
 def member_subset(n_demos: int, fraction: float, rng: np.random.Generator) -> np.ndarray:
     """Sorted indices of a random `fraction` of `n_demos` demos (at least one)."""
-    k = max(1, int(round(fraction * n_demos)))
+    k = max(1, round(fraction * n_demos))
     return np.sort(rng.choice(n_demos, size=min(k, n_demos), replace=False))
 
 

@@ -20,7 +20,7 @@ from ..uncertainty import ensemble_variance
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
 from .config import ActionMode, BcRnnEnsembleConfig
-from .gmm import best_mode_action, mixture_mean_action, split_head
+from .gmm import best_mode_action, mixture_mean_action, split_means_logits
 from .model import lstm_cell_step
 
 
@@ -225,9 +225,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             top = h_new
         assert top is not None
         raw = torch.baddbmm(self._head_b, top, self._head_w)
-        means, _, logits = split_head(
-            raw, self.shape.n_modes, self.shape.action_dim, self.config.min_std
-        )
+        means, logits = split_means_logits(raw, self.shape.n_modes, self.shape.action_dim)
         if self.action_mode == "best_mode":
             act = best_mode_action(means, logits)
         else:

@@ -33,6 +33,14 @@ def split_head(
     return means, std, logits
 
 
+def split_means_logits(
+    raw: torch.Tensor, n_modes: int, action_dim: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`(..., 2KA + K)` -> means `(..., K, A)`, logits `(..., K)` (inference needs no std)."""
+    ka = n_modes * action_dim
+    return raw[..., :ka].reshape(*raw.shape[:-1], n_modes, action_dim), raw[..., 2 * ka :]
+
+
 def gmm_nll(
     means: torch.Tensor, std: torch.Tensor, logits: torch.Tensor, target: torch.Tensor
 ) -> torch.Tensor:

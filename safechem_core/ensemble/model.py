@@ -156,9 +156,9 @@ class GroupedNet(nn.Module):
             w = self.params[f"w{layer}"]
             d = self.shape.in_dim(layer)
             bias = self.params[f"b{layer}"] + self.params[f"bh{layer}"]
-            proj = torch.baddbmm(
-                bias.unsqueeze(1), x.reshape(m, bsz * steps, d), w[:, :d]
-            ).reshape(m, bsz, steps, 4 * h_dim)
+            proj = torch.baddbmm(bias.unsqueeze(1), x.reshape(m, bsz * steps, d), w[:, :d]).reshape(
+                m, bsz, steps, 4 * h_dim
+            )
             w_hh = w[:, d:]
             h = obs.new_zeros(m, bsz, h_dim)
             c = obs.new_zeros(m, bsz, h_dim)

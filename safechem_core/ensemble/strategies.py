@@ -61,8 +61,9 @@ class Job:
 
 def _masked_nll(raw: torch.Tensor, act: torch.Tensor, mask: torch.Tensor, job: Job) -> torch.Tensor:
     """Mean NLL over the unmasked steps; `raw` `(..., B, L, out)` -> `(...)`."""
-    means, std, logits = split_head(raw, job.shape.n_modes, job.shape.action_dim,
-                                    job.config.min_std)
+    means, std, logits = split_head(
+        raw, job.shape.n_modes, job.shape.action_dim, job.config.min_std
+    )
     nll = gmm_nll(means, std, logits, act)
     return (nll * mask).sum(dim=(-1, -2)) / mask.sum(dim=(-1, -2)).clamp_min(1.0)
 
@@ -70,8 +71,11 @@ def _masked_nll(raw: torch.Tensor, act: torch.Tensor, mask: torch.Tensor, job: J
 def _batch(data: SequenceData, windows: np.ndarray, job: Job) -> tuple[torch.Tensor, ...]:
     obs, act, mask = data.gather(windows, job.config.seq_length)
     dev = job.device
-    return (torch.from_numpy(obs).to(dev), torch.from_numpy(act).to(dev),
-            torch.from_numpy(mask).to(dev))
+    return (
+        torch.from_numpy(obs).to(dev),
+        torch.from_numpy(act).to(dev),
+        torch.from_numpy(mask).to(dev),
+    )
 
 
 def _steps_per_epoch(job: Job, plan: MemberPlan) -> int:
@@ -109,8 +113,9 @@ def _valid_loss_sequential(net: MemberNet, job: Job, chunk: int = 512) -> float 
     return total / max(count, 1.0)
 
 
-def train_sequential(job: Job, progress: Progress | None = None) -> tuple[dict[str, torch.Tensor],
-                                                                        list[MemberLog]]:
+def train_sequential(
+    job: Job, progress: Progress | None = None
+) -> tuple[dict[str, torch.Tensor], list[MemberLog]]:
     """Member by member with `nn.LSTM`; returns the stacked tensors (CPU) and the logs."""
     nets, logs = [], []
     cfg = job.config
@@ -135,15 +140,16 @@ def train_sequential(job: Job, progress: Progress | None = None) -> tuple[dict[s
                 losses.append(float(loss.detach()))
                 if progress is not None:
                     progress(plan.member, 1, losses[-1])
-            valid = _valid_loss_sequential(net, job) if epoch % cfg.valid_every == 0 else None
+            valid = _valid_loss_sequential(net, job) if _validate_now(epoch, cfg) else None
             log.rows.append(_row(epoch, done, losses, valid, t0))
         nets.append(net.cpu())
         logs.append(log)
     return stack_members(nets), logs
 
 
-def train_grouped(job: Job, progress: Progress | None = None) -> tuple[dict[str, torch.Tensor],
-                                                                     list[MemberLog]]:
+def train_grouped(
+    job: Job, progress: Progress | None = None
+) -> tuple[dict[str, torch.Tensor], list[MemberLog]]:
     """All members in one stacked-weight computation per gradient step."""
     cfg = job.config
     net = GroupedNet([_init_member(job, p.member) for p in job.plans]).to(job.device)
@@ -167,7 +173,7 @@ def train_grouped(job: Job, progress: Progress | None = None) -> tuple[dict[str,
             losses.append(per_member.detach().cpu().numpy())
             if progress is not None:
                 progress(-1, len(job.plans), float(losses[-1].mean()))
-        valid = _valid_loss_grouped(net, job) if epoch % cfg.valid_every == 0 else None
+        valid = _valid_loss_grouped(net, job) if _validate_now(epoch, cfg) else None
         stacked = np.stack(losses)
         for i, log in enumerate(logs):
             v = None if valid is None else float(valid[i])
@@ -178,7 +184,7 @@ def train_grouped(job: Job, progress: Progress | None = None) -> tuple[dict[str,
 def _clip_per_member(net: GroupedNet, max_norm: float) -> None:
     """Clip each member's gradient norm separately (as its own optimiser would)."""
     grads = [p.grad for p in net.parameters() if p.grad is not None]
-    sq = sum(g.reshape(g.shape[0], -1).pow(2).sum(dim=1) for g in grads)
+    sq = torch.stack([g.reshape(g.shape[0], -1).pow(2).sum(dim=1) for g in grads]).sum(dim=0)
     scale = (max_norm / (torch.sqrt(sq) + 1e-6)).clamp(max=1.0)  # (M,)
     for g in grads:
         g.mul_(scale.reshape(-1, *([1] * (g.dim() - 1))))
@@ -200,8 +206,14 @@ def _valid_loss_grouped(net: GroupedNet, job: Job, chunk: int = 512) -> np.ndarr
     return total / max(count, 1.0)
 
 
-def _row(epoch: int, steps: int, losses: list[float], valid: float | None,
-         t0: float) -> dict[str, float | int | None]:
+def _validate_now(epoch: int, cfg: BcRnnTrainConfig) -> bool:
+    """Every `valid_every` epochs, and always after the last."""
+    return epoch % cfg.valid_every == 0 or epoch == cfg.epochs
+
+
+def _row(
+    epoch: int, steps: int, losses: list[float], valid: float | None, t0: float
+) -> dict[str, float | int | None]:
     return {
         "epoch": epoch,
         "steps": steps,
@@ -224,8 +236,9 @@ def _worker(job: Job, threads: int, queue: Any) -> tuple[dict[str, np.ndarray], 
     return {k: v.numpy() for k, v in tensors.items()}, logs
 
 
-def train_processes(job: Job, progress: Progress | None = None, n_workers: int | None = None
-                    ) -> tuple[dict[str, torch.Tensor], list[MemberLog]]:
+def train_processes(
+    job: Job, progress: Progress | None = None, n_workers: int | None = None
+) -> tuple[dict[str, torch.Tensor], list[MemberLog]]:
     """Members spread round-robin over worker processes (spawned), each with its share of the
     CPU threads; the per-member results are re-stacked in member order."""
     cores = os.cpu_count() or 1
@@ -272,4 +285,3 @@ def _drain(queue: Any, progress: Progress | None, timeout: float) -> None:
         if progress is not None:
             progress(*item)
         timeout = 0.0
-

@@ -55,18 +55,18 @@ class TrainResult:
 def choose_strategy(config: BcRnnTrainConfig, device: torch.device) -> str:
     """The strategy for ``strategy="auto"``.
 
-    From bench/bench_ensemble.py: on CPU, member-by-member with the fused `nn.LSTM` was the
-    fastest per timestep-sample; on CUDA the grouped form keeps the GPU busy with one kernel per
-    step for all members instead of M small ones.
+    Measured by bench/bench_ensemble.py on the shared 2-core machine (2x128 LSTM, batch 100 x
+    16, one thread): member by member with the fused `nn.LSTM` ~20-24k timestep-samples/s,
+    the grouped bmm form 2.5-3.3x slower, two worker processes 0.6-0.9x in steady state (the
+    cores are shared), so CPU -> ``sequential``. On CUDA (not measured here: no GPU) the grouped
+    form is the choice: one kernel per step for all members instead of M small ones.
     """
     if config.strategy != "auto":
         return config.strategy
     return "grouped" if device.type == "cuda" else "sequential"
 
 
-def _split(
-    ds: RobomimicDataset, config: BcRnnTrainConfig
-) -> tuple[list[Episode], list[Episode]]:
+def _split(ds: RobomimicDataset, config: BcRnnTrainConfig) -> tuple[list[Episode], list[Episode]]:
     if config.train_filter_key is not None and config.train_filter_key in ds.masks:
         train = ds.split(config.train_filter_key)
     else:
@@ -96,7 +96,7 @@ def plan_members(
         rng = member_rng(config.seed, m)
         subset = member_subset(n_train, config.subset_fraction, rng)
         windows = train.windows_of(subset)
-        plans.append(MemberPlan(m, windows, rng.bit_generator.state))
+        plans.append(MemberPlan(m, windows, dict(rng.bit_generator.state)))
         subsets.append(subset)
     return plans, subsets
 
@@ -122,8 +122,10 @@ def train_ensemble(
         A `TrainResult` with the checkpoint's content hash.
     """
     t_start = time.perf_counter()
-    ds = dataset if isinstance(dataset, RobomimicDataset) else read_robomimic(
-        dataset, config.obs_keys
+    ds = (
+        dataset
+        if isinstance(dataset, RobomimicDataset)
+        else read_robomimic(dataset, config.obs_keys)
     )
     train_eps, valid_eps = _split(ds, config)
     device = resolve_device(config.device)
@@ -133,6 +135,7 @@ def train_ensemble(
             f"strategy='processes' trains on CPU workers but device={config.device!r} resolved "
             f"to {device}. Fix: use strategy='grouped' or 'sequential' on a GPU, or device='cpu'."
         )
+    threads_before = torch.get_num_threads()
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
     norm = Normaliser.fit(train_eps, config.std_floor)
@@ -161,6 +164,7 @@ def train_ensemble(
         else:
             tensors, logs = train_processes(job, callback, config.n_workers)
     finally:
+        torch.set_num_threads(threads_before)
         if bar is not None:
             bar.close()
     for name, value in (

@@ -27,15 +27,25 @@ def _episodes(n: int = 3, seed: int = 0) -> list[Episode]:
     out = []
     for i in range(n):
         t = 5 + i
-        out.append(Episode(f"demo_{i}", rng.normal(size=(t, 29)), rng.normal(size=(t, 8)),
-                           rewards=np.arange(t, dtype=float)))
+        out.append(
+            Episode(
+                f"demo_{i}",
+                rng.normal(size=(t, 29)),
+                rng.normal(size=(t, 8)),
+                rewards=np.arange(t, dtype=float),
+            )
+        )
     return out
 
 
 def test_write_then_read_round_trips(tmp_path: Path) -> None:
     eps = _episodes()
-    path = write_robomimic(tmp_path / "d.hdf5", eps, {"simulator": "mujoco", "task": "lift"},
-                           masks={"train": ["demo_0", "demo_2"], "valid": ["demo_1"]})
+    path = write_robomimic(
+        tmp_path / "d.hdf5",
+        eps,
+        {"simulator": "mujoco", "task": "lift"},
+        masks={"train": ["demo_0", "demo_2"], "valid": ["demo_1"]},
+    )
     ds = check_robomimic(path)
     assert [e.name for e in ds.episodes] == ["demo_0", "demo_1", "demo_2"]
     for a, b in zip(eps, ds.episodes):
@@ -55,8 +65,9 @@ def test_write_then_read_round_trips(tmp_path: Path) -> None:
         assert demo.attrs["num_samples"] == 6
         assert demo["obs/tcp_pose"].shape == (6, 7) and demo["next_obs/goal_pos"].shape == (6, 3)
         assert demo["actions"].shape == (6, 8) and demo["states"].shape == (6, 0)
-        np.testing.assert_array_equal(demo["obs/joint_vel"][()], eps[1].obs[:, OBS_SLICES[
-            "joint_vel"]])
+        np.testing.assert_array_equal(
+            demo["obs/joint_vel"][()], eps[1].obs[:, OBS_SLICES["joint_vel"]]
+        )
         assert list(fh["mask/valid"][()]) == [b"demo_1"]
 
 
@@ -129,7 +140,9 @@ def test_wrong_width_and_bad_selection(tmp_path: Path) -> None:
     with pytest.raises(DatasetError, match=r"block 'tcp_pose' .* gets 3 columns .* needs 7"):
         read_robomimic(path, {**MAPPING, "tcp_pose": ["robot0_eef_pos"]})
     with pytest.raises(DatasetError, match="out of range"):
-        read_robomimic(path, {**MAPPING, "tcp_pose": ["robot0_eef_pos", "robot0_eef_quat[9,0,1,2]"]})
+        read_robomimic(
+            path, {**MAPPING, "tcp_pose": ["robot0_eef_pos", "robot0_eef_quat[9,0,1,2]"]}
+        )
 
 
 def test_source_spec_parsing() -> None:

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint  # noqa: E402
+from ensemble_helpers import random_checkpoint
 
 
 @pytest.fixture

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 
@@ -24,7 +26,7 @@ def reference_actions(
     for m, net in enumerate(members):
         for e in range(n_envs):
             starts = [t for t in range(steps) if resets[t, e]] + [steps]
-            for s0, s1 in zip(starts[:-1], starts[1:]):
+            for s0, s1 in itertools.pairwise(starts):
                 x = (torch.as_tensor(obs_seq[s0:s1, e]) - obs_mean) / obs_std
                 with torch.no_grad():
                     raw, _ = net(x.float()[None])  # (1, L, out), zero initial state

@@ -13,7 +13,6 @@ torch = pytest.importorskip("torch")
 from ensemble_helpers import random_checkpoint  # noqa: E402
 
 import safechem_core  # noqa: E402
-from safechem_core.errors import CheckpointError, ConfigError  # noqa: E402
 from safechem_core.ensemble.checkpoint import (  # noqa: E402
     FORMAT,
     EnsembleCheckpoint,
@@ -21,6 +20,7 @@ from safechem_core.ensemble.checkpoint import (  # noqa: E402
     load_checkpoint,
 )
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
+from safechem_core.errors import CheckpointError, ConfigError  # noqa: E402
 from safechem_core.testing import check_estimator  # noqa: E402
 
 
@@ -141,8 +141,11 @@ def test_create_through_the_registry(host: object, checkpoint_file: Path) -> Non
     )
     assert isinstance(est, BcRnnEnsemble) and est.n_members == 2
     mixed = safechem_core.create(
-        "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file),
-        action_mode="mixture_mean", device="cpu",
+        "estimator",
+        "bc-rnn-ensemble",
+        checkpoint=str(checkpoint_file),
+        action_mode="mixture_mean",
+        device="cpu",
     )
     assert mixed.checkpoint_hash.endswith("+mixture_mean")
     with pytest.raises(ConfigError, match="members=9 but the checkpoint holds 3"):

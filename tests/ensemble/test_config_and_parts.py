@@ -33,7 +33,12 @@ def test_paper_preset_has_the_papers_numbers() -> None:
     # batch 100, 1000 epochs, 25 % subsets
     cfg = train_config("paper")
     assert (cfg.n_members, cfg.n_layers, cfg.hidden_dim, cfg.seq_length, cfg.n_modes) == (
-        15, 2, 400, 16, 10)
+        15,
+        2,
+        400,
+        16,
+        10,
+    )
     assert (cfg.lr, cfg.batch_size, cfg.epochs, cfg.subset_fraction) == (1e-4, 100, 1000, 0.25)
 
 
@@ -83,8 +88,10 @@ def test_gmm_nll_matches_torch_distributions() -> None:
 
 
 def test_windows_pad_with_the_last_step_and_mask_it() -> None:
-    eps = [Episode("demo_0", np.arange(3 * 29.0).reshape(3, 29), np.ones((3, 8))),
-           Episode("demo_1", np.arange(2 * 29.0).reshape(2, 29) + 1000, np.ones((2, 8)))]
+    eps = [
+        Episode("demo_0", np.arange(3 * 29.0).reshape(3, 29), np.ones((3, 8))),
+        Episode("demo_1", np.arange(2 * 29.0).reshape(2, 29) + 1000, np.ones((2, 8))),
+    ]
     norm = Normaliser(np.zeros(29), np.ones(29), np.zeros(8), np.ones(8))
     data = SequenceData.build(eps, norm)
     assert data.n_windows == 5

@@ -17,14 +17,23 @@ from safechem_core.datasets import read_robomimic  # noqa: E402
 from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
 from safechem_core.ensemble.checkpoint import load_checkpoint  # noqa: E402
 
-TINY = {"hidden_dim": 8, "n_modes": 2, "n_members": 3, "epochs": 2, "steps_per_epoch": 3,
-        "batch_size": 8, "seq_length": 6, "num_threads": 1}
+TINY = {
+    "hidden_dim": 8,
+    "n_modes": 2,
+    "n_members": 3,
+    "epochs": 2,
+    "steps_per_epoch": 3,
+    "batch_size": 8,
+    "seq_length": 6,
+    "num_threads": 1,
+}
 
 
 @pytest.fixture(scope="module")
 def small_dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path, _ = write_synthetic(tmp_path_factory.mktemp("ds") / "small.hdf5", n_demos=24,
-                              length=12, n_valid=4)
+    path, _ = write_synthetic(
+        tmp_path_factory.mktemp("ds") / "small.hdf5", n_demos=24, length=12, n_valid=4
+    )
     return path
 
 
@@ -33,8 +42,9 @@ def _tensors(path: Path) -> dict:
     return ckpt.tensors
 
 
-def test_sequential_and_grouped_train_the_same_ensemble(small_dataset: Path,
-                                                        tmp_path: Path) -> None:
+def test_sequential_and_grouped_train_the_same_ensemble(
+    small_dataset: Path, tmp_path: Path
+) -> None:
     out = {}
     for strategy in ("sequential", "grouped"):
         cfg = train_config("quick", strategy=strategy, **TINY)
@@ -42,21 +52,31 @@ def test_sequential_and_grouped_train_the_same_ensemble(small_dataset: Path,
         assert res.strategy == strategy
         out[strategy] = _tensors(res.checkpoint)
     for name, value in out["sequential"].items():
-        torch.testing.assert_close(out["grouped"][name], value, atol=2e-5, rtol=1e-4,
-                                   msg=f"tensor {name} differs between strategies")
+        torch.testing.assert_close(
+            out["grouped"][name],
+            value,
+            atol=2e-5,
+            rtol=1e-4,
+            msg=f"tensor {name} differs between strategies",
+        )
 
 
 @pytest.mark.slow
 def test_processes_strategy_trains_the_same_ensemble(small_dataset: Path, tmp_path: Path) -> None:
-    seq = train_ensemble(small_dataset, train_config("quick", strategy="sequential", **TINY),
-                         tmp_path / "seq.pt")
-    par = train_ensemble(small_dataset, train_config("quick", strategy="processes", n_workers=2,
-                                                     **TINY), tmp_path / "par.pt")
+    seq = train_ensemble(
+        small_dataset, train_config("quick", strategy="sequential", **TINY), tmp_path / "seq.pt"
+    )
+    par = train_ensemble(
+        small_dataset,
+        train_config("quick", strategy="processes", n_workers=2, **TINY),
+        tmp_path / "par.pt",
+    )
     a, b = _tensors(seq.checkpoint), _tensors(par.checkpoint)
     for name in a:
         torch.testing.assert_close(b[name], a[name], atol=1e-6, rtol=1e-6)
     assert [r["train_nll"] for r in par.final()] == pytest.approx(
-        [r["train_nll"] for r in seq.final()], rel=1e-5)
+        [r["train_nll"] for r in seq.final()], rel=1e-5
+    )
 
 
 def test_subsets_normalisation_logs_and_identity(small_dataset: Path, tmp_path: Path) -> None:
@@ -75,9 +95,11 @@ def test_subsets_normalisation_logs_and_identity(small_dataset: Path, tmp_path: 
     assert load_checkpoint(again.checkpoint)[0].meta["member_demos"] == subsets
     train_obs = np.concatenate([ep.obs for ep in ds.split("train")])
     np.testing.assert_allclose(ckpt.tensors["obs_mean"].numpy(), train_obs.mean(0), atol=1e-5)
-    np.testing.assert_allclose(ckpt.tensors["act_std"].numpy(),
-                               np.concatenate([e.actions for e in ds.split("train")]).std(0),
-                               rtol=1e-5)
+    np.testing.assert_allclose(
+        ckpt.tensors["act_std"].numpy(),
+        np.concatenate([e.actions for e in ds.split("train")]).std(0),
+        rtol=1e-5,
+    )
     assert ckpt.meta["dataset"]["sha256"] == ds.sha256
     assert ckpt.meta["dataset"]["n_valid"] == 4
     rows = list(csv.DictReader(open(res.log_dir / "member_02.csv", encoding="utf-8")))
@@ -91,8 +113,11 @@ def test_same_seed_same_weights(small_dataset: Path, tmp_path: Path) -> None:
     cfg = train_config("quick", **TINY)
     a = _tensors(train_ensemble(small_dataset, cfg, tmp_path / "a.pt").checkpoint)
     b = _tensors(train_ensemble(small_dataset, cfg, tmp_path / "b.pt").checkpoint)
-    c = _tensors(train_ensemble(small_dataset, cfg.model_copy(update={"seed": 1}),
-                                tmp_path / "c.pt").checkpoint)
+    c = _tensors(
+        train_ensemble(
+            small_dataset, cfg.model_copy(update={"seed": 1}), tmp_path / "c.pt"
+        ).checkpoint
+    )
     assert all(torch.equal(a[k], b[k]) for k in a)
     assert not torch.equal(a["w0"], c["w0"])
 
@@ -122,7 +147,9 @@ def test_quick_ensemble_learns_a_smooth_policy_and_is_unsure_far_away(tmp_path: 
     outside = [est.predict(o + 6.0 * np.sign(o)) for o in obs]
     var_in = np.mean([o.sigma2[:, :7].mean() for o in inside])
     var_out = np.mean([o.sigma2[:, :7].mean() for o in outside])
-    print(f"held-out R2 {r2:.3f}; variance far/held-out {var_out / var_in:.1f}x "
-          f"({var_out:.3g} vs {var_in:.3g}); trained in {res.seconds:.1f} s")
+    print(
+        f"held-out R2 {r2:.3f}; variance far/held-out {var_out / var_in:.1f}x "
+        f"({var_out:.3g} vs {var_in:.3g}); trained in {res.seconds:.1f} s"
+    )
     assert r2 >= 0.9
     assert var_out >= 3.0 * var_in
