@@ -185,6 +185,11 @@ def load_model(model: type[StrictModel], path: str | Path) -> Any:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{p}: file not found. Fix: check the path.") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{p}: not a UTF-8 text file (byte {exc.start}); it is corrupted or not JSON. "
+            "Fix: regenerate it."
+        ) from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc})") from None
     try:

@@ -16,8 +16,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import pickle
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -147,18 +145,7 @@ def load_checkpoint(path: str | os.PathLike[str]) -> tuple[EnsembleCheckpoint, s
         )
     try:
         payload = torch.load(p, map_location="cpu", weights_only=True)
-    except (
-        pickle.UnpicklingError,
-        RuntimeError,
-        EOFError,
-        zipfile.BadZipFile,
-        ValueError,
-        OSError,
-        KeyError,
-        AttributeError,
-        TypeError,
-        IndexError,
-    ) as exc:
+    except Exception as exc:  # the unpickler may raise anything on arbitrary bytes
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise CheckpointError(
             f"{p}: cannot be read as a torch checkpoint with weights_only=True "
