@@ -56,7 +56,7 @@ MODELS = [_model(ref) for ref in EXPORTED_MODELS]
 @given(data=st.data())
 def test_random_documents_give_config_errors(model: Any, data: st.DataObject) -> None:
     """Random dicts over the model's own field names (and typos): valid or a ConfigError."""
-    names = list(model.model_fields) + ["typo_field"]
+    names = [*model.model_fields, "typo_field"]
     doc = data.draw(st.dictionaries(st.sampled_from(names), json_values, max_size=len(names)))
     try:
         validate_model(model, doc, source="fuzz.json")
@@ -106,7 +106,7 @@ def test_random_bytes_as_checkpoint(tmp_path: Path, blob: bytes) -> None:
 
     p = tmp_path / "ens.pt"
     p.write_bytes(blob)
-    with pytest.raises(CheckpointError, match="ens.pt"):
+    with pytest.raises(CheckpointError, match=r"ens\.pt"):
         load_checkpoint(p)
 
 
@@ -117,7 +117,7 @@ def test_random_bytes_as_dataset(tmp_path: Path, blob: bytes) -> None:
 
     p = tmp_path / "demos.hdf5"
     p.write_bytes(blob)
-    with pytest.raises(DatasetError, match="demos.hdf5"):
+    with pytest.raises(DatasetError, match=r"demos\.hdf5"):
         read_robomimic(p)
 
 
@@ -128,7 +128,7 @@ def test_random_bytes_as_rollout_log(tmp_path: Path, blob: bytes) -> None:
 
     p = tmp_path / "logs.npz"
     p.write_bytes(blob)
-    with pytest.raises(SafechemError, match="logs.npz"):
+    with pytest.raises(SafechemError, match=r"logs\.npz"):
         load_rollout_variances(p)
 
 
