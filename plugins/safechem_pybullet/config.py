@@ -25,6 +25,11 @@ class PybulletConfig(SimulatorConfig):
         description="physics step (s); 1 ms: at 2 ms the 70 N top grasp presses the vial "
         "~5 mm into its support and some insertions fail",
     )
+    rate_limit: bool = Field(
+        True,
+        description="move each joint target at most its velocity limit x 0.02 s per control "
+        "step, braking before the command band's ends (BatchedTaskEnv, as for MuJoCo)",
+    )
     solver_iterations: int = Field(
         50, ge=1, le=1000, description="PyBullet numSolverIterations per physics step"
     )

@@ -48,15 +48,14 @@ class PybulletTaskEnv(BatchedTaskEnv):
         timestep_s: physics step (s); must divide 0.02 s (see `PybulletConfig.timestep_s`).
         solver_iterations: PyBullet solver iterations per physics step.
         description: robot description (None: FP3).
+        rate_limit: rate-limit the joint targets (`BatchedTaskEnv`; without it PyBullet's
+            servos, which lack MuJoCo's rotor armature, run a joint sent to a far target into
+            its hard stop, seen 0.05 rad past the command band).
         render_size: (width, height) of `render` frames (px).
         camera: viewpoint of `render` (``"overview"`` or ``"side"``).
     """
 
     simulator = "pybullet"
-    # PyBullet has no rotor armature: an FP3 joint sent to a far target reaches ~5 rad/s and
-    # its torque-limited servo runs it into the hard stop (seen: 0.05 rad past the command
-    # band); with targets moving at most 0.8 of the velocity limits it stays within 1e-3 rad
-    target_rate_limit = 0.8
 
     def __init__(
         self,
@@ -68,11 +67,17 @@ class PybulletTaskEnv(BatchedTaskEnv):
         timestep_s: float = 0.001,
         solver_iterations: int = 50,
         description: RobotDescription | None = None,
+        rate_limit: bool = True,
         render_size: tuple[int, int] = (480, 360),
         camera: str = "overview",
     ) -> None:
         super().__init__(
-            task, n_envs, seed, max_episode_steps=max_episode_steps, description=description
+            task,
+            n_envs,
+            seed,
+            max_episode_steps=max_episode_steps,
+            description=description,
+            rate_limit=rate_limit,
         )
         if camera not in CAMERAS:
             raise SimulationError(
@@ -115,6 +120,7 @@ class PybulletTaskEnv(BatchedTaskEnv):
             max_episode_steps=cfg.max_episode_steps,
             timestep_s=cfg.timestep_s,
             solver_iterations=cfg.solver_iterations,
+            rate_limit=cfg.rate_limit,
             render_size=(cfg.render_width, cfg.render_height),
             camera=cfg.camera,
         )
@@ -144,9 +150,7 @@ class PybulletTaskEnv(BatchedTaskEnv):
         n = self.substeps
         for sc, a in zip(self.scenes, targets):
             sc.robot.set_joint_targets(a[:7], float(a[7]))
-            c = sc.client_id
-            for _ in range(n):
-                p.stepSimulation(physicsClientId=c)
+            sc.robot.step(n)  # gravity-compensated physics steps
 
     def _read_env(self, i: int, raw: RawState) -> None:
         sc = self.scenes[i]

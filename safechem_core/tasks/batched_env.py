@@ -9,16 +9,13 @@ A simulator plugin subclasses it and implements four small hooks:
 * `_read_env(i, raw)`: copy env ``i``'s current state into row ``i`` of the `RawState`;
 * optionally `_render_env(i)` and `_close()`.
 
-A simulator whose servos cannot stop a joint before its hard limit when a far target is
-commanded (PyBullet: no rotor armature, see `safechem_pybullet.env`) sets
-`target_rate_limit`: the joint targets then move by at most that fraction of the joint
-velocity limits per second from the last command (a rate limiter like libfranka's; the scripted
-plans of `safechem_core.tasks.scripted` stay below 0.8 of the limits, so they are unaffected).
-
-The base class owns the rest, once for every engine: action validation and clipping, the
-episode draws (`EpisodeSampler`), episode bookkeeping (`reset`, `reset_to`, masks, step
-counts, truncation), the task's success / safety tests (`TaskMonitor`), the observation in
-the SDK layout, the `TaskState` record and the info dicts.
+Joint targets are rate-limited (`rate_limit`, on by default) the same way for every engine:
+each target moves at most ``joint_vel_limit x 0.02 s`` per control step, as libfranka's rate
+limiter does for joint-position commands, brakes (at `BRAKE_DECEL_RAD_S2`) towards the ends
+of the command band, and stays within the servo's lag at full speed (``kv / kp x v_max``) of
+the joint, so that no target sequence drives a joint past its limit or its velocity limit.
+The scripted plans of `safechem_core.tasks.scripted` stay below 0.8 of the velocity limits,
+so the limiter leaves them alone.
 """
 
 from __future__ import annotations
@@ -39,7 +36,11 @@ from .monitor import StepVerdict, TaskMonitor
 from .registry import load_task
 from .spec import TaskSpec
 
-__all__ = ["BatchedTaskEnv", "RawState", "control_substeps"]
+__all__ = ["BRAKE_DECEL_RAD_S2", "BatchedTaskEnv", "RawState", "control_substeps"]
+
+#: deceleration of the rate-limited targets towards the ends of the command band (rad/s²);
+#: the arm's heaviest axis (joint 1, ~3 kg·m² stretched out) then needs ~15 N·m of its 87 N·m
+BRAKE_DECEL_RAD_S2 = 5.0
 
 
 @dataclass
@@ -75,12 +76,12 @@ class RawState:
 
     def finite_rows(self) -> np.ndarray:
         """`(n,)` bool: every float of the env's state is finite."""
-        ok = np.ones(self.joint_pos.shape[0], dtype=bool)
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if value.dtype.kind == "f":
-                ok &= np.all(np.isfinite(value), axis=1)
-        return ok
+        # NaN and inf survive a sum: one reduction per field and one isfinite, not a
+        # isfinite + all per field (this runs every control step)
+        total = np.zeros(self.joint_pos.shape[0])
+        for name in _FLOAT_FIELDS:
+            total += getattr(self, name).sum(axis=1)
+        return np.isfinite(total)
 
 
 _WIDTHS = {
@@ -97,6 +98,7 @@ _WIDTHS = {
     "wrist_force": 3,
     "wrist_torque": 3,
 }
+_FLOAT_FIELDS = tuple(name for name in _WIDTHS if name != "finger_contacts")
 
 
 def _canonical(q: np.ndarray) -> np.ndarray:
@@ -113,13 +115,11 @@ class BatchedTaskEnv(TaskEnv):
         seed: seed of the first reset without a seed (None: OS entropy).
         max_episode_steps: truncation (None: the task's own).
         description: robot description (None: FP3).
+        rate_limit: rate-limit the joint targets (see the module doc).
 
     Subclasses call ``super().__init__`` first (it sets `spec`, `description`, the action
     bounds and `home`), then build their engine state.
     """
-
-    #: None, or the fraction of the joint velocity limits the joint targets may move at
-    target_rate_limit: float | None = None
 
     def __init__(
         self,
@@ -129,6 +129,7 @@ class BatchedTaskEnv(TaskEnv):
         *,
         max_episode_steps: int | None = None,
         description: RobotDescription | None = None,
+        rate_limit: bool = True,
     ) -> None:
         self.spec: TaskSpec = load_task(task) if isinstance(task, str) else task
         self.task = self.spec.name
@@ -143,13 +144,12 @@ class BatchedTaskEnv(TaskEnv):
         self._low = np.r_[np.asarray(d.command_lower, dtype=float), 0.0]
         self._high = np.r_[np.asarray(d.command_upper, dtype=float), GRIPPER_OPEN_M]
         self.home = np.asarray(d.home, dtype=float)
-        self._target = np.tile(self.home, (self.n_envs, 1))  # last commanded joint targets
-        rate = self.target_rate_limit
-        self._max_target_step = (
-            None
-            if rate is None
-            else rate * np.asarray(d.joint_vel_limit, dtype=float) * self.control_dt_s
-        )
+        self._target = np.tile(self.home, (self.n_envs, 1))  # last applied joint targets
+        self._rate_limit = bool(rate_limit)
+        self._vmax = np.asarray(d.joint_vel_limit, dtype=float)
+        # the servo lag at full speed (kv / kp x v_max; every engine matches the servo's lag
+        # kv / kp): a target further from the joint would drive it past its velocity limit
+        self._lead = self._vmax * np.asarray(d.kv, dtype=float) / np.asarray(d.kp, dtype=float)
         self.sampler = EpisodeSampler(self.spec, self.n_envs, seed)
         self.monitor = TaskMonitor(self.spec, self.n_envs)
         self.episodes: list[Episode | None] = [None] * self.n_envs
@@ -166,7 +166,8 @@ class BatchedTaskEnv(TaskEnv):
 
     @abc.abstractmethod
     def _control_step(self, targets: np.ndarray) -> None:
-        """Apply `(n_envs, 8)` clipped targets (rad, m) and advance every env 1 / 50 s."""
+        """Apply `(n_envs, 8)` targets (rad, m; clipped and rate-limited) and advance every
+        env 1 / 50 s."""
 
     @abc.abstractmethod
     def _read_env(self, i: int, raw: RawState) -> None:
@@ -259,11 +260,25 @@ class BatchedTaskEnv(TaskEnv):
                 f"action rows {rows} contain NaN or inf; they never reach the physics. Fix: "
                 "check the policy's output (e.g. hold the current joints instead)"
             )
-        a = np.clip(a, self._low, self._high)
-        if self._max_target_step is not None:
-            lim = self._max_target_step
-            a[:, :7] = np.clip(a[:, :7], self._target - lim, self._target + lim)
-        return a
+        return np.clip(a, self._low, self._high)
+
+    def _limit_rate(self, wanted: np.ndarray) -> np.ndarray:
+        """`(n, 7)` the next applied targets: at most the velocity limit per control period,
+        slowing down (at `BRAKE_DECEL_RAD_S2`) towards the ends of the command band, and never
+        further from the current joint position than the servo's lag at full speed, so that
+        no joint outruns its velocity limit or reaches its limit faster than it can stop."""
+        dt = self.control_dt_s
+        lo, hi = self._low[:7], self._high[:7]
+        room_down = np.maximum(self._target - lo, 0.0)
+        room_up = np.maximum(hi - self._target, 0.0)
+        v_down = np.minimum(self._vmax, np.sqrt(2.0 * BRAKE_DECEL_RAD_S2 * room_down))
+        v_up = np.minimum(self._vmax, np.sqrt(2.0 * BRAKE_DECEL_RAD_S2 * room_up))
+        # the last step into the band's end may take the whole remaining room
+        down = np.maximum(v_down * dt, np.minimum(room_down, 2 * BRAKE_DECEL_RAD_S2 * dt * dt))
+        up = np.maximum(v_up * dt, np.minimum(room_up, 2 * BRAKE_DECEL_RAD_S2 * dt * dt))
+        target = self._target + np.clip(wanted - self._target, -down, up)
+        q = self.raw.joint_pos  # where the joints are now (a blocked arm holds its target back)
+        return np.clip(target, q - self._lead, q + self._lead)
 
     def step(
         self, action: np.ndarray
@@ -272,8 +287,10 @@ class BatchedTaskEnv(TaskEnv):
         if not self._reset_done:
             raise SimulationError("step() before reset(); call env.reset(seed=...) first")
         targets = self._validate(action)
-        self._control_step(targets)
+        if self._rate_limit:
+            targets[:, :7] = self._limit_rate(targets[:, :7])
         self._target = targets[:, :7].copy()
+        self._control_step(targets)
         for i in range(self.n_envs):
             self._read_env(i, self.raw)
         ok = self.raw.finite_rows()

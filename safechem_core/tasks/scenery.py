@@ -12,7 +12,14 @@ from typing import Literal
 
 from .spec import FixtureSpec
 
-__all__ = ["CAMERAS", "CAMERA_FOVY_DEG", "PLATE_THICKNESS_M", "RGBA", "Primitive", "fixture_primitives"]
+__all__ = [
+    "CAMERAS",
+    "CAMERA_FOVY_DEG",
+    "PLATE_THICKNESS_M",
+    "RGBA",
+    "Primitive",
+    "fixture_primitives",
+]
 
 #: the pan / top plate of a balance or hotplate: a 10 mm disc on the housing
 PLATE_THICKNESS_M = 0.01
