@@ -44,7 +44,7 @@ class FsmConfig(StrictModel):
         0.2, gt=0.0, description="reach and retreat around the object: peak TCP speed (m/s)"
     )
     precise_tcp_speed_mps: float = Field(
-        0.08, gt=0.0, description="place / insert a held object: peak TCP speed (m/s)"
+        0.045, gt=0.0, description="place / insert a held object: peak TCP speed (m/s)"
     )
     close_steps: int = Field(10, ge=1, description="steps to squeeze before lifting")
     grasp_timeout_steps: int = Field(60, ge=1, description="steps without a grasp -> retry")
@@ -71,7 +71,7 @@ class FsmDemoConfig(FsmConfig):
     precise_speed: float = Field(0.4, gt=0.0, le=1.0, description="precise motions")
     tcp_speed_mps: float = Field(0.8, gt=0.0)
     reach_tcp_speed_mps: float = Field(0.35, gt=0.0)
-    precise_tcp_speed_mps: float = Field(0.15, gt=0.0)
+    precise_tcp_speed_mps: float = Field(0.09, gt=0.0)
     min_motion_s: float = Field(0.15, ge=0.0)
     settle_steps: int = Field(4, ge=0)
     close_steps: int = Field(8, ge=1)

@@ -23,7 +23,7 @@ import numpy as np
 from safechem_core.errors import ConfigError
 from safechem_core.interfaces import BackupController, BackupOutput, TaskState
 from safechem_core.layout import CONTROL_DT_S, GRIPPER_OPEN_M
-from safechem_core.robot import load_description
+from safechem_core.robot import kinematics, load_description
 from safechem_core.robot.rotations import matrix_from_quat, tilt_angle
 from safechem_core.tasks import TaskSpec, load_task
 from safechem_core.tasks.monitor import lowest_point_z, support_top
@@ -41,6 +41,13 @@ _PITCH_STEPS_DEG = (0.0, 12.0, 24.0, 36.0)
 #: largest joint change between neighbouring approach waypoints (rad): beyond it the IK
 #: switched arm posture and the straight approach would become a swing
 _JUMP_RAD = 0.8
+#: the first approach waypoint stays this far above the object's top (m), so the swing from
+#: wherever the arm is does not sweep through it
+_CLEAR_ABOVE_M = 0.10
+#: the phases planned together at the approach, and their index in the plan
+_PLANNED = {"approach": 0, "pregrasp": 1, "reach": 2}
+#: points of a motion's joint-space path (a polyline through via points, resampled)
+_PATH_K = 8
 _WAITS = frozenset({"grasp", "release", "hold_goal", "done", "hold"})
 
 
@@ -94,8 +101,11 @@ class FsmController(BackupController):
         self.target_pos = np.zeros((n, 3))
         self.target_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
         self.grasp_quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
-        self.q_grasp = np.zeros((n, 7))
-        self.q_pre = np.zeros((n, 7))
+        self.plan_q = np.zeros((n, 3, 7))  # approach, pre-grasp, grasp joints
+        self.plan_pos = np.zeros((n, 3, 3))  # their TCP positions
+        self.plan_obj = np.zeros((n, 3))  # object position they were planned for
+        self.plan_ok = np.zeros(n, dtype=bool)
+        self.path = np.zeros((n, _PATH_K + 1, 7))  # joint points of the current motion
         self.offset_local = np.zeros((n, 3))
         self.lost = np.zeros(n, dtype=np.int64)
         self.retries = np.zeros(n, dtype=np.int64)
@@ -123,6 +133,7 @@ class FsmController(BackupController):
                 "call reset(n_envs=...) first or pass one flag per env."
             )
         self.phase[m] = _INFER
+        self.plan_ok[m] = False
         self.steps_in_phase[m] = 0
         self.lost[m] = 0
         self.retries[m] = 0
@@ -330,6 +341,7 @@ class FsmController(BackupController):
         self.q_cmd[i] = q
         self.q_goal[i] = q
         self.q_from[i] = q
+        self.path[i] = q
         self.target_pos[i] = state.tcp_pos[i]
         self.target_quat[i] = state.tcp_quat[i]
         self.motion_k[i] = self.motion_n[i] = 1.0
@@ -353,15 +365,18 @@ class FsmController(BackupController):
             self._plan_wait(i)
             return
         pos, quat, grip, precise = wp
-        seeds = [self.q_goal[i]]
-        if name == "approach":
-            # solved backwards from the grasp pose (grasp <- pre-grasp <- approach), so all
-            # three waypoints share the grasp's arm posture
-            seeds = [self.q_pre[i], self.q_goal[i]]
-        elif name in ("pregrasp", "reach"):
-            seeds = [self.q_grasp[i], self.q_goal[i]]
+        k = _PLANNED.get(name)
+        if k is not None and self.plan_ok[i]:
+            # planned backwards from the grasp (grasp <- pre-grasp <- approach) at the
+            # approach: all three waypoints share the grasp's arm posture
+            self.target_pos[i], self.target_quat[i] = pos, quat
+            self.gripper[i] = grip
+            dist = float(np.linalg.norm(pos - state.tcp_pos[i]))
+            via = self._via_if_low(i, pos, quat, self.plan_q[i, k], state) if k == 0 else []
+            self._plan_motion(i, self.plan_q[i, k], precise, dist, via)
+            return
         best = None
-        for seed in seeds:
+        for seed in (self.q_goal[i],):
             sol = self.ik.solve(pos, quat, seed)
             if best is None or (sol.success and not best.success):
                 best = sol
@@ -375,9 +390,59 @@ class FsmController(BackupController):
             )
             self._plan_wait(i)
             return
+        via: list[np.ndarray] = []
+        q_end = best.q
+        if np.max(np.abs(best.q - self.q_cmd[i])) > _JUMP_RAD:
+            # the IK switched arm posture: follow the straight TCP line instead, solved in
+            # small steps each seeded by the last
+            line = self._line_ik(i, pos, quat, state)
+            if line is not None:
+                via, q_end = line[:-1], line[-1]
         self.target_pos[i], self.target_quat[i] = pos, quat
         self.gripper[i] = grip
-        self._plan_motion(i, best.q, precise, float(np.linalg.norm(pos - state.tcp_pos[i])))
+        dist = float(np.linalg.norm(pos - state.tcp_pos[i]))
+        self._plan_motion(i, q_end, precise, dist, via)
+
+    def _line_ik(
+        self, i: int, pos: np.ndarray, quat: np.ndarray, state: TaskState
+    ) -> list[np.ndarray] | None:
+        """Joints along the straight line from the current TCP pose to (`pos`, `quat`),
+        `_PATH_K` points, each IK seeded by the previous; None when a step still jumps."""
+        p0, q0 = state.tcp_pos[i], state.tcp_quat[i]
+        q1 = np.asarray(quat, dtype=float)
+        if float(q0 @ q1) < 0.0:
+            q1 = -q1
+        out: list[np.ndarray] = []
+        seed = self.q_cmd[i].copy()
+        for s in np.linspace(0.0, 1.0, _PATH_K + 1)[1:]:
+            quat_s = (1.0 - s) * q0 + s * q1
+            sol = self.ik.solve(p0 + s * (pos - p0), quat_s / np.linalg.norm(quat_s), seed)
+            if not sol.success or np.max(np.abs(sol.q - seed)) > _JUMP_RAD / 2:
+                return None
+            out.append(sol.q)
+            seed = sol.q
+        return out
+
+    def _via_if_low(
+        self, i: int, pos: np.ndarray, quat: np.ndarray, q_goal: np.ndarray, state: TaskState
+    ) -> list[np.ndarray]:
+        """A high via point (joints) when the joint-space swing to `q_goal` would take the
+        TCP low near the object (a swing from an arbitrary posture can sweep through it)."""
+        s = np.linspace(0.0, 1.0, 9)[1:-1, None]
+        path_q = self.q_cmd[i] + _min_jerk(s) * (q_goal - self.q_cmd[i])
+        path_p, _ = kinematics.fk(path_q)
+        obj = state.object_pos[i]
+        near = np.linalg.norm(path_p[:, :2] - obj[:2], axis=1) < 0.2
+        floor = obj[2] + 0.5 * float(state.layout.get("object_height_m", [0.06] * (i + 1))[i])
+        if not np.any(near & (path_p[:, 2] < floor + 0.06)):
+            return []
+        via = np.array([
+            0.5 * (state.tcp_pos[i, 0] + pos[0]),
+            0.5 * (state.tcp_pos[i, 1] + pos[1]),
+            max(float(state.tcp_pos[i, 2]), float(pos[2])) + 0.05,
+        ])  # fmt: skip
+        sol = self.ik.solve(via, quat, q_goal)
+        return [sol.q] if sol.success else []
 
     def _closed_width(self, state: TaskState, spec: TaskSpec, i: int) -> float:
         """The gripper command that squeezes the object (m): its diameter minus the squeeze."""
@@ -406,27 +471,54 @@ class FsmController(BackupController):
     def _plan_wait(self, i: int) -> None:
         self.q_from[i] = self.q_cmd[i]
         self.q_goal[i] = self.q_cmd[i]
+        self.path[i] = self.q_cmd[i]
         self.motion_k[i] = self.motion_n[i] = 1.0
 
-    def _plan_motion(self, i: int, q_goal: np.ndarray, precise: bool, dist_m: float) -> None:
-        """A min-jerk joint motion to `q_goal` whose peak joint speeds stay under the speed
-        fraction of the limits and whose peak TCP speed (over the `dist_m` straight-line
-        distance) stays under the TCP speed cap."""
+    def _plan_motion(
+        self,
+        i: int,
+        q_goal: np.ndarray,
+        precise: bool,
+        dist_m: float,
+        via: list[np.ndarray] | None = None,
+    ) -> None:
+        """A min-jerk motion along the joint-space polyline q_cmd -> `via` -> `q_goal`.
+
+        Its duration keeps every joint's peak speed under the speed fraction of its limit
+        (over the polyline's length per joint) and the peak TCP speed over the `dist_m`
+        straight-line distance under the TCP speed cap.
+        """
         cfg = self.config
         base = cfg.precise_speed if precise else float(self.style.speed[i])
         scale = float(self.speed_scale[i])
         speed = min(1.0, base * scale)  # never beyond the limits
         name = ph.PHASES[self.phase[i]]
+        # setting a held object down (place, insert) is the slowest: a contact flicker while
+        # it descends fast would look like a drop
+        placing = name == "insert" or (name == "lower" and self._spec is not None
+                                       and ph.sequence_key(self._spec) == "side_placed")
         v_tcp = scale * (
             cfg.precise_tcp_speed_mps
-            if name in ("lower", "insert")
+            if placing
             else cfg.reach_tcp_speed_mps
             if precise
             else cfg.tcp_speed_mps
         )
-        dq = np.abs(q_goal - self.q_cmd[i])
+        points = np.array([self.q_cmd[i], *(via or []), q_goal])
+        seg = np.abs(np.diff(points, axis=0))  # (m, 7)
+        lengths = np.max(seg / self._vmax, axis=1)  # time-like length of each segment
+        cum = np.concatenate([[0.0], np.cumsum(lengths)])
+        total = float(cum[-1])
+        # resample the polyline to _PATH_K + 1 points evenly spaced in `cum`
+        u = np.linspace(0.0, 1.0, _PATH_K + 1) * total
+        if total > 0.0:
+            path = np.stack([np.interp(u, cum, points[:, j]) for j in range(7)], axis=1)
+        else:
+            path = np.repeat(points[-1:], _PATH_K + 1, axis=0)
+        self.path[i] = path
         # a min-jerk profile peaks at 1.875x its mean velocity
-        t = 1.875 * max(float(np.max(dq / (speed * self._vmax))), dist_m / v_tcp)
+        joint_len = np.sum(seg, axis=0)
+        t = 1.875 * max(float(np.max(joint_len / (speed * self._vmax))), dist_m / v_tcp)
         self.q_from[i] = self.q_cmd[i]
         self.q_goal[i] = q_goal
         self.motion_k[i] = 0.0
@@ -435,10 +527,12 @@ class FsmController(BackupController):
     def _move(self, active: np.ndarray) -> None:
         k = np.where(active, np.minimum(self.motion_k + 1.0, self.motion_n), self.motion_k)
         self.motion_k = k
-        s = _min_jerk(k / self.motion_n)[:, None]
-        self.q_cmd = np.where(
-            active[:, None], self.q_from + s * (self.q_goal - self.q_from), self.q_cmd
-        )
+        u = _min_jerk(k / self.motion_n) * _PATH_K  # position along the path, in segments
+        j = np.minimum(np.floor(u).astype(np.int64), _PATH_K - 1)
+        frac = (u - j)[:, None]
+        rows = np.arange(self.n_envs)
+        q = self.path[rows, j] + frac * (self.path[rows, j + 1] - self.path[rows, j])
+        self.q_cmd = np.where(active[:, None], q, self.q_cmd)
 
     def _waypoint(
         self, i: int, name: str, state: TaskState, spec: TaskSpec
@@ -455,20 +549,13 @@ class FsmController(BackupController):
                 name, self.gripper[i]
             )
             return None
-        if name in ("approach", "pregrasp", "reach"):
-            if name == "approach":
+        if name in _PLANNED:
+            moved = float(np.linalg.norm(obj - self.plan_obj[i])) > 0.01
+            if name == "approach" or moved or not self.plan_ok[i]:
                 self._plan_grasp(i, state, spec)
-            quat = self.grasp_quat[i]
-            g = ph.grasp_point(spec, obj, st, i)
-            if side:
-                axis = ph.approach_axis(quat)
-                pre = g - float(st.pre_dist[i]) * axis
-                pos = {"approach": pre + float(st.pre_height[i]) * up, "pregrasp": pre,
-                       "reach": g}[name]  # fmt: skip
-            else:
-                pre = g + float(st.pre_dist[i]) * up
-                pos = {"approach": pre, "pregrasp": pre, "reach": g}[name]
-            return pos, quat, opened, name == "reach"
+            return self.plan_pos[i, _PLANNED[name]].copy(), self.grasp_quat[i], opened, (
+                name == "reach"
+            )
         lay = {k: float(v[i]) for k, v in state.layout.items() if np.ndim(v) == 1}
         half_h = lay.get("object_height_m", spec.object.height_m) / 2
         if name == "lift":
@@ -540,41 +627,42 @@ class FsmController(BackupController):
         flips = [bool(st.flip[i]), not bool(st.flip[i])] if side else [bool(st.flip[i])]
         pitch0 = float(st.pitch[i])
         pitches = [pitch0 + np.radians(d) for d in _PITCH_STEPS_DEG] if side else [pitch0]
-        best: tuple[float, float, bool, np.ndarray, np.ndarray, np.ndarray] | None = None
+        best: tuple[float, float, bool, np.ndarray, np.ndarray, np.ndarray, float] | None = None
         g = ph.grasp_point(spec, obj, st, i)
+        top_z = float(obj[2] + spec.object.height_m / 2)
         for pitch in pitches:
             for k, flip in enumerate(flips):
                 st.flip[i], st.pitch[i] = flip, pitch
                 quat = ph.grasp_quat(spec, obj[:2], st, i)
-                chain = self._solve_chain(i, g, quat, spec)
+                chain = self._solve_chain(i, g, quat, spec, top_z + _CLEAR_ABOVE_M)
                 if chain is None:
                     continue
-                q_g, q_pre, margin = chain
-                score = float(np.linalg.norm(q_g - nominal)) + (0.3 if k else 0.0)
+                qs, positions, margin = chain
+                score = float(np.linalg.norm(qs[2] - nominal)) + (0.3 if k else 0.0)
                 score += 10.0 * max(0.0, _MARGIN_RAD - margin)
                 if best is None or score < best[0]:
-                    best = (score, pitch, flip, quat, q_g, q_pre)
-            if best is not None and self._margin_ok(best):
+                    best = (score, pitch, flip, quat, qs, positions, margin)
+            if best is not None and best[6] >= _MARGIN_RAD:
                 break
+        self.plan_obj[i] = obj
         if best is None:  # unreachable: the approach waypoint's IK will report it
             st.flip[i], st.pitch[i] = flips[0], pitch0
             self.grasp_quat[i] = ph.grasp_quat(spec, obj[:2], st, i)
-            self.q_grasp[i] = self.q_pre[i] = nominal
+            self.plan_ok[i] = False
+            self.plan_pos[i] = g
             return
-        _, st.pitch[i], st.flip[i], self.grasp_quat[i], self.q_grasp[i], self.q_pre[i] = best
-
-    def _margin_ok(self, best: tuple[float, float, bool, np.ndarray, np.ndarray, np.ndarray]) -> bool:
-        q_g, q_pre = best[4], best[5]
-        return min(self._margin(q_g), self._margin(q_pre)) >= _MARGIN_RAD
+        _, st.pitch[i], st.flip[i], self.grasp_quat[i], self.plan_q[i], self.plan_pos[i], _ = best
+        self.plan_ok[i] = True
 
     def _margin(self, q: np.ndarray) -> float:
         return float(np.min(np.minimum(q - self._lower, self._upper - q)))
 
     def _solve_chain(
-        self, i: int, g: np.ndarray, quat: np.ndarray, spec: TaskSpec
+        self, i: int, g: np.ndarray, quat: np.ndarray, spec: TaskSpec, min_app_z: float
     ) -> tuple[np.ndarray, np.ndarray, float] | None:
         """IK of grasp, pre-grasp and approach (each seeded by the one after it); None if one
-        fails. Returns the grasp and pre-grasp joints and the chain's smallest limit margin."""
+        fails. Returns joints `(3, 7)` and TCP positions `(3, 3)` in the order approach,
+        pre-grasp, grasp, and the chain's smallest joint-limit margin (rad)."""
         st = self.style
         up = np.array([0.0, 0.0, 1.0])
         best_g = None
@@ -593,11 +681,12 @@ class FsmController(BackupController):
         if not sol_pre.success or np.max(np.abs(sol_pre.q - best_g.q)) > _JUMP_RAD:
             return None  # the short approach would swing through another arm posture
         app = pre + float(st.pre_height[i]) * up if spec.grasp.kind == "side" else pre
+        app[2] = max(app[2], min_app_z)
         sol_app = self.ik.solve(app, quat, sol_pre.q)
         if not sol_app.success or np.max(np.abs(sol_app.q - sol_pre.q)) > _JUMP_RAD:
             return None
         margin = min(self._margin(best_g.q), self._margin(sol_pre.q), self._margin(sol_app.q))
-        return best_g.q, sol_pre.q, margin
+        return np.stack([sol_app.q, sol_pre.q, best_g.q]), np.stack([app, pre, g]), margin
 
     def describe(self) -> dict[str, Any]:
         """The phases and their end conditions, for documentation and reports."""
