@@ -38,8 +38,9 @@ class BcRnnEnsemble(UncertaintyEstimator):
 
     Attributes:
         checkpoint_hash: the content hash, suffixed with ``+members=k`` when fewer than all
-            members are used and ``+mixture_mean`` in that mode (thresholds calibrated for one
-            sub-ensemble must not be used with another).
+            members are used, ``+mixture_mean`` in that mode and ``+hidden_reset=...`` when it
+            is not the default (thresholds calibrated for one such variant must not be used
+            with another: their variances differ).
     """
 
     def __init__(
@@ -78,6 +79,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
             self.hidden_reset = int(hidden_reset)
         suffix = "" if k == total else f"+members={k}"
         suffix += "+mixture_mean" if action_mode == "mixture_mean" else ""
+        if self.hidden_reset != checkpoint.config.seq_length:
+            suffix += f"+hidden_reset={self.hidden_reset or 'never'}"
         self.content_hash = content_hash
         self.checkpoint_hash = content_hash + suffix
         t = checkpoint.tensors

@@ -6,11 +6,14 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 torch = pytest.importorskip("torch")
 
 from ensemble_helpers import random_checkpoint  # noqa: E402
 
+from safechem_core.ensemble.checkpoint import EnsembleCheckpoint  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
 
 
@@ -98,6 +101,8 @@ def test_first_k_members_are_the_first_k() -> None:
     assert part.n_members == 2 and b.member_actions.shape == (2, 4, 8)
     np.testing.assert_array_equal(b.member_actions, a.member_actions[:2])
     assert full.checkpoint_hash == "abc" and part.checkpoint_hash == "abc+members=2"
+    never = BcRnnEnsemble(ckpt, "abc", device="cpu", members=2, hidden_reset="never")
+    assert never.checkpoint_hash == "abc+members=2+hidden_reset=never"
 
 
 def test_outputs_are_float64_finite_and_far_inputs_stay_finite() -> None:
@@ -122,3 +127,24 @@ def test_bad_inputs_are_clear_errors() -> None:
         est.predict(np.zeros((3, 29)))
     with pytest.raises(ValueError, match="mask has shape"):
         est.reset(mask=np.ones(3, dtype=bool))
+
+
+@settings(max_examples=8, deadline=None)
+@given(perm_seed=st.integers(0, 10_000), n_envs=st.integers(1, 4))
+def test_invariant_to_member_order(perm_seed: int, n_envs: int) -> None:
+    ckpt, _ = random_checkpoint(n_members=4, hidden=8, layers=1, modes=2)
+    perm = np.random.default_rng(perm_seed).permutation(4)
+    shuffled = dict(ckpt.tensors)
+    for name in ("w0", "b0", "head_w", "head_b"):
+        shuffled[name] = ckpt.tensors[name][torch.as_tensor(perm)]
+    other = EnsembleCheckpoint(ckpt.config, shuffled, ckpt.meta)
+    a = BcRnnEnsemble(ckpt, "a", device="cpu")
+    b = BcRnnEnsemble(other, "b", device="cpu")
+    obs = np.random.default_rng(perm_seed).normal(size=(3, n_envs, 29))
+    a.reset(n_envs)
+    b.reset(n_envs)
+    for o in obs:
+        x, y = a.predict(o), b.predict(o)
+    np.testing.assert_array_equal(y.member_actions, x.member_actions[perm])
+    np.testing.assert_allclose(y.action, x.action, atol=1e-12)
+    np.testing.assert_allclose(y.sigma2, x.sigma2, atol=1e-12)
