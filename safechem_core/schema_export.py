@@ -22,6 +22,7 @@ EXPORTED_MODELS: list[str] = [
     "safechem_core.ensemble.config:BcRnnEnsembleConfig",
     "safechem_core.bridge.config:BridgeConfig",
     "safechem_core.bridge.config:BridgeCounters",
+    "safechem_pybullet.config:PybulletConfig",
     "safechem_core.pipeline.config:PipelineConfig",
     "safechem_core.pipeline.config:CalibrationReport",
     "safechem_core.pipeline.config:CellResult",

@@ -1,4 +1,4 @@
-"""Registers the ``pybullet`` simulator (entry point ``safechem: pybullet``); imports no pybullet."""
+"""Registers the ``pybullet`` simulator (entry point ``safechem: pybullet``); no pybullet import."""
 
 from __future__ import annotations
 

@@ -13,6 +13,7 @@ the spec's 0.9: PyBullet's grasp has a little more friction reserve.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -53,7 +54,9 @@ class PybulletScene:
     state_id: int
 
 
-def _static_body(p: Any, client: int, parts: list[tuple[str, tuple, tuple, str]]) -> int:
+def _static_body(
+    p: Any, client: int, parts: Sequence[tuple[str, Sequence[float], Sequence[float], str]]
+) -> int:
     """A mass-0 body of boxes / z-cylinders ``(kind, half_size, pos, colour)``."""
     geom = {"box": p.GEOM_BOX, "cylinder": p.GEOM_CYLINDER}
     kinds = [geom[k] for k, *_ in parts]

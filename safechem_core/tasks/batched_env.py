@@ -66,9 +66,7 @@ class RawState:
     @classmethod
     def zeros(cls, n_envs: int) -> RawState:
         """All-zero arrays for `n_envs` envs (unit quaternions)."""
-        out = cls(
-            **{f.name: np.zeros((n_envs, _WIDTHS[f.name])) for f in fields(cls)}  # type: ignore[arg-type]
-        )
+        out = cls(**{f.name: np.zeros((n_envs, _WIDTHS[f.name])) for f in fields(cls)})
         out.finger_contacts = np.zeros((n_envs, 2), dtype=bool)
         out.tcp_quat[:, 0] = 1.0
         out.object_quat[:, 0] = 1.0
@@ -150,6 +148,8 @@ class BatchedTaskEnv(TaskEnv):
         # the servo lag at full speed (kv / kp x v_max; every engine matches the servo's lag
         # kv / kp): a target further from the joint would drive it past its velocity limit
         self._lead = self._vmax * np.asarray(d.kv, dtype=float) / np.asarray(d.kp, dtype=float)
+        self._vmax_dt = self._vmax * self.control_dt_s
+        self._brake = np.sqrt(2.0 * BRAKE_DECEL_RAD_S2) * self.control_dt_s
         self.sampler = EpisodeSampler(self.spec, self.n_envs, seed)
         self.monitor = TaskMonitor(self.spec, self.n_envs)
         self.episodes: list[Episode | None] = [None] * self.n_envs
@@ -267,18 +267,17 @@ class BatchedTaskEnv(TaskEnv):
         slowing down (at `BRAKE_DECEL_RAD_S2`) towards the ends of the command band, and never
         further from the current joint position than the servo's lag at full speed, so that
         no joint outruns its velocity limit or reaches its limit faster than it can stop."""
-        dt = self.control_dt_s
-        lo, hi = self._low[:7], self._high[:7]
-        room_down = np.maximum(self._target - lo, 0.0)
-        room_up = np.maximum(hi - self._target, 0.0)
-        v_down = np.minimum(self._vmax, np.sqrt(2.0 * BRAKE_DECEL_RAD_S2 * room_down))
-        v_up = np.minimum(self._vmax, np.sqrt(2.0 * BRAKE_DECEL_RAD_S2 * room_up))
-        # the last step into the band's end may take the whole remaining room
-        down = np.maximum(v_down * dt, np.minimum(room_down, 2 * BRAKE_DECEL_RAD_S2 * dt * dt))
-        up = np.maximum(v_up * dt, np.minimum(room_up, 2 * BRAKE_DECEL_RAD_S2 * dt * dt))
-        target = self._target + np.clip(wanted - self._target, -down, up)
+        applied = self._target
+        room_down = np.maximum(applied - self._low[:7], 0.0)  # >= 0 but for round-off
+        room_up = np.maximum(self._high[:7] - applied, 0.0)
+        # braking: at most sqrt(2 a room) per second; within 2 a dt^2 of the band's end this
+        # already covers the whole remaining room, so the target reaches the end exactly.
+        # (np.minimum/maximum rather than np.clip: this runs every control step)
+        down = np.minimum(self._vmax_dt, self._brake * np.sqrt(room_down))
+        up = np.minimum(self._vmax_dt, self._brake * np.sqrt(room_up))
+        target = applied + np.minimum(np.maximum(wanted - applied, -down), up)
         q = self.raw.joint_pos  # where the joints are now (a blocked arm holds its target back)
-        return np.clip(target, q - self._lead, q + self._lead)
+        return np.minimum(np.maximum(target, q - self._lead), q + self._lead)
 
     def step(
         self, action: np.ndarray

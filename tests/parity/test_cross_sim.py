@@ -8,13 +8,13 @@ import pytest
 pytest.importorskip("mujoco")
 pytest.importorskip("pybullet")
 
-import safechem_core  # noqa: E402
-from safechem_core.interfaces import TaskEnv  # noqa: E402
-from safechem_core.layout import JOINT_POS, TCP_POS, TCP_QUAT  # noqa: E402
-from safechem_core.robot import kinematics  # noqa: E402
-from safechem_core.robot.rotations import quat_angle  # noqa: E402
-from safechem_core.tasks import TASK_NAMES, load_task  # noqa: E402
-from safechem_core.tasks.scripted import plan_joint_targets, task_waypoints  # noqa: E402
+import safechem_core
+from safechem_core.interfaces import TaskEnv
+from safechem_core.layout import JOINT_POS, TCP_POS, TCP_QUAT
+from safechem_core.robot import kinematics
+from safechem_core.robot.rotations import quat_angle
+from safechem_core.tasks import TASK_NAMES, load_task
+from safechem_core.tasks.scripted import plan_joint_targets, task_waypoints
 
 SIMS = ("mujoco", "pybullet")
 

@@ -10,13 +10,13 @@ import pytest
 
 pytest.importorskip("pybullet")
 
-import safechem_core  # noqa: E402
-from safechem_core.errors import ConfigError  # noqa: E402
-from safechem_core.layout import GOAL_POS, JOINT_POS, OBJECT_POS, TCP_POS, TCP_QUAT  # noqa: E402
-from safechem_core.robot import kinematics  # noqa: E402
-from safechem_core.robot.rotations import quat_angle  # noqa: E402
-from safechem_core.tasks import TASK_NAMES, draw_episode, env_stream, load_task  # noqa: E402
-from safechem_core.testing import check_simulator  # noqa: E402
+import safechem_core
+from safechem_core.errors import ConfigError
+from safechem_core.layout import GOAL_POS, JOINT_POS, OBJECT_POS, TCP_POS, TCP_QUAT
+from safechem_core.robot import kinematics
+from safechem_core.robot.rotations import quat_angle
+from safechem_core.tasks import TASK_NAMES, draw_episode, env_stream, load_task
+from safechem_core.testing import check_simulator
 
 
 def _env(task: str = "lift", n_envs: int = 2, **kw):  # type: ignore[no-untyped-def]
