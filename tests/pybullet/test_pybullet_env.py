@@ -13,7 +13,7 @@ pytest.importorskip("pybullet")
 import safechem_core
 from safechem_core.errors import ConfigError
 from safechem_core.layout import GOAL_POS, JOINT_POS, OBJECT_POS, TCP_POS, TCP_QUAT
-from safechem_core.robot import kinematics
+from safechem_core.robot import kinematics, load_description
 from safechem_core.robot.rotations import quat_angle
 from safechem_core.tasks import TASK_NAMES, draw_episode, env_stream, load_task
 from safechem_core.testing import check_simulator
@@ -149,3 +149,29 @@ def test_close_is_idempotent_and_frees_the_clients() -> None:
     env.close()
     env.close()
     assert not any(p.isConnected(physicsClientId=c) for c in clients)
+
+
+def test_rate_limited_targets_keep_joints_inside_their_limits() -> None:
+    """Without the shared rate limiter PyBullet's servos (no rotor armature) run a joint sent
+    far beyond the command band into its hard stop; with it no joint passes the band by more
+    than 1e-3 rad nor exceeds its velocity limit by more than 5 %."""
+    desc = load_description()
+    vmax = np.asarray(desc.joint_vel_limit)
+    worst = {}
+    for limited in (True, False):
+        env = _env("lift", n_envs=1, rate_limit=limited)
+        obs, _ = env.reset(seed=0)
+        lo, hi = env.action_low[:7], env.action_high[:7]
+        over, speed = 0.0, 0.0
+        for sign in (1.0, -1.0, 1.0):
+            wild = np.r_[np.where(np.arange(7) % 2 == 0, sign, -sign) * 10.0, 0.08][None]
+            for _ in range(40):
+                obs, *_ = env.step(wild)
+                q = obs[0, JOINT_POS]
+                over = max(over, float(np.max(q - hi)), float(np.max(lo - q)))
+                speed = max(speed, float(np.max(np.abs(obs[0, 16:23]) / vmax)))
+        worst[limited] = (over, speed)
+        env.close()
+    print(f"\nPyBullet past the command band / peak speed over the limit: {worst}")
+    assert worst[True][0] < 1e-3 and worst[True][1] < 1.05
+    assert worst[False][0] > worst[True][0]
