@@ -8,10 +8,8 @@ read afterwards all describe the current state; only the wrist force / torque
 (action checks, episode draws and bookkeeping, success / safety tests, observation,
 `TaskState`, info) is the core's `safechem_core.tasks.batched_env.BatchedTaskEnv`.
 
-Joint targets are rate-limited to the FP3's joint velocity limits (each target moves at most
-``joint_vel_limit x 0.02 s`` per control step), as libfranka's rate limiter does for
-joint-position commands, and brake towards the ends of the command band, so that no target
-sequence can drive a joint past its limit; `MujocoConfig.rate_limit` turns it off.
+Joint targets are clipped and rate-limited by the base class (the same for every engine);
+`MujocoConfig.rate_limit` turns the rate limiter off.
 """
 
 from __future__ import annotations
@@ -31,11 +29,7 @@ from .scene import STATE_SENSORS, SceneHandles, build_scene
 
 mujoco = require("mujoco", "mujoco")
 
-__all__ = ["BRAKE_DECEL_RAD_S2", "MujocoTaskEnv"]
-
-#: deceleration of the rate-limited targets towards the ends of the command band (rad/s²);
-#: the arm's heaviest axis (joint 1, ~3 kg·m² stretched out) then needs ~15 N·m of its 87 N·m
-BRAKE_DECEL_RAD_S2 = 5.0
+__all__ = ["MujocoTaskEnv"]
 
 
 class MujocoTaskEnv(BatchedTaskEnv):
@@ -48,7 +42,7 @@ class MujocoTaskEnv(BatchedTaskEnv):
         max_episode_steps: truncation (None: the task's own).
         timestep_s: physics step (s); must divide 0.02 s.
         description: robot description (None: FP3).
-        rate_limit: rate-limit joint targets to the velocity limits (see the module doc).
+        rate_limit: rate-limit joint targets (see `BatchedTaskEnv`).
         render_size: (width, height) of `render` frames (px).
         camera: camera name of `render` (``"overview"`` or ``"side"``).
     """
@@ -69,7 +63,12 @@ class MujocoTaskEnv(BatchedTaskEnv):
         camera: str = "overview",
     ) -> None:
         super().__init__(
-            task, n_envs, seed, max_episode_steps=max_episode_steps, description=description
+            task,
+            n_envs,
+            seed,
+            max_episode_steps=max_episode_steps,
+            description=description,
+            rate_limit=rate_limit,
         )
         self.substeps = control_substeps(timestep_s)
         mj_spec, self.handles = build_scene(self.spec, self.description, timestep_s=timestep_s)
@@ -85,13 +84,6 @@ class MujocoTaskEnv(BatchedTaskEnv):
         self._render_size = render_size
         self._renderer: Any = None
         self._index_model(self.handles)
-        self._target = np.tile(self.home, (self.n_envs, 1))  # last applied joint targets
-        self._rate_limit = rate_limit
-        self._vmax = np.asarray(self.description.joint_vel_limit, dtype=float)
-        # the servo lag at full speed (kv / kp x v_max): a target further from the joint than
-        # this would drive it faster than its velocity limit
-        d = self.description
-        self._lead = self._vmax * np.asarray(d.kv, dtype=float) / np.asarray(d.kp, dtype=float)
 
     @classmethod
     def from_config(cls, cfg: MujocoConfig) -> MujocoTaskEnv:
@@ -114,8 +106,6 @@ class MujocoTaskEnv(BatchedTaskEnv):
         self._qpos_fingers = r.finger_qpos_indices(m)
         self._act = r.actuator_indices(m)
         self._qpos_obj = int(m.joint(h.object_joint).qposadr[0])
-        self._geom_obj = int(m.geom(h.object_geom).id)
-        self._geom_pads = np.array([m.geom(g).id for g in r.pad_geoms])
         self._mocap_start = int(m.body(h.start_fixture).mocapid[0])
         self._mocap_goal = int(m.body(h.goal_fixture).mocapid[0]) if h.goal_fixture else -1
         sl: dict[str, slice] = {}
@@ -140,8 +130,13 @@ class MujocoTaskEnv(BatchedTaskEnv):
             s = self._fields[name]
             if s.stop - s.start != width:
                 raise SimulationError(f"scene sensors for {name} are not consecutive")
-        # (destination array, sensordata slice) pairs: the base class keeps `raw` for life
-        self._copies = [(getattr(self.raw, name), s) for name, s in self._fields.items()]
+        c_left, c_right = sl["contact_left"].start, sl["contact_right"].start
+        self._contact_cols = np.array([c_left, c_right])
+        # every env's sensordata row lands in one buffer whose column slices ARE the float
+        # fields of the base's `raw` state: reading an env is a single row copy
+        self._sens = np.zeros((self.n_envs, m.nsensordata))
+        for name, s in self._fields.items():
+            setattr(self.raw, name, self._sens[:, s])
 
     # ------------------------------------------------------------------ engine hooks
     def _reset_env(self, i: int, episode: Episode) -> None:
@@ -155,60 +150,25 @@ class MujocoTaskEnv(BatchedTaskEnv):
         if self._mocap_goal >= 0 and episode.goal_fixture_m is not None:
             d.mocap_pos[self._mocap_goal] = episode.goal_fixture_m
         d.ctrl[self._act] = np.r_[self.home, GRIPPER_OPEN_M]
-        self._target[i] = self.home
         mujoco.mj_forward(m, d)
 
-    def _limit_rate(self, wanted: np.ndarray) -> np.ndarray:
-        """`(n, 7)` the next applied targets: at most the velocity limit per control period,
-        slowing down (at `BRAKE_DECEL_RAD_S2`) towards the ends of the command band, and never
-        further from the current joint position than the servo's lag at full speed, so that
-        no joint outruns its velocity limit or reaches its limit faster than it can stop."""
-        dt = self.control_dt_s
-        lo, hi = self._low[:7], self._high[:7]
-        room_down = np.maximum(self._target - lo, 0.0)
-        room_up = np.maximum(hi - self._target, 0.0)
-        v_down = np.minimum(self._vmax, np.sqrt(2.0 * BRAKE_DECEL_RAD_S2 * room_down))
-        v_up = np.minimum(self._vmax, np.sqrt(2.0 * BRAKE_DECEL_RAD_S2 * room_up))
-        # the last step into the band's end may take the whole remaining room
-        down = np.maximum(v_down * dt, np.minimum(room_down, 2 * BRAKE_DECEL_RAD_S2 * dt * dt))
-        up = np.maximum(v_up * dt, np.minimum(room_up, 2 * BRAKE_DECEL_RAD_S2 * dt * dt))
-        target = self._target + np.clip(wanted - self._target, -down, up)
-        q = self.raw.joint_pos  # where the joints are now (a blocked arm holds its target back)
-        return np.clip(target, q - self._lead, q + self._lead)
-
     def _control_step(self, targets: np.ndarray) -> None:
-        a = targets.copy()
-        if self._rate_limit:
-            self._target = self._limit_rate(a[:, :7])
-        else:
-            self._target = a[:, :7].copy()
-        a[:, :7] = self._target
         m, n_inner, act = self.model, self.substeps - 1, self._act
         for i, d in enumerate(self.datas):
-            d.ctrl[act] = a[i]
+            d.ctrl[act] = targets[i]
             mujoco.mj_step2(m, d)
             if n_inner:
                 mujoco.mj_step(m, d, nstep=n_inner)
             mujoco.mj_step1(m, d)
 
     def _read_env(self, i: int, raw: RawState) -> None:
-        d = self.datas[i]
-        sens = d.sensordata
+        sens = self.datas[i].sensordata
         if raw is self.raw:
-            for dest, sl in self._copies:
-                dest[i] = sens[sl]
+            self._sens[i] = sens  # fills row i of every float field (see _index_model)
         else:
             for name, sl in self._fields.items():
                 getattr(raw, name)[i] = sens[sl]
-        left = right = False
-        if d.ncon:
-            g = d.contact.geom
-            touch = (g[:, 0] == self._geom_obj) | (g[:, 1] == self._geom_obj)
-            if touch.any():
-                other = g[touch].sum(axis=1) - self._geom_obj
-                left = bool(np.any(other == self._geom_pads[0]))
-                right = bool(np.any(other == self._geom_pads[1]))
-        raw.finger_contacts[i] = (left, right)
+        raw.finger_contacts[i] = sens[self._contact_cols] > 0.0
 
     def _render_env(self, i: int) -> np.ndarray:
         from .render import make_renderer, render_frame

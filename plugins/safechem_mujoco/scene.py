@@ -9,8 +9,9 @@ but not itself; the robot's own bits come from `safechem_mujoco.robot`.
 Fixture shapes, colours and cameras come from `safechem_core.tasks.scenery`, shared with
 every simulator. The privileged state is read from sensors (``data.sensordata``):
 ``tcp_pos``, ``tcp_quat``, ``object_pos``, ``object_quat``, ``object_linvel``,
-``object_angvel``, ``q1..q7``, ``dq1..dq7``, ``finger_left_pos``, ``finger_right_pos`` and the
-robot's ``wrist_force`` / ``wrist_torque``.
+``object_angvel``, ``q1..q7``, ``dq1..dq7``, ``finger_left_pos``, ``finger_right_pos``,
+``contact_left`` / ``contact_right`` (contacts found between each pad and the glassware) and
+the robot's ``wrist_force`` / ``wrist_torque``.
 """
 
 from __future__ import annotations
@@ -45,6 +46,8 @@ STATE_SENSORS: tuple[tuple[str, int], ...] = (
     *((f"dq{i}", 1) for i in range(1, 8)),
     ("finger_left_pos", 1),
     ("finger_right_pos", 1),
+    ("contact_left", 1),
+    ("contact_right", 1),
 )
 
 
@@ -176,6 +179,18 @@ def build_scene(
             type=mj.mjtSensor.mjSENS_JOINTPOS,
             objtype=joint,
             objname=jname,
+        )
+    # number of contacts between each finger pad and the glassware (position stage)
+    found = int(mj.mjtConDataField.mjCONDATA_FOUND)
+    for side, pad in zip(("left", "right"), robot.pad_geoms):
+        spec.add_sensor(
+            name=f"contact_{side}",
+            type=mj.mjtSensor.mjSENS_CONTACT,
+            objtype=mj.mjtObj.mjOBJ_GEOM,
+            objname=pad,
+            reftype=mj.mjtObj.mjOBJ_GEOM,
+            refname="object",
+            intprm=[1 << found, 1, 1],  # dataspec: found; reduce: mindist; num: 1
         )
     return spec, SceneHandles(
         robot=robot,

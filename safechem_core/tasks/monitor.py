@@ -35,14 +35,66 @@ def lowest_point_z(
     The lowest point of a cylinder whose axis is tilted by theta lies (h/2)|cos theta| +
     r sin theta below its centre.
     """
-    c = np.clip(cos_tilt, -1.0, 1.0)
+    c = np.minimum(np.maximum(cos_tilt, -1.0), 1.0)
     s = np.sqrt(1.0 - c * c)
     return pos[:, 2] - 0.5 * height * np.abs(c) - radius * s
 
 
-def _inside_box(xy: np.ndarray, center: np.ndarray, footprint: np.ndarray) -> np.ndarray:
-    d = np.abs(xy - center[:, :2])
-    return (d[:, 0] <= footprint[:, 0] / 2) & (d[:, 1] <= footprint[:, 1] / 2)
+@dataclass(frozen=True)
+class _Surface:
+    """A fixture's support surface for `support_top`, as `(n,)` arrays (m)."""
+
+    cx: np.ndarray
+    cy: np.ndarray
+    hx: np.ndarray
+    hy: np.ndarray
+    top: np.ndarray
+    holes_x: np.ndarray | None = None  # (n,) rack hole centre x
+    holes_y: np.ndarray | None = None  # (n, n_slots) rack hole centres y
+    hole_r: np.ndarray | None = None  # (n, 1) hole half width
+    floor: np.ndarray | None = None  # (n,) hole floor height
+
+
+def _surfaces(spec: TaskSpec, layout: dict[str, np.ndarray]) -> list[_Surface]:
+    out = []
+    for prefix, fixture in (("start", spec.start_fixture), ("goal", spec.goal_fixture)):
+        if fixture is None:
+            continue
+        center = layout[f"{prefix}_fixture_m"]
+        half = layout[f"{prefix}_footprint_m"] / 2
+        kw: dict[str, np.ndarray] = {}
+        if fixture.kind == "rack":
+            slot = layout["slot_m"]
+            k = (fixture.n_slots or 1) // 2
+            offsets = np.arange(-k, k + 1) * layout["slot_pitch_m"][:, None]
+            kw = dict(
+                holes_x=slot[:, 0],
+                holes_y=slot[:, 1, None] + offsets,
+                hole_r=layout["slot_radius_m"][:, None],
+                floor=slot[:, 2],
+            )
+        out.append(
+            _Surface(
+                center[:, 0], center[:, 1], half[:, 0], half[:, 1], layout[f"{prefix}_top_m"], **kw
+            )
+        )
+    return out
+
+
+def _support_top(surfaces: list[_Surface], xy: np.ndarray) -> np.ndarray:
+    x, y = xy[:, 0], xy[:, 1]
+    top = np.zeros(xy.shape[0])
+    for f in surfaces:
+        inside = (np.abs(x - f.cx) <= f.hx) & (np.abs(y - f.cy) <= f.hy)
+        level = np.where(inside, f.top, 0.0)
+        if f.holes_y is not None:
+            assert f.holes_x is not None and f.hole_r is not None and f.floor is not None
+            in_hole = (np.abs(x - f.holes_x)[:, None] <= f.hole_r) & (
+                np.abs(y[:, None] - f.holes_y) <= f.hole_r
+            )
+            level = np.where(inside & in_hole.any(axis=1), f.floor, level)
+        np.maximum(top, level, out=top)
+    return top
 
 
 def support_top(spec: TaskSpec, xy: np.ndarray, layout: dict[str, np.ndarray]) -> np.ndarray:
@@ -51,24 +103,7 @@ def support_top(spec: TaskSpec, xy: np.ndarray, layout: dict[str, np.ndarray]) -
     The bench is 0; a fixture's top counts inside its footprint; inside a rack hole the hole's
     floor counts instead of the rack's top.
     """
-    top = np.zeros(xy.shape[0])
-    for prefix, fixture in (("start", spec.start_fixture), ("goal", spec.goal_fixture)):
-        if fixture is None:
-            continue
-        center = layout["start_fixture_m" if prefix == "start" else "goal_fixture_m"]
-        inside = _inside_box(xy, center, layout[f"{prefix}_footprint_m"])
-        level = np.where(inside, layout[f"{prefix}_top_m"], 0.0)
-        if fixture.kind == "rack":
-            slot = layout["slot_m"]
-            k = (fixture.n_slots or 1) // 2
-            offsets = np.arange(-k, k + 1) * layout["slot_pitch_m"][:, None]  # (n, n_slots)
-            dx = np.abs(xy[:, 0] - slot[:, 0])[:, None]
-            dy = np.abs(xy[:, 1, None] - (slot[:, 1, None] + offsets))
-            r = layout["slot_radius_m"][:, None]
-            in_hole = np.any((dx <= r) & (dy <= r), axis=1)
-            level = np.where(inside & in_hole, slot[:, 2], level)
-        top = np.maximum(top, level)
-    return top
+    return _support_top(_surfaces(spec, layout), xy)
 
 
 @dataclass
@@ -95,6 +130,15 @@ class TaskMonitor:
         self.count = np.zeros(n_envs, dtype=np.int64)
         self._cos_upright = float(np.cos(np.radians(spec.success.upright_tol_deg)))
         self._cos_tilt = float(np.cos(np.radians(spec.safety.tilt_limit_deg)))
+        self._layout_ref: dict[str, np.ndarray] | None = None
+        self._surf: list[_Surface] = []
+
+    def _prepare(self, layout: dict[str, np.ndarray]) -> list[_Surface]:
+        # a layout dict is fixed between resets: derive the support surfaces once per dict
+        if layout is not self._layout_ref:
+            self._surf = _surfaces(self.spec, layout)
+            self._layout_ref = layout
+        return self._surf
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Forget the history of all envs, or of those in `mask` (bool `(n_envs,)`)."""
@@ -128,7 +172,7 @@ class TaskMonitor:
         released = ~(finger_contacts[:, 0] | finger_contacts[:, 1])
         radius, height = layout["object_radius_m"], layout["object_height_m"]
         bottom = lowest_point_z(object_pos, cos_t, radius, height)
-        top = support_top(spec, object_pos[:, :2], layout)
+        top = _support_top(self._prepare(layout), object_pos[:, :2])
         above = bottom - top
         resting = above <= spec.safety.drop_height_m
 
@@ -156,7 +200,8 @@ class TaskMonitor:
             "drop" if d else ("tilt" if t else None) for d, t in zip(drop, tilt)
         ]
 
-        goal_dist = np.linalg.norm(object_pos - goal_pos, axis=1)
+        diff = object_pos - goal_pos
+        goal_dist = np.sqrt((diff * diff).sum(axis=1))
         upright = cos_t >= self._cos_upright
         extras: dict[str, np.ndarray] = {}
         s = spec.success
@@ -166,7 +211,8 @@ class TaskMonitor:
             cond = released & upright & (goal_dist <= s.goal_tol_m)
         else:  # seated
             slot = layout["slot_m"]
-            xy_off = np.linalg.norm(object_pos[:, :2] - slot[:, :2], axis=1)
+            off = object_pos[:, :2] - slot[:, :2]
+            xy_off = np.sqrt((off * off).sum(axis=1))
             seated = (xy_off <= s.seat_xy_tol_m) & (np.abs(bottom - slot[:, 2]) <= s.seat_z_tol_m)
             extras["seated"] = seated & upright
             cond = released & upright & seated
@@ -175,7 +221,7 @@ class TaskMonitor:
             self.held = held
             self.count = count
         extras.update(
-            tilt_deg=np.degrees(np.arccos(np.clip(cos_t, -1.0, 1.0))),
+            tilt_deg=np.degrees(np.arccos(np.minimum(np.maximum(cos_t, -1.0), 1.0))),
             height_above_support_m=above,
             support_top_m=top,
             goal_dist_m=goal_dist,
