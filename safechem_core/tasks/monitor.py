@@ -24,7 +24,8 @@ def axis_cos(quat: np.ndarray) -> np.ndarray:
         quat: `(n, 4)` unit quaternions (w, x, y, z).
     """
     q = np.asarray(quat, dtype=float)
-    return 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
+    x, y = q[:, 1], q[:, 2]
+    return 1.0 - 2.0 * (x * x + y * y)
 
 
 def lowest_point_z(
@@ -132,11 +133,15 @@ class TaskMonitor:
         self._cos_tilt = float(np.cos(np.radians(spec.safety.tilt_limit_deg)))
         self._layout_ref: dict[str, np.ndarray] | None = None
         self._surf: list[_Surface] = []
+        self._table_lo = self._table_hi = np.zeros((n_envs, 2))
 
     def _prepare(self, layout: dict[str, np.ndarray]) -> list[_Surface]:
-        # a layout dict is fixed between resets: derive the support surfaces once per dict
+        # a layout dict is fixed between resets: derive what the tests need once per dict
         if layout is not self._layout_ref:
             self._surf = _surfaces(self.spec, layout)
+            ext = layout["table_extent_m"]
+            self._table_lo = ext[:, [0, 2]].copy()
+            self._table_hi = ext[:, [1, 3]].copy()
             self._layout_ref = layout
         return self._surf
 
@@ -166,66 +171,59 @@ class TaskMonitor:
             advance: update the held / hold-count state (False: evaluate without stepping,
                 e.g. right after a reset).
         """
-        spec = self.spec
+        safety, s = self.spec.safety, self.spec.success
+        surfaces = self._prepare(layout)
         cos_t = axis_cos(object_quat)
-        grasped = finger_contacts[:, 0] & finger_contacts[:, 1]
-        released = ~(finger_contacts[:, 0] | finger_contacts[:, 1])
-        radius, height = layout["object_radius_m"], layout["object_height_m"]
-        bottom = lowest_point_z(object_pos, cos_t, radius, height)
-        top = _support_top(self._prepare(layout), object_pos[:, :2])
+        left, right = finger_contacts[:, 0], finger_contacts[:, 1]
+        grasped = left & right
+        released = ~(left | right)
+        bottom = lowest_point_z(
+            object_pos, cos_t, layout["object_radius_m"], layout["object_height_m"]
+        )
+        xy = object_pos[:, :2]
+        top = _support_top(surfaces, xy)
         above = bottom - top
-        resting = above <= spec.safety.drop_height_m
-
-        held = (self.held | grasped) & ~(released & resting)
-        safety = spec.safety
-        ext = layout["table_extent_m"]
-        off_table = (
-            (object_pos[:, 0] < ext[:, 0])
-            | (object_pos[:, 0] > ext[:, 1])
-            | (object_pos[:, 1] < ext[:, 2])
-            | (object_pos[:, 1] > ext[:, 3])
-            | (object_pos[:, 2] < layout["table_top_m"])
+        lifted = above > safety.drop_height_m  # not resting on the support beneath
+        held = (self.held | grasped) & ~(released & ~lifted)
+        table_top = layout["table_top_m"]
+        off_table = ((xy < self._table_lo) | (xy > self._table_hi)).any(axis=1) | (
+            object_pos[:, 2] < table_top
         )
-        fell_from_grip = (
-            held
-            & ~grasped
-            & (above > safety.drop_height_m)
-            & (object_linvel[:, 2] < -safety.drop_speed_mps)
-        )
-        on_bench = bottom < layout["table_top_m"] + safety.bench_contact_m
-        drop = fell_from_grip | on_bench | off_table
+        fell_from_grip = held & ~grasped & lifted & (object_linvel[:, 2] < -safety.drop_speed_mps)
+        drop = fell_from_grip | off_table | (bottom < table_top + safety.bench_contact_m)
         tilt = cos_t < self._cos_tilt
         violation = drop | tilt
         kind: list[str | None] = [
-            "drop" if d else ("tilt" if t else None) for d, t in zip(drop, tilt)
+            "drop" if d else ("tilt" if t else None) for d, t in zip(drop.tolist(), tilt.tolist())
         ]
 
         diff = object_pos - goal_pos
         goal_dist = np.sqrt((diff * diff).sum(axis=1))
-        upright = cos_t >= self._cos_upright
         extras: dict[str, np.ndarray] = {}
-        s = spec.success
         if s.kind == "held_at_goal":
             cond = grasped & (goal_dist <= s.goal_tol_m)
         elif s.kind == "placed_at_goal":
-            cond = released & upright & (goal_dist <= s.goal_tol_m)
+            cond = released & (cos_t >= self._cos_upright) & (goal_dist <= s.goal_tol_m)
         else:  # seated
             slot = layout["slot_m"]
-            off = object_pos[:, :2] - slot[:, :2]
-            xy_off = np.sqrt((off * off).sum(axis=1))
-            seated = (xy_off <= s.seat_xy_tol_m) & (np.abs(bottom - slot[:, 2]) <= s.seat_z_tol_m)
-            extras["seated"] = seated & upright
-            cond = released & upright & seated
-        count = np.where(cond, self.count + 1, 0) if advance else self.count.copy()
+            off = xy - slot[:, :2]
+            seated = ((off * off).sum(axis=1) <= s.seat_xy_tol_m**2) & (
+                np.abs(bottom - slot[:, 2]) <= s.seat_z_tol_m
+            )
+            seated &= cos_t >= self._cos_upright
+            extras["seated"] = seated
+            cond = released & seated
         if advance:
-            self.held = held
-            self.count = count
+            count = (self.count + 1) * cond
+            self.held, self.count = held, count
+        else:
+            count, held = self.count.copy(), self.held.copy()
         extras.update(
             tilt_deg=np.degrees(np.arccos(np.minimum(np.maximum(cos_t, -1.0), 1.0))),
             height_above_support_m=above,
             support_top_m=top,
             goal_dist_m=goal_dist,
-            held=held if advance else self.held.copy(),
+            held=held,
             released=released,
             success_count=count,
         )
