@@ -21,7 +21,7 @@ The first ``n`` successful episodes in attempt order are written, whatever the w
 
 What a demo stores beyond robomimic's required keys:
 
-* ``states`` `(T, 31)` per step, before the action: episode seed, env index, control step,
+* ``states`` `(T, 32)` per step, before the action: episode seed, env index, control step,
   joint_pos 7, joint_vel 7, finger_pos 2, object_pos 3, object_quat 4 (w, x, y, z),
   object_linvel 3, object_angvel 3 (`STATE_COLUMNS`);
 * ``data.attrs["env_args"]`` (JSON): ``simulator``, ``task``, ``env_name``, ``config`` (the
@@ -370,7 +370,7 @@ def collect_demos(
             f"{n} were asked for. Fix: raise max_attempts or check the policy on this task."
         )
     names = [f"demo_{k}" for k in range(len(eps))]
-    n_valid = min(len(eps) - 1, round(valid_fraction * len(eps))) if len(eps) > 1 else 0
+    n_valid = min(len(eps) - 1, max(1, round(valid_fraction * len(eps)))) if len(eps) > 1 else 0
     env_args = {
         "simulator": simulator,
         "task": task,

@@ -16,6 +16,7 @@ from ..errors import SafechemError
 #: subcommand modules, in --help order
 COMMANDS: list[str] = [
     "safechem_core.cli.plugins_cmd",
+    "safechem_core.cli.demos_cmd",
     "safechem_core.cli.rollouts_cmd",
     "safechem_core.cli.calibrate_cmd",
     "safechem_core.cli.evaluate_cmd",
