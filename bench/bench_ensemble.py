@@ -156,10 +156,11 @@ def make_job(m: int, args: argparse.Namespace, steps: int) -> Job:
 def bench_training(args: argparse.Namespace) -> None:
     print(
         f"\n== training throughput: {2}x{args.train_hidden} LSTM, {args.modes} modes, batch "
-        f"{args.batch} x seq {args.seq} per member, {args.train_steps} steps per member "
+        f"{args.batch} x seq {args.seq} per member, {args.train_steps} steps per member, "
+        f"{args.train_threads} thread(s) in-process, 1 per worker "
         f"({load()})"
     )
-    torch.set_num_threads(max(args.threads))
+    torch.set_num_threads(args.train_threads)
     for m in args.train_members:
         samples = m * args.train_steps * args.batch * args.seq
         rows = {}
@@ -207,6 +208,12 @@ def main() -> None:
     p.add_argument("--batch", type=int, default=100)
     p.add_argument("--seq", type=int, default=16)
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument(
+        "--train-threads", type=int, default=1, help="torch threads of the in-process strategies"
+    )
+    p.add_argument(
+        "--train-threads", type=int, default=1, help="torch threads of the in-process strategies"
+    )
     args = p.parse_args()
     print(f"torch {torch.__version__}, {load()}")
     if not args.skip_inference:
