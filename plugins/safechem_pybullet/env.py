@@ -101,6 +101,13 @@ class PybulletTaskEnv(BatchedTaskEnv):
         except BaseException:
             self._close()
             raise
+        r0 = self.scenes[0].robot  # every env's robot has the same joint indices
+        # one getJointStates call per read: the arm joints, the fingers, the wrist joint
+        self._read_joints = [
+            *r0.joint_indices.tolist(),
+            *r0.finger_indices.tolist(),
+            r0.wrist_joint_index,
+        ]
         d = self.description
         c = float(np.cos(d.hand_rot_z))
         s = float(np.sin(d.hand_rot_z))
@@ -155,7 +162,7 @@ class PybulletTaskEnv(BatchedTaskEnv):
     def _read_env(self, i: int, raw: RawState) -> None:
         sc = self.scenes[i]
         r, c = sc.robot, sc.client_id
-        states = p.getJointStates(r.body_id, self._joint_list(r), physicsClientId=c)
+        states = p.getJointStates(r.body_id, self._read_joints, physicsClientId=c)
         raw.joint_pos[i] = [s[0] for s in states[:7]]
         raw.joint_vel[i] = [s[1] for s in states[:7]]
         raw.finger_pos[i] = [states[7][0], states[8][0]]
@@ -180,13 +187,6 @@ class PybulletTaskEnv(BatchedTaskEnv):
                     bodyA=r.body_id, bodyB=sc.object_id, linkIndexA=link, physicsClientId=c
                 )
             )
-
-    def _joint_list(self, r: Any) -> list[int]:
-        lst = getattr(self, "_joints_cache", None)
-        if lst is None:
-            lst = [*r.joint_indices.tolist(), *r.finger_indices.tolist(), r.wrist_joint_index]
-            self._joints_cache = lst
-        return lst
 
     def _render_env(self, i: int) -> np.ndarray:
         from .render import render_frame
