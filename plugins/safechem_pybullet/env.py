@@ -2,13 +2,19 @@
 
 Per control step (50 Hz) each env gets its joint / gripper targets (POSITION_CONTROL motors
 with the description's matched gains and force limits, `safechem_pybullet.robot`) and runs
-``substeps`` ``stepSimulation`` calls. Everything that is not physics (action checks, episode
-draws and bookkeeping, success / safety tests, observation, `TaskState`, info) is the core's
-`safechem_core.tasks.batched_env.BatchedTaskEnv`, shared with MuJoCo.
+``substeps`` gravity-compensated physics steps (`PybulletRobot.step`; 1 ms steps by default,
+see `PybulletConfig.timestep_s`). Everything that is not physics (action checks, the joint
+target rate limiter, episode draws and bookkeeping, success / safety tests, observation,
+`TaskState`, info) is the core's `safechem_core.tasks.batched_env.BatchedTaskEnv`, shared
+with MuJoCo.
+
+Readings: finger contacts are contacts of the object with the finger links (in PyBullet a
+finger and its pad are one link; MuJoCo counts the pad geoms only); the wrist force/torque
+is the wrist joint's reaction turned into the flange frame and moved to the flange origin.
 
 One client per env keeps the envs fully independent (a masked reset or a diverging env never
-touches another) and each env's trajectory independent of `n_envs`;
-``bench/bench_sims.py`` measures it against one client holding all robots.
+touches another) and each env's trajectory independent of `n_envs`; ``bench/bench_sims.py``
+measures it against one client holding all the robots (no faster at n_envs = 16).
 """
 
 from __future__ import annotations
