@@ -199,7 +199,7 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
         succ = np.asarray(info["success"], dtype=bool)
         viol = np.asarray(info["safety_violation"], dtype=bool)
         finished = alive & (succ | viol | np.asarray(term, bool) | np.asarray(trunc, bool))
-        for i in np.flatnonzero(finished):
+        for i in np.flatnonzero(finished).tolist():
             end_step[i] = t
             success[i] = bool(succ[i]) and not bool(viol[i])
             if viol[i]:

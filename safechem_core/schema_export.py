@@ -32,6 +32,8 @@ EXPORTED_MODELS: list[str] = [
     "safechem_core.tasks.spec:TaskSpec",
     "safechem_core.tasks.episode:Episode",
     "safechem_mujoco.config:MujocoConfig",
+    "safechem_fsm.config:FsmConfig",
+    "safechem_fsm.config:FsmDemoConfig",
 ]
 
 

@@ -54,14 +54,14 @@ class FsmDemonstrator(FsmController):
         """
         m = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         seeds = np.asarray(seeds, dtype=np.int64)
-        for i in np.flatnonzero(m):
+        for i in np.flatnonzero(m).tolist():
             self._rngs[i] = np.random.default_rng(
                 np.random.SeedSequence(self.config.seed, spawn_key=(int(seeds[i]),))
             )
             self._draw(i)
 
     def _restyle(self, mask: np.ndarray) -> None:
-        for i in np.flatnonzero(mask):
+        for i in np.flatnonzero(mask).tolist():
             self._episode[i] += 1
             key = (int(i), int(self._episode[i]))
             self._rngs[i] = np.random.default_rng(
@@ -98,7 +98,7 @@ class FsmDemonstrator(FsmController):
         names = [ph.PHASES[p] for p in self.phase]
         free = np.array([n not in ph.PRECISE and n not in ("hold", "done", "hold_goal")
                          for n in names])  # fmt: skip
-        for i in np.flatnonzero(active):
+        for i in np.flatnonzero(active).tolist():
             xi = self._rngs[i].standard_normal(7)
             self.noise[i] = a * self.noise[i] + np.sqrt(1.0 - a * a) * c.noise_rad * xi
         self.noise_gain = np.where(

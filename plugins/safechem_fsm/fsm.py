@@ -137,7 +137,7 @@ class FsmController(BackupController):
         self.steps_in_phase[m] = 0
         self.lost[m] = 0
         self.retries[m] = 0
-        for i in np.flatnonzero(m):
+        for i in np.flatnonzero(m).tolist():
             self.reasons[i] = None
         self._restyle(m)
 
@@ -155,7 +155,7 @@ class FsmController(BackupController):
         spec = self._task_spec(state)
         active = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         cond = self._conditions(state, spec)
-        for i in np.flatnonzero(active & (self.phase == _INFER)):
+        for i in np.flatnonzero(active & (self.phase == _INFER)).tolist():
             name, reason = self._infer(i, state, spec, cond)
             self._start_motion_from_state(i, state)
             self._enter(i, name, state, spec, reason)
@@ -211,7 +211,7 @@ class FsmController(BackupController):
         touching = np.asarray(state.finger_contacts, dtype=bool).any(axis=1)
         speed = np.linalg.norm(state.object_linvel, axis=1)
         resting = (above < 0.006) & (speed < 0.05) & (top > 0.0)
-        cond: dict[str, np.ndarray] = {
+        cond: dict[str, Any] = {
             "tilt_deg": np.degrees(tilt),
             "bottom": bottom,
             "above": above,
@@ -230,9 +230,11 @@ class FsmController(BackupController):
             slot = lay["slot_m"]
             xy_off = np.linalg.norm(state.object_pos[:, :2] - slot[:, :2], axis=1)
             s = spec.success
-            cond["seated"] = (xy_off <= s.seat_xy_tol_m) & (
-                np.abs(bottom - slot[:, 2]) <= s.seat_z_tol_m
-            ) & (tilt < np.radians(s.upright_tol_deg))
+            cond["seated"] = (
+                (xy_off <= s.seat_xy_tol_m)
+                & (np.abs(bottom - slot[:, 2]) <= s.seat_z_tol_m)
+                & (tilt < np.radians(s.upright_tol_deg))
+            )
         if "slot_m" in lay:
             xy_off = np.linalg.norm(state.object_pos[:, :2] - lay["slot_m"][:, :2], axis=1)
             cond["in_hole"] = (xy_off <= lay["slot_radius_m"]) & (bottom < lay["goal_top_m"])
@@ -284,15 +286,17 @@ class FsmController(BackupController):
         live = active & (self.phase != _HOLD) & (self.phase != _INFER)
         done = self.phase == ph.PHASE_ID["done"]
         tipped = live & ~done & (c["tilt_deg"] > self.config.tipped_deg)
-        for i in np.flatnonzero(tipped):
-            self._enter(i, "hold", state, spec, f"object tipped over (tilt {c['tilt_deg'][i]:.0f} deg)")
+        for i in np.flatnonzero(tipped).tolist():
+            self._enter(
+                i, "hold", state, spec, f"object tipped over (tilt {c['tilt_deg'][i]:.0f} deg)"
+            )
         falling = live & ~tipped & ~done & c["falling"]
-        for i in np.flatnonzero(falling):
+        for i in np.flatnonzero(falling).tolist():
             self._enter(i, "hold", state, spec, "object is falling")
         carrying = np.isin(self.phase, [ph.PHASE_ID[p] for p in ph.CARRYING])
         self.lost = np.where(live & carrying & ~c["grasped"], self.lost + 1, 0)
         lost = live & ~tipped & ~falling & (self.lost >= self.config.lost_steps)
-        for i in np.flatnonzero(lost):
+        for i in np.flatnonzero(lost).tolist():
             if bool(c["resting"][i]) and c["tilt_deg"][i] < 10.0 and bool(c["reachable"][i]):
                 self._retry(i, state, spec, "grasp lost")
             else:
@@ -330,9 +334,9 @@ class FsmController(BackupController):
             end |= (self.phase == pid["insert"]) & arrived
         end |= (self.phase == pid["release"]) & ~c["touching"] & (steps >= cfg.release_steps)
         failed = (self.phase == pid["grasp"]) & ~c["grasped"] & (steps >= cfg.grasp_timeout_steps)
-        for i in np.flatnonzero(active & failed):
+        for i in np.flatnonzero(active & failed).tolist():
             self._retry(i, state, spec, "grasp failed")
-        for i in np.flatnonzero(active & end & ~failed):
+        for i in np.flatnonzero(active & end & ~failed).tolist():
             self._enter(i, ph.next_phase(spec, ph.PHASES[self.phase[i]]), state, spec)
 
     # ------------------------------------------------------------------ waypoints
@@ -372,17 +376,10 @@ class FsmController(BackupController):
             self.target_pos[i], self.target_quat[i] = pos, quat
             self.gripper[i] = grip
             dist = float(np.linalg.norm(pos - state.tcp_pos[i]))
-            via = self._via_if_low(i, pos, quat, self.plan_q[i, k], state) if k == 0 else []
-            self._plan_motion(i, self.plan_q[i, k], precise, dist, via)
+            high = self._via_if_low(i, pos, quat, self.plan_q[i, k], state) if k == 0 else []
+            self._plan_motion(i, self.plan_q[i, k], precise, dist, high)
             return
-        best = None
-        for seed in (self.q_goal[i],):
-            sol = self.ik.solve(pos, quat, seed)
-            if best is None or (sol.success and not best.success):
-                best = sol
-            if sol.success:
-                break
-        assert best is not None
+        best = self.ik.solve(pos, quat, self.q_goal[i])
         if not best.success:
             self.phase[i] = _HOLD
             self.reasons[i] = (
@@ -495,8 +492,11 @@ class FsmController(BackupController):
         name = ph.PHASES[self.phase[i]]
         # setting a held object down (place, insert) is the slowest: a contact flicker while
         # it descends fast would look like a drop
-        placing = name == "insert" or (name == "lower" and self._spec is not None
-                                       and ph.sequence_key(self._spec) == "side_placed")
+        placing = name == "insert" or (
+            name == "lower"
+            and self._spec is not None
+            and ph.sequence_key(self._spec) == "side_placed"
+        )
         v_tcp = scale * (
             cfg.precise_tcp_speed_mps
             if placing
@@ -553,8 +553,11 @@ class FsmController(BackupController):
             moved = float(np.linalg.norm(obj - self.plan_obj[i])) > 0.01
             if name == "approach" or moved or not self.plan_ok[i]:
                 self._plan_grasp(i, state, spec)
-            return self.plan_pos[i, _PLANNED[name]].copy(), self.grasp_quat[i], opened, (
-                name == "reach"
+            return (
+                self.plan_pos[i, _PLANNED[name]].copy(),
+                self.grasp_quat[i],
+                opened,
+                (name == "reach"),
             )
         lay = {k: float(v[i]) for k, v in state.layout.items() if np.ndim(v) == 1}
         half_h = lay.get("object_height_m", spec.object.height_m) / 2
@@ -690,4 +693,7 @@ class FsmController(BackupController):
 
     def describe(self) -> dict[str, Any]:
         """The phases and their end conditions, for documentation and reports."""
-        return {"phases": list(ph.PHASES), "sequences": {k: list(v) for k, v in ph.SEQUENCES.items()}}
+        return {
+            "phases": list(ph.PHASES),
+            "sequences": {k: list(v) for k, v in ph.SEQUENCES.items()},
+        }

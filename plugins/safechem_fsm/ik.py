@@ -157,7 +157,7 @@ class CasadiIK:
         pos = np.asarray(pos, dtype=float)
         quat = np.asarray(quat, dtype=float)
         q0 = self.home if seed is None else np.clip(np.asarray(seed, float), self.lower, self.upper)
-        key = tuple(np.round(np.r_[pos, quat, q0], 7).tolist())
+        key = tuple(float(v) for v in np.round(np.concatenate([pos, quat, q0]), 7).ravel())
         hit = self._cache.get(key)
         if hit is not None:
             return IkSolution(hit.q.copy(), hit.success, hit.pos_err, hit.rot_err, 0.0)

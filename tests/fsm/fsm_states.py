@@ -9,7 +9,6 @@ from safechem_core.robot import kinematics, load_description
 from safechem_core.tasks import EpisodeSampler, layout_arrays, load_task
 
 
-
 def quat_tilted(deg: float) -> np.ndarray:
     """(w, x, y, z) of a rotation of `deg` degrees about the world x axis."""
     h = np.radians(deg) / 2

@@ -10,7 +10,7 @@ from safechem_core.robot.rotations import matrix_from_quat
 
 pytest.importorskip("casadi")
 
-from safechem_fsm.ik import CasadiIK, casadi_fk, shared_ik  # noqa: E402
+from safechem_fsm.ik import CasadiIK, casadi_fk, shared_ik
 
 
 @pytest.fixture(scope="module")

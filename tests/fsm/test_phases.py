@@ -4,18 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fsm_states import quat_tilted, synthetic_state
 
 from safechem_core.robot import kinematics
 from safechem_core.tasks import load_task
 
-from fsm_states import quat_tilted, synthetic_state
-
 pytest.importorskip("casadi")
 
-from safechem_fsm.config import FsmConfig, FsmDemoConfig  # noqa: E402
-from safechem_fsm.demonstrator import FsmDemonstrator  # noqa: E402
-from safechem_fsm.fsm import FsmController  # noqa: E402
-from safechem_fsm.ik import shared_ik  # noqa: E402
+from safechem_fsm.config import FsmConfig, FsmDemoConfig
+from safechem_fsm.demonstrator import FsmDemonstrator
+from safechem_fsm.fsm import FsmController
+from safechem_fsm.ik import shared_ik
 
 
 def _grasp_posture(task: str, state, env: int = 0) -> np.ndarray:
@@ -107,7 +106,7 @@ def test_seated_vial_not_released_is_released() -> None:
     free = synthetic_state("insertion", n=1, object_pos=obj[None], q=q[None], extras=seated)
     fsm.reset(n_envs=1)
     assert fsm.act(free, np.zeros((1, 29))).phase == ["retreat"]
-    stuck = synthetic_state("insertion", n=1, object_pos=(obj + [0.004, 0.0, 0.01])[None],
+    stuck = synthetic_state("insertion", n=1, object_pos=(obj + np.array([0.004, 0.0, 0.01]))[None],
                             q=q[None], extras={"seated": np.array([False])})  # fmt: skip
     fsm.reset(n_envs=1)
     out = fsm.act(stuck, np.zeros((1, 29)))
