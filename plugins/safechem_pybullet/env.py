@@ -175,7 +175,12 @@ class PybulletTaskEnv(BatchedTaskEnv):
         wrench = np.asarray(states[9][2], dtype=float)
         force = self._hand_to_flange @ wrench[:3]
         raw.wrist_force[i] = force
-        raw.wrist_torque[i] = self._hand_to_flange @ wrench[3:] + np.cross(self._hand_com, force)
+        r_c = self._hand_com  # moment of the force about the flange origin: r_c x force
+        raw.wrist_torque[i] = self._hand_to_flange @ wrench[3:] + (
+            r_c[1] * force[2] - r_c[2] * force[1],
+            r_c[2] * force[0] - r_c[0] * force[2],
+            r_c[0] * force[1] - r_c[1] * force[0],
+        )
         tcp = p.getLinkState(
             r.body_id, r.tcp_link_index, computeForwardKinematics=True, physicsClientId=c
         )
