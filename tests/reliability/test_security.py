@@ -1,0 +1,79 @@
+"""Security rules that must hold for the whole code base (checked on the source, by AST)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+SOURCES = sorted(p for d in ("safechem_core", "plugins") for p in (ROOT / d).rglob("*.py"))
+
+
+def _calls(tree: ast.AST) -> list[ast.Call]:
+    return [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+
+
+def _name(func: ast.expr) -> str:
+    if isinstance(func, ast.Name):
+        return func.id
+    if isinstance(func, ast.Attribute):
+        return f"{_name(func.value)}.{func.attr}"
+    return "?"
+
+
+def test_no_eval_exec_or_pickle_loading() -> None:
+    banned = {
+        "eval",
+        "exec",
+        "pickle.load",
+        "pickle.loads",
+        "marshal.loads",
+        "yaml.load",
+        "numpy.load",
+        "np.load",
+    }
+    found = []
+    for path in SOURCES:
+        for call in _calls(ast.parse(path.read_text(), str(path))):
+            name = _name(call.func)
+            if name in {"np.load", "numpy.load"}:
+                # numpy.load may only be used with allow_pickle=False (its default) spelled out
+                ok = any(
+                    k.arg == "allow_pickle"
+                    and isinstance(k.value, ast.Constant)
+                    and k.value.value is False
+                    for k in call.keywords
+                )
+                if ok:
+                    continue
+            if name in banned:
+                found.append(f"{path.relative_to(ROOT)}:{call.lineno}: {name}")
+    assert not found, "unsafe deserialisation / code execution:\n" + "\n".join(found)
+
+
+def test_torch_load_is_always_weights_only() -> None:
+    found = []
+    for path in SOURCES:
+        for call in _calls(ast.parse(path.read_text(), str(path))):
+            if _name(call.func).endswith("torch.load"):
+                ok = any(
+                    k.arg == "weights_only"
+                    and isinstance(k.value, ast.Constant)
+                    and k.value.value is True
+                    for k in call.keywords
+                )
+                if not ok:
+                    found.append(f"{path.relative_to(ROOT)}:{call.lineno}")
+    assert not found, "torch.load without weights_only=True:\n" + "\n".join(found)
+
+
+def test_no_shell_subprocesses() -> None:
+    found = []
+    for path in SOURCES:
+        for call in _calls(ast.parse(path.read_text(), str(path))):
+            if any(
+                k.arg == "shell" and isinstance(k.value, ast.Constant) and k.value.value
+                for k in call.keywords
+            ):
+                found.append(f"{path.relative_to(ROOT)}:{call.lineno}")
+    assert not found, "subprocess with shell=True:\n" + "\n".join(found)
