@@ -211,9 +211,6 @@ def main() -> None:
     p.add_argument(
         "--train-threads", type=int, default=1, help="torch threads of the in-process strategies"
     )
-    p.add_argument(
-        "--train-threads", type=int, default=1, help="torch threads of the in-process strategies"
-    )
     args = p.parse_args()
     print(f"torch {torch.__version__}, {load()}")
     if not args.skip_inference:
