@@ -7,6 +7,7 @@ a table below, or to `COVERED_ELSEWHERE` with the test that runs the kit on it.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -20,13 +21,15 @@ from safechem_core.testing import (
     check_switcher,
 )
 
+ROOT = Path(__file__).resolve().parents[2]
+
 #: components whose kit run needs an artifact or heavy setup; the test that covers each
 COVERED_ELSEWHERE: dict[tuple[str, str], str] = {
-    ("estimator", "bc-rnn-ensemble"): "tests/ensemble (needs a trained checkpoint)",
-    ("simulator", "mujoco"): "tests/mujoco/test_env.py (every task)",
-    ("simulator", "pybullet"): "tests/pybullet/test_env.py (every task)",
-    ("backup", "fsm"): "tests/fsm (every task, both simulators)",
-    ("backup", "fsm-demo"): "tests/fsm (every task, both simulators)",
+    ("estimator", "bc-rnn-ensemble"): "tests/ensemble/test_checkpoint.py (needs a trained checkpoint)",
+    ("simulator", "mujoco"): "tests/mujoco/test_mujoco_env.py (every task)",
+    ("simulator", "pybullet"): "tests/pybullet/test_pybullet_env.py (every task)",
+    ("backup", "fsm"): "tests/fsm/test_fsm_sim.py (every task)",
+    ("backup", "fsm-demo"): "tests/fsm/test_fsm_sim.py (every task)",
 }
 
 #: simulators checked here, with the tasks they serve
@@ -54,6 +57,10 @@ def test_every_registration_is_covered() -> None:
     covered |= {("estimator", n) for n in ESTIMATORS_HERE}
     covered |= {("calibrator", n) for n in _registered("calibrator")}
     covered |= {("switcher", n) for n in _registered("switcher")}
+    for path in COVERED_ELSEWHERE.values():
+        test_file = ROOT / path.split(" ")[0]
+        assert test_file.is_file(), f"{path}: no such test file"
+        assert "check_" in test_file.read_text(), f"{path} does not run the conformance kit"
     for kind in ("simulator", "estimator", "backup"):
         for name in _registered(kind):
             assert (kind, name) in covered, (
