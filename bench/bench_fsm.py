@@ -119,7 +119,8 @@ def _table(kind: str, args: argparse.Namespace) -> None:
                         f"unrecoverable {c.unrecoverable} ({c.unrecoverable / c.episodes:.0%}),"
                         f" success on the rest {c.success_recoverable}/{c.recoverable} "
                         f"({c.success_recoverable / rec:.0%}), violations after handover "
-                        f"{c.violations} {c.kinds} reasons {c.reasons}",
+                        f"{c.violations} {c.kinds}, not under way at the handover "
+                        f"{c.caused}; reasons {c.reasons}",
                         flush=True,
                     )
             env.close()
@@ -127,6 +128,44 @@ def _table(kind: str, args: argparse.Namespace) -> None:
             print(f"  ({time.perf_counter() - t0:.0f} s)", flush=True)
     if args.json:
         print(json.dumps(results, indent=1))
+
+
+def diversity(args: argparse.Namespace) -> None:
+    """Spread of the approach in a demos file: side (azimuth of the approach relative to the
+    base-object line), height above the grasp 0.5 s before closing, episode length."""
+    from safechem_core.datasets import read_robomimic
+
+    ds = read_robomimic(args.file, with_hash=False)
+    sides, heights, lengths, pitch = [], [], [], []
+    for ep in ds.episodes:
+        grip = ep.actions[:, 7]
+        closing = np.flatnonzero(grip < 0.07)
+        if closing.size == 0:
+            continue
+        t_c = int(closing[0])
+        t_a = max(0, t_c - 25)
+        tcp_c, tcp_a = ep.obs[t_c, 0:3], ep.obs[t_a, 0:3]
+        obj = ep.obs[t_c, 23:26]
+        d = tcp_c - tcp_a  # approach direction over the last 0.5 s before closing
+        base_az = np.degrees(np.arctan2(obj[1], obj[0]))
+        sides.append((np.degrees(np.arctan2(d[1], d[0])) - base_az + 180.0) % 360.0 - 180.0)
+        pitch.append(np.degrees(np.arctan2(-d[2], np.hypot(d[0], d[1]))))
+        heights.append(float(tcp_a[2] - tcp_c[2]))
+        lengths.append(ep.length)
+    for name, v, unit in (("approach azimuth vs base line", sides, "deg"),
+                          ("approach descent angle", pitch, "deg"),
+                          ("TCP height 0.5 s before closing, above the grasp", heights, "m"),
+                          ("episode length", lengths, "steps")):  # fmt: skip
+        a = np.asarray(v, dtype=float)
+        print(
+            f"{name:50s} mean {a.mean():8.3f} sd {a.std():7.3f} min {a.min():8.3f} "
+            f"max {a.max():8.3f} {unit}"
+        )
+    a = np.asarray(sides)
+    print(
+        f"approach sides: left(<-5 deg) {int(np.sum(a < -5))}, centre {int(np.sum(abs(a) <= 5))}"
+        f", right(>5 deg) {int(np.sum(a > 5))} of {a.size} demos"
+    )
 
 
 def main() -> None:
@@ -146,9 +185,13 @@ def main() -> None:
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--noise", type=float, default=0.05, help="takeover: joint noise (rad)")
         p.add_argument("--json", action="store_true")
+    dv = sub.add_parser("diversity")
+    dv.add_argument("file", help="a demos .hdf5 file")
     args = parser.parse_args()
     if args.mode == "timing":
         timing(args)
+    elif args.mode == "diversity":
+        diversity(args)
     else:
         _table(args.mode, args)
 

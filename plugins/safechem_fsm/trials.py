@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from safechem_core.interfaces import BackupController, TaskEnv
+from safechem_core.interfaces import BackupController, TaskEnv, TaskState
+from safechem_core.robot.rotations import tilt_angle
 
 
 @dataclass
@@ -23,6 +24,8 @@ class TrialCounts:
         success: episodes that succeeded.
         violations: episodes with a safety violation (for takeover: after the handover).
         unrecoverable: takeover only: episodes the backup declared unrecoverable.
+        caused: takeover only: violations in episodes where none was under way at the
+            handover (object tilted > 10 deg, moving > 0.1 m/s, or loose in the air).
         success_recoverable: takeover only: successes among the others.
         steps: control steps of each successful episode (from reset).
         kinds: violation kind -> count.
@@ -33,6 +36,7 @@ class TrialCounts:
     success: int = 0
     violations: int = 0
     unrecoverable: int = 0
+    caused: int = 0
     success_recoverable: int = 0
     steps: list[int] = field(default_factory=list)
     kinds: dict[str, int] = field(default_factory=dict)
@@ -48,6 +52,7 @@ class TrialCounts:
             "success": self.success,
             "violations": self.violations,
             "unrecoverable": self.unrecoverable,
+            "caused": self.caused,
             "success_recoverable": self.success_recoverable,
             "mean_steps": float(np.mean(self.steps)) if self.steps else None,
             "kinds": dict(self.kinds),
@@ -90,6 +95,20 @@ def run_from_reset(
     return counts
 
 
+def _violation_under_way(state: TaskState) -> np.ndarray:
+    """`(n,)` a drop or tilt is already happening: tilted > 10 deg, moving > 0.1 m/s, or
+    neither grasped nor resting (in the air)."""
+    tilt = np.degrees(tilt_angle(state.object_quat))
+    speed = np.linalg.norm(state.object_linvel, axis=1)
+    above = state.extras.get("height_above_support_m")
+    loose = ~np.asarray(state.grasped, dtype=bool)
+    if above is not None:
+        loose &= np.asarray(above) > 0.01
+    else:
+        loose &= False
+    return (tilt > 10.0) | (speed > 0.1) | loose
+
+
 def run_takeover(
     env: TaskEnv,
     perturber: BackupController,
@@ -127,13 +146,15 @@ def run_takeover(
         running = np.ones(n, dtype=bool)
         taken = np.zeros(n, dtype=bool)
         declared = np.zeros(n, dtype=bool)
+        underway = np.zeros(n, dtype=bool)
         t = 0
         while running.any():
             newly = running & ~taken & (handover <= t)
+            state = env.task_state()
             if newly.any():
                 backup.reset(mask=newly)
                 taken |= newly
-            state = env.task_state()
+                underway |= newly & _violation_under_way(state)
             action = perturber.act(state, obs, running & ~taken).action.copy()
             offset = a_ou * offset + np.sqrt(1 - a_ou**2) * noise_rad * rng.standard_normal((n, 7))
             flip ^= rng.random(n) < (0.01 if noise_rad > 0 else 0.0)
@@ -156,6 +177,7 @@ def run_takeover(
                 counts.unrecoverable += int(declared[i])
                 if info["safety_violation"][i]:
                     counts.violations += 1
+                    counts.caused += int(not underway[i])
                     _bump(counts.kinds, str(info["violation_kind"][i]))
                 elif info["success"][i]:
                     counts.success += 1

@@ -41,14 +41,16 @@ def test_conformance_kit_in_mujoco(policy: str, task: str) -> None:
 @pytest.mark.parametrize("sim", SIMS)
 @pytest.mark.parametrize("task", TASKS)
 def test_backup_and_demonstrator_from_reset(sim: str, task: str) -> None:
-    env = sc.make_env(sim, task, n_envs=8, seed=0)
+    n = 8 if sim == "mujoco" else 4  # PyBullet steps ~3x slower: fewer episodes
+    env = sc.make_env(sim, task, n_envs=n, seed=0)
     try:
-        backup = run_from_reset(env, sc.create("backup", "fsm"), 8, seed=100)
-        demo = run_from_reset(env, sc.create("backup", "fsm-demo", seed=1), 8, seed=100)
+        backup = run_from_reset(env, sc.create("backup", "fsm"), n, seed=100)
+        demo = run_from_reset(env, sc.create("backup", "fsm-demo", seed=1), n, seed=100)
     finally:
         env.close()
-    assert backup.success >= 7 and backup.violations == 0, backup.as_dict()
-    assert demo.success >= 7, demo.as_dict()
+    # 100-episode figures are measured by bench/bench_fsm.py eval; here a smoke-sized bound
+    assert backup.success >= n - 1 and backup.violations == 0, backup.as_dict()
+    assert demo.success >= n - 1, demo.as_dict()
     # the demonstrator is clearly faster than the conservative backup
     assert np.mean(demo.steps) < 0.9 * np.mean(backup.steps)
 
@@ -67,4 +69,4 @@ def test_takeover_from_a_stopped_demonstrator() -> None:
         env.close()
     assert counts.episodes >= 8
     assert counts.success_recoverable >= 0.9 * counts.recoverable - 1e-9, counts.as_dict()
-    assert counts.violations <= counts.unrecoverable, counts.as_dict()
+    assert counts.caused == 0, counts.as_dict()  # no drop or tilt that was not under way
