@@ -91,7 +91,7 @@ def _table(kind: str, args: argparse.Namespace) -> None:
             if kind == "eval":
                 env = sc.make_env(sim, task, n_envs=args.n_envs, seed=0)
                 row = {}
-                for policy in ("fsm", "fsm-demo"):
+                for policy in args.policies.split(","):
                     cfg = {"seed": args.seed} if policy == "fsm-demo" else {}
                     c = run_from_reset(env, sc.create("backup", policy, **cfg), args.episodes,
                                        seed=args.seed)  # fmt: skip
@@ -185,6 +185,7 @@ def main() -> None:
         p.add_argument("--seed", type=int, default=0)
         p.add_argument("--noise", type=float, default=0.05, help="takeover: joint noise (rad)")
         p.add_argument("--json", action="store_true")
+        p.add_argument("--policies", default="fsm,fsm-demo", help="eval: policies to run")
     dv = sub.add_parser("diversity")
     dv.add_argument("file", help="a demos .hdf5 file")
     args = parser.parse_args()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from safechem_core.layout import CONTROL_DT_S
+from safechem_core.tasks import TaskSpec
 
 from . import phases as ph
 from .config import FsmDemoConfig
@@ -43,6 +44,7 @@ class FsmDemonstrator(FsmController):
         super()._alloc(n)
         self._episode = np.full(n, -1, dtype=np.int64)
         self._rngs = [np.random.default_rng(0) for _ in range(n)]
+        self._u = np.zeros((n, 8))
         self.noise = np.zeros((n, 7))
         self.noise_gain = np.zeros(n)
 
@@ -71,9 +73,19 @@ class FsmDemonstrator(FsmController):
 
     def _draw(self, i: int) -> None:
         """Draw env `i`'s style for its next episode (fixed draw order: part of the contract)."""
+        self._u[i] = self._rngs[i].uniform(-1.0, 1.0, size=8)
+        self.noise[i] = 0.0
+        self.noise_gain[i] = 0.0
+        self._apply(i)
+
+    def _on_task(self, spec: TaskSpec) -> None:
+        for i in range(self.n_envs):  # the drawn numbers stay; their meaning depends on the grasp
+            self._apply(i)
+
+    def _apply(self, i: int) -> None:
+        """Env `i`'s style from its drawn uniforms `u` (8 numbers in [-1, 1])."""
         c = self.config
-        rng = self._rngs[i]
-        u = rng.uniform(-1.0, 1.0, size=8)
+        u = self._u[i]
         st = self.style
         spec = self._spec
         top = spec is not None and spec.grasp.kind == "top"
@@ -87,8 +99,6 @@ class FsmDemonstrator(FsmController):
         st.carry_dz[i] = c.carry_jitter_m * (u[6] + 1.0) / 2.0
         st.speed[i] = c.speed
         self.speed_scale[i] = c.speed_factor * (1.0 + c.speed_jitter * u[7])
-        self.noise[i] = 0.0
-        self.noise_gain[i] = 0.0
 
     def _output_q(self, active: np.ndarray) -> np.ndarray:
         c = self.config

@@ -73,6 +73,7 @@ class FsmController(BackupController):
         self._upper = np.asarray(d.joint_upper)
         self._vmax = np.asarray(d.joint_vel_limit)
         self._spec: TaskSpec | None = load_task(self.config.task) if self.config.task else None
+        self._styled_for: TaskSpec | None = None
         self.n_envs = 0
         self._alloc(0)
 
@@ -107,6 +108,7 @@ class FsmController(BackupController):
         self.plan_ok = np.zeros(n, dtype=bool)
         self.path = np.zeros((n, _PATH_K + 1, 7))  # joint points of the current motion
         self.offset_local = np.zeros((n, 3))
+        self.insert_offset = np.zeros((n, 3))  # TCP - object (world) when the descent began
         self.lost = np.zeros(n, dtype=np.int64)
         self.retries = np.zeros(n, dtype=np.int64)
         self.speed_scale = np.ones(n)
@@ -144,6 +146,9 @@ class FsmController(BackupController):
     def _restyle(self, mask: np.ndarray) -> None:
         """Hook for the demonstrator: draw the style of the envs in `mask` (backup: fixed)."""
 
+    def _on_task(self, spec: TaskSpec) -> None:
+        """Hook for the demonstrator: the task became known (its style depends on the grasp)."""
+
     # ------------------------------------------------------------------ main step
     def act(
         self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
@@ -153,6 +158,9 @@ class FsmController(BackupController):
         if n != self.n_envs:
             self.reset(n_envs=n)
         spec = self._task_spec(state)
+        if spec is not self._styled_for:
+            self._styled_for = spec
+            self._on_task(spec)
         active = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
         cond = self._conditions(state, spec)
         for i in np.flatnonzero(active & (self.phase == _INFER)).tolist():
@@ -302,12 +310,14 @@ class FsmController(BackupController):
             else:
                 self._enter(i, "hold", state, spec, "grasp lost with the object off its support")
 
-    def _retry(self, i: int, state: TaskState, spec: TaskSpec, why: str) -> None:
+    def _retry(
+        self, i: int, state: TaskState, spec: TaskSpec, why: str, back_to: str = "clear"
+    ) -> None:
         self.retries[i] += 1
         if self.retries[i] > self.config.max_retries:
             self._enter(i, "hold", state, spec, f"{why} {int(self.retries[i])} times")
         else:
-            self._enter(i, "clear", state, spec)
+            self._enter(i, back_to, state, spec)
 
     # ------------------------------------------------------------------ transitions
     def _advance(
@@ -328,10 +338,19 @@ class FsmController(BackupController):
         placing = ph.sequence_key(spec) == "side_placed"
         lower = self.phase == pid["lower"]
         end |= lower & (arrived | (placing & c["resting"] & (steps > 5)))
+        insert = self.phase == pid["insert"]
         if "seated" in c:
-            end |= (self.phase == pid["insert"]) & (arrived | c["seated"])
+            end |= insert & c["seated"]
+            # never let go of a vial that is not seated: jammed on the rack's edge (it stopped
+            # sinking while the hand went on down) or arrived unseated -> align again
+            slip = np.linalg.norm(
+                (state.tcp_pos - state.object_pos) - self.insert_offset, axis=1
+            )  # fmt: skip
+            jammed = insert & ~c["seated"] & (arrived | (slip > 0.004))
+            for i in np.flatnonzero(active & jammed).tolist():
+                self._retry(i, state, spec, "vial jammed on the rack", back_to="lower")
         else:
-            end |= (self.phase == pid["insert"]) & arrived
+            end |= insert & arrived
         end |= (self.phase == pid["release"]) & ~c["touching"] & (steps >= cfg.release_steps)
         failed = (self.phase == pid["grasp"]) & ~c["grasped"] & (steps >= cfg.grasp_timeout_steps)
         for i in np.flatnonzero(active & failed).tolist():
@@ -598,10 +617,11 @@ class FsmController(BackupController):
                 else:
                     z_c = slot[2] + 0.001 + half_h
                 obj_t = np.array([slot[0], slot[1], z_c])
-            off = self.offset_local[i]
-            if not np.any(off):
-                r_tcp = np.asarray(matrix_from_quat(state.tcp_quat[i]))
-                off = self.offset_local[i] = r_tcp.T @ (obj - state.tcp_pos[i])
+            # re-measure where the object sits in the hand: it may have shifted since the
+            # lift, and the slot leaves 1.5 mm of clearance
+            r_tcp = np.asarray(matrix_from_quat(state.tcp_quat[i]))
+            off = self.offset_local[i] = r_tcp.T @ (obj - state.tcp_pos[i])
+            self.insert_offset[i] = state.tcp_pos[i] - obj
             return ph.tcp_for_object(obj_t, quat, off), quat, closed, True
         if name in ("retreat", "clear"):
             quat = state.tcp_quat[i].copy()
