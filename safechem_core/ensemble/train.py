@@ -57,7 +57,7 @@ def choose_strategy(config: BcRnnTrainConfig, device: torch.device) -> str:
 
     Measured by bench/bench_ensemble.py on the shared 2-core machine (2x128 LSTM, batch 100 x
     16, one thread): member by member with the fused `nn.LSTM` ~20-24k timestep-samples/s,
-    the grouped bmm form 2.5-3.3x slower, two worker processes 0.6-0.9x in steady state (the
+    the grouped bmm form 2.5-3.6x slower, two worker processes 0.6-1.0x in steady state (the
     cores are shared), so CPU -> ``sequential``. On CUDA (not measured here: no GPU) the grouped
     form is the choice: one kernel per step for all members instead of M small ones.
     """
