@@ -11,7 +11,15 @@ state, and `TaskMonitor` turns that state into success / violation flags.
 
 from __future__ import annotations
 
-from .episode import Episode, EpisodeSampler, draw_episode, env_stream, layout_arrays
+from .episode import (
+    Episode,
+    EpisodeSampler,
+    corner_episodes,
+    draw_episode,
+    env_stream,
+    episode_at,
+    layout_arrays,
+)
 from .monitor import VIOLATION_KINDS, StepVerdict, TaskMonitor, axis_cos, support_top
 from .registry import TASK_NAMES, catalog, load_task, load_task_file, task_from_dict
 from .spec import (
@@ -42,8 +50,10 @@ __all__ = [
     "TaskSpec",
     "axis_cos",
     "catalog",
+    "corner_episodes",
     "draw_episode",
     "env_stream",
+    "episode_at",
     "layout_arrays",
     "load_task",
     "load_task_file",

@@ -47,8 +47,15 @@ def draw_episode(spec: TaskSpec, rng: np.random.Generator) -> Episode:
 
     The draw order is part of the contract (two `rng.uniform` calls of size 2, in this order).
     """
-    sx, sy = _uniform_xy(rng, spec.start_region.low, spec.start_region.high)
-    gx, gy = _uniform_xy(rng, spec.goal_region.low, spec.goal_region.high)
+    start = _uniform_xy(rng, spec.start_region.low, spec.start_region.high)
+    goal = _uniform_xy(rng, spec.goal_region.low, spec.goal_region.high)
+    return episode_at(spec, start, goal)
+
+
+def episode_at(spec: TaskSpec, start_xy: Sequence[float], goal_xy: Sequence[float]) -> Episode:
+    """The episode whose object starts at `start_xy` and whose goal is at `goal_xy` (m)."""
+    sx, sy = float(start_xy[0]), float(start_xy[1])
+    gx, gy = float(goal_xy[0]), float(goal_xy[1])
     half_h = spec.object.height_m / 2
     start_top = spec.start_fixture.top_height_m
     slot: Vec3 | None = None
@@ -72,6 +79,15 @@ def draw_episode(spec: TaskSpec, rng: np.random.Generator) -> Episode:
         goal_fixture_m=goal_fixture,
         slot_m=slot,
     )
+
+
+def corner_episodes(spec: TaskSpec) -> list[Episode]:
+    """The 16 episodes with the start and the goal at corners of their regions (stress cases
+    for reach and clearance)."""
+    s, g = spec.start_region, spec.goal_region
+    starts = [(x, y) for x in (s.low[0], s.high[0]) for y in (s.low[1], s.high[1])]
+    goals = [(x, y) for x in (g.low[0], g.high[0]) for y in (g.low[1], g.high[1])]
+    return [episode_at(spec, a, b) for a in starts for b in goals]
 
 
 def env_stream(seed: int, index: int) -> np.random.Generator:

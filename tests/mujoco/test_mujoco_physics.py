@@ -132,3 +132,29 @@ def test_untouched_glassware_stays_put(task: str) -> None:
         assert not info["safety_violation"].any()
     np.testing.assert_allclose(env.task_state().object_pos, start, atol=5e-4)
     env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["lift", "pick_place", "insertion"])
+def test_scripted_sequences_succeed_at_every_region_corner(task: str) -> None:
+    """Reach and clearance at the extremes: start and goal at region corners (all 16
+    combinations for pick_place, whose two fixtures crowd the arm; 4 for the others)."""
+    from safechem_core.tasks import corner_episodes
+
+    env = safechem_core.make_env("mujoco", task, n_envs=1, seed=0)
+    episodes = corner_episodes(env.spec)  # type: ignore[attr-defined]
+    if task != "pick_place":
+        episodes = episodes[::5]  # start corner k with goal corner k
+    failures = []
+    for ep in episodes:
+        obs, _ = env.reset_to([ep])  # type: ignore[attr-defined]
+        plan = plan_joint_targets(task_waypoints(env.spec, ep), obs[0, JOINT_POS])  # type: ignore[attr-defined]
+        info: dict = {"success": [False], "violation_kind": [None]}
+        for action in plan.actions:
+            _, _, terminated, _, info = env.step(action[None])
+            if terminated[0]:
+                break
+        if not info["success"][0]:
+            failures.append((ep.object_start_m[:2], ep.goal_m[:2], info["violation_kind"][0]))
+    env.close()
+    assert not failures, failures
