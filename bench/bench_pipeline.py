@@ -94,7 +94,9 @@ def main() -> None:
         sim = args.sim or cfg.simulators[0]
         task = args.task or cfg.tasks[0]
         size = max(cfg.calibration_sizes())
-        th: Thresholds | None = Thresholds.load(run.thresholds(sim, task, size))
+        path = run.thresholds(sim, task, size)
+        # no thresholds (nothing to calibrate on): the Shield runs without switching
+        th: Thresholds | None = Thresholds.load(path) if path.exists() else None
     else:
         cfg = PipelineConfig()
         sim, task, size = "toy", "toy", 5
@@ -109,7 +111,8 @@ def main() -> None:
         calibrate_rollouts(cfg, ro, tmp / "cal", figure=False)
         th = Thresholds.load(tmp / "cal" / "thresholds.json")
     parts = ("estimator", "backup", "shield", "physics", "other")
-    print(f"shielded evaluation, {sim}/{task}, M={size}, θ{cfg.grid.quantile}")
+    how = f"θ{cfg.grid.quantile}" if th is not None else "no thresholds: never switches"
+    print(f"shielded evaluation, {sim}/{task}, M={size}, {how}")
     print(
         f"{'n_envs':>6} {'episodes':>8} {'wall s':>8} {'eps/min':>9} {'vs n=1':>7} "
         + " ".join(f"{p + ' %':>11}" for p in parts)
