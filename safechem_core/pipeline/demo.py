@@ -93,6 +93,7 @@ def make_demos_and_train(
         demos = run.root / "demos" / f"{task}.hdf5"
         ckpt = run.root / "checkpoints" / f"{task}.pt"
         t0 = time.perf_counter()
+        done_before = demos.exists() and ckpt.exists()
         if not demos.exists():
             say(f"demos: {sizes.demos} scripted demonstrations of {task} in {sim}")
             rep = collect_demos(sim, task, sizes.demos, demos, n_envs=16, progress=progress)
@@ -104,7 +105,8 @@ def make_demos_and_train(
             tcfg = train_config("quick", **overrides)
             say(f"train: {tcfg.n_members} members x {tcfg.epochs} epochs (quick preset)")
             train_ensemble(demos, tcfg, ckpt, progress=progress)
-        run.record_stage(f"train:{task}", [demos, ckpt], time.perf_counter() - t0)
+        if not done_before:  # a resumed run keeps the record of the run that made them
+            run.record_stage(f"train:{task}", [demos, ckpt], time.perf_counter() - t0)
 
 
 def run_demo(
