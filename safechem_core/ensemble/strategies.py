@@ -14,6 +14,8 @@ import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -248,15 +250,22 @@ def train_processes(
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:
         queue = manager.Queue()
-        with ctx.Pool(workers) as pool:
-            pending = [
-                pool.apply_async(_worker, (_sub_job(job, share), threads, queue))
-                for share in shares
+        # a ProcessPoolExecutor (not mp.Pool) so that a worker killed mid-training (e.g. out
+        # of memory) fails the run with BrokenProcessPool instead of hanging it
+        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            futures = [
+                pool.submit(_worker, _sub_job(job, share), threads, queue) for share in shares
             ]
-            while not all(p.ready() for p in pending):
+            while not all(f.done() for f in futures):
                 _drain(queue, progress, timeout=0.2)
             _drain(queue, progress, timeout=0.0)
-            results = [p.get() for p in pending]
+            try:
+                results = [f.result() for f in futures]
+            except BrokenProcessPool as exc:
+                raise RuntimeError(
+                    f"a training worker process died ({exc}); it may have run out of memory. "
+                    "Fix: use fewer workers (n_workers) or strategy='sequential'."
+                ) from exc
     by_member: dict[int, tuple[dict[str, np.ndarray], int, MemberLog]] = {}
     for share, (tensors, logs) in zip(shares, results):
         for j, (plan, log) in enumerate(zip(share, logs)):
