@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import re
 from pathlib import Path
 from typing import Any
 
@@ -98,38 +99,42 @@ def test_truncated_thresholds_file(tmp_path: Path, cut: int) -> None:
         Thresholds.load(p)
 
 
-@SETTINGS
-@given(blob=st.binary(min_size=0, max_size=2000))
-def test_random_bytes_as_checkpoint(tmp_path: Path, blob: bytes) -> None:
-    pytest.importorskip("torch")
+def _load_checkpoint(path: Path) -> Any:
     from safechem_core.ensemble import load_checkpoint
 
-    p = tmp_path / "ens.pt"
-    p.write_bytes(blob)
-    with pytest.raises(CheckpointError, match=r"ens\.pt"):
-        load_checkpoint(p)
+    return load_checkpoint(path)
 
 
-@SETTINGS
-@given(blob=st.binary(min_size=0, max_size=2000))
-def test_random_bytes_as_dataset(tmp_path: Path, blob: bytes) -> None:
+def _read_dataset(path: Path) -> Any:
     from safechem_core.datasets import read_robomimic
 
-    p = tmp_path / "demos.hdf5"
-    p.write_bytes(blob)
-    with pytest.raises(DatasetError, match=r"demos\.hdf5"):
-        read_robomimic(p)
+    return read_robomimic(path)
 
 
-@SETTINGS
-@given(blob=st.binary(min_size=0, max_size=2000))
-def test_random_bytes_as_rollout_log(tmp_path: Path, blob: bytes) -> None:
+def _read_rollout_log(path: Path) -> Any:
     from safechem_core.calibration.rollouts import load_rollout_variances
 
-    p = tmp_path / "logs.npz"
+    return load_rollout_variances(path)
+
+
+READERS = [
+    ("ens.pt", _load_checkpoint, CheckpointError),
+    ("demos.hdf5", _read_dataset, DatasetError),
+    ("logs.npz", _read_rollout_log, SafechemError),
+    ("logs.hdf5", _read_rollout_log, SafechemError),
+]
+
+
+@pytest.mark.parametrize(("name", "read", "error"), READERS, ids=[r[0] for r in READERS])
+@SETTINGS
+@given(blob=st.binary(min_size=0, max_size=2000))
+def test_random_bytes_are_a_clear_error(
+    tmp_path: Path, name: str, read: Any, error: type[Exception], blob: bytes
+) -> None:
+    p = tmp_path / name
     p.write_bytes(blob)
-    with pytest.raises(SafechemError, match=r"logs\.npz"):
-        load_rollout_variances(p)
+    with pytest.raises(error, match=re.escape(name)):
+        read(p)
 
 
 @SETTINGS
