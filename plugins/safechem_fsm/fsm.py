@@ -432,7 +432,9 @@ class FsmController(BackupController):
         seed = self.q_cmd[i].copy()
         for s in np.linspace(0.0, 1.0, _PATH_K + 1)[1:]:
             quat_s = (1.0 - s) * q0 + s * q1
-            sol = self.ik.solve(p0 + s * (pos - p0), quat_s / np.linalg.norm(quat_s), seed)
+            sol = self.ik.solve(
+                p0 + s * (pos - p0), quat_s / np.linalg.norm(quat_s), seed, restart=False
+            )
             if not sol.success or np.max(np.abs(sol.q - seed)) > _JUMP_RAD / 2:
                 return None
             out.append(sol.q)
@@ -457,7 +459,7 @@ class FsmController(BackupController):
             0.5 * (state.tcp_pos[i, 1] + pos[1]),
             max(float(state.tcp_pos[i, 2]), float(pos[2])) + 0.05,
         ])  # fmt: skip
-        sol = self.ik.solve(via, quat, q_goal)
+        sol = self.ik.solve(via, quat, q_goal, restart=False)
         return [sol.q] if sol.success else []
 
     def _closed_width(self, state: TaskState, spec: TaskSpec, i: int) -> float:
@@ -700,12 +702,12 @@ class FsmController(BackupController):
             pre = g - float(st.pre_dist[i]) * ph.approach_axis(quat)
         else:
             pre = g + float(st.pre_dist[i]) * up
-        sol_pre = self.ik.solve(pre, quat, best_g.q)
+        sol_pre = self.ik.solve(pre, quat, best_g.q, restart=False)
         if not sol_pre.success or np.max(np.abs(sol_pre.q - best_g.q)) > _JUMP_RAD:
             return None  # the short approach would swing through another arm posture
         app = pre + float(st.pre_height[i]) * up if spec.grasp.kind == "side" else pre
         app[2] = max(app[2], min_app_z)
-        sol_app = self.ik.solve(app, quat, sol_pre.q)
+        sol_app = self.ik.solve(app, quat, sol_pre.q, restart=False)
         if not sol_app.success or np.max(np.abs(sol_app.q - sol_pre.q)) > _JUMP_RAD:
             return None
         margin = min(self._margin(best_g.q), self._margin(sol_pre.q), self._margin(sol_app.q))

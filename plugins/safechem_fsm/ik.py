@@ -147,17 +147,24 @@ class CasadiIK:
         return t[:3, 3], np.asarray(quat_from_matrix(t[:3, :3]))
 
     def solve(
-        self, pos: np.ndarray, quat: np.ndarray, seed: np.ndarray | None = None
+        self,
+        pos: np.ndarray,
+        quat: np.ndarray,
+        seed: np.ndarray | None = None,
+        *,
+        restart: bool = True,
     ) -> IkSolution:
         """IK of one TCP pose, warm-started from `seed` `(7,)` (default: home).
 
         If the warm start ends in a poor local minimum, the home pose and fixed pseudo-random
         postures are tried (the regulariser still pulls towards `seed`); the best is kept.
+        ``restart=False`` skips that, for targets that must stay in the seed's posture.
         """
         pos = np.asarray(pos, dtype=float)
         quat = np.asarray(quat, dtype=float)
         q0 = self.home if seed is None else np.clip(np.asarray(seed, float), self.lower, self.upper)
         key = tuple(float(v) for v in np.round(np.concatenate([pos, quat, q0]), 7).ravel())
+        key += (float(restart),)
         hit = self._cache.get(key)
         if hit is not None:
             return IkSolution(hit.q.copy(), hit.success, hit.pos_err, hit.rot_err, 0.0)
@@ -165,7 +172,7 @@ class CasadiIK:
         best = self._solve_from(pos, quat, q0, q0)
         # a poor local minimum: restart from home, then from fixed pseudo-random postures
         # (deterministic), still pulled towards the warm start
-        for x0 in self._restarts if not best.success else ():
+        for x0 in self._restarts if restart and not best.success else ():
             other = self._solve_from(pos, quat, x0, q0)
             if other.pos_err + _RHO_M * other.rot_err < best.pos_err + _RHO_M * best.rot_err:
                 best = other

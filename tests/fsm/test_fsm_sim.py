@@ -25,14 +25,13 @@ def _simulators() -> list[str]:
 SIMS = _simulators()
 
 
+@pytest.mark.parametrize("sim", SIMS)
 @pytest.mark.parametrize("policy", ["fsm", "fsm-demo"])
 @pytest.mark.parametrize("task", TASKS)
-def test_conformance_kit_in_mujoco(policy: str, task: str) -> None:
-    if "mujoco" not in SIMS:
-        pytest.skip("mujoco simulator not registered")
+def test_conformance_kit(sim: str, policy: str, task: str) -> None:
     check_backup_controller(
         lambda: sc.create("backup", policy, task=task),
-        lambda: sc.make_env("mujoco", task, n_envs=2, seed=0),
+        lambda: sc.make_env(sim, task, n_envs=2, seed=0),
         n_steps=20,
     )
 
