@@ -4,7 +4,8 @@
 
 For n_envs = 1 and 16 it prints env control steps per second (summed over envs) and the raw
 physics rate on the very same compiled model and data (`mj_step(m, d, nstep=substeps)` per
-env, the same controls), and their ratio (target >= 0.5). It also times `mujoco.batch.Batch`
+env, the same controls), and their ratio (target >= 0.5). Rates are the best of several
+interleaved bursts, because the machine is shared. It also times `mujoco.batch.Batch`
 (MuJoCo's threaded batch stepper) on the same model as an alternative to the list of MjData.
 """
 
@@ -19,16 +20,23 @@ import safechem_core
 from safechem_core.layout import JOINT_POS
 
 
-def _rate(fn, seconds: float) -> float:  # type: ignore[no-untyped-def]
-    """Calls of `fn` per second, timed for about `seconds` after a warm-up."""
-    for _ in range(5):
-        fn()
-    n, t0 = 0, time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        for _ in range(10):
-            fn()
-        n += 10
-    return n / (time.perf_counter() - t0)
+def _best_rates(fns: dict[str, object], seconds: float, rounds: int = 7) -> dict[str, float]:
+    """Calls per second of each function: best of `rounds` interleaved bursts (the machine is
+    shared, so load changes during a run; interleaving and best-of keep the ratio fair)."""
+    best = {k: 0.0 for k in fns}
+    burst = seconds / rounds / len(fns)
+    for fn in fns.values():
+        for _ in range(5):
+            fn()  # type: ignore[operator]
+    for _ in range(rounds):
+        for name, fn in fns.items():
+            n, t0 = 0, time.perf_counter()
+            while time.perf_counter() - t0 < burst:
+                for _ in range(5):
+                    fn()  # type: ignore[operator]
+                n += 5
+            best[name] = max(best[name], n / (time.perf_counter() - t0))
+    return best
 
 
 def bench(task: str, n_envs: int, seconds: float) -> dict[str, float]:
@@ -44,21 +52,22 @@ def bench(task: str, n_envs: int, seconds: float) -> dict[str, float]:
         action[:, :7] += rng.normal(0.0, 0.002, size=(n_envs, 7))
         env.step(action)
 
-    env_rate = _rate(env_step, seconds) * n_envs
     m, datas, substeps = env.model, env.datas, env.substeps  # type: ignore[attr-defined]
 
     def raw_step() -> None:
         for d in datas:
             mujoco.mj_step(m, d, nstep=substeps)
 
-    raw_rate = _rate(raw_step, seconds) * n_envs
-    out = {"env": env_rate, "raw": raw_rate, "ratio": env_rate / raw_rate}
+    rates = _best_rates({"env": env_step, "raw": raw_step}, seconds)
+    out = {k: v * n_envs for k, v in rates.items()}
+    out["ratio"] = out["env"] / out["raw"]
     try:
         from mujoco import batch as mj_batch
 
         for nthread in (1, 2):
             b = mj_batch.Batch(m, nsim=n_envs, nthread=nthread)
-            out[f"batch_t{nthread}"] = _rate(lambda b=b: b.step(nstep=substeps), seconds) * n_envs
+            rate = _best_rates({"b": lambda b=b: b.step(nstep=substeps)}, seconds / 2)["b"]
+            out[f"batch_t{nthread}"] = rate * n_envs
     except Exception as exc:  # the batch API is new in MuJoCo 4
         print(f"  (mujoco.batch unavailable: {exc})")
     env.close()
@@ -68,7 +77,7 @@ def bench(task: str, n_envs: int, seconds: float) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="lift")
-    parser.add_argument("--seconds", type=float, default=2.0)
+    parser.add_argument("--seconds", type=float, default=4.0)
     args = parser.parse_args()
     import mujoco
 
