@@ -22,6 +22,19 @@ def _quiet(_: str) -> None:
     pass
 
 
+def input_files(cfg: PipelineConfig) -> list[Path]:
+    """Files the components read (e.g. checkpoints): every config string naming a file."""
+    refs = [cfg.estimator, cfg.backup, *cfg.backup_by_simulator.values()]
+    out = []
+    for sim in cfg.simulators:
+        for task in cfg.tasks:
+            for ref in refs:
+                for value in ref.resolved(task, sim).values():
+                    if isinstance(value, str) and Path(value).is_file():
+                        out.append(Path(value))
+    return sorted(set(out))
+
+
 def stage_rollouts(
     run: RunDir, cfg: PipelineConfig, say: Say = _quiet, progress: Any = None
 ) -> list[Path]:
@@ -40,7 +53,7 @@ def stage_rollouts(
                         f"rollouts {sim}/{task} M={k}: {cfg.rollouts.n_episodes} episodes -> {path}"
                     )
                 paths.append(path)
-    run.record_stage("rollouts", paths, time.perf_counter() - t0)
+    run.record_stage("rollouts", paths, time.perf_counter() - t0, inputs=input_files(cfg))
     return paths
 
 
@@ -101,7 +114,7 @@ def stage_evaluate(
     t0 = time.perf_counter()
     report = run_sweep(cfg, thresholds_of(run, cfg), run.evaluation, progress=progress)
     files = sorted(p for p in run.evaluation.rglob("*") if p.is_file())
-    run.record_stage("evaluate", files, time.perf_counter() - t0)
+    run.record_stage("evaluate", files, time.perf_counter() - t0, inputs=input_files(cfg))
     if report.missing_cells:
         say(
             f"evaluation INCOMPLETE: {len(report.missing_cells)} cell(s) have no result: "
