@@ -298,6 +298,9 @@ def run_sweep(
     for o in outcomes:
         if o.ok:
             have[o.key] = validate_model(CellResult, o.result, source=o.key)
+            path = cell_dir / f"{o.key}.json"
+            if not path.exists():  # a remote worker (Ray cluster) may not share this disk
+                write_json(path, o.result)
     missing = [s["cell_id"] for s in specs if s["cell_id"] not in have]
     cells = [have[s["cell_id"]] for s in specs if s["cell_id"] in have]
     report = EvaluationReport(
