@@ -71,7 +71,7 @@ class FsmDemoConfig(FsmConfig):
     precise_speed: float = Field(0.4, gt=0.0, le=1.0, description="precise motions")
     tcp_speed_mps: float = Field(0.8, gt=0.0)
     reach_tcp_speed_mps: float = Field(0.35, gt=0.0)
-    precise_tcp_speed_mps: float = Field(0.09, gt=0.0)
+    precise_tcp_speed_mps: float = Field(0.045, gt=0.0)
     min_motion_s: float = Field(0.15, ge=0.0)
     settle_steps: int = Field(4, ge=0)
     close_steps: int = Field(8, ge=1)
