@@ -58,7 +58,7 @@ def __getattr__(name: str) -> Any:
 
         return Shield
     if name == "gym_env":
-        from .gym_env import gym_env
+        from .gym_view import gym_env
 
         return gym_env
     raise AttributeError(f"module 'safechem_core' has no attribute {name!r}")

@@ -11,8 +11,6 @@ imported only when this is first used.
 from __future__ import annotations
 
 import functools
-import sys
-import types
 from typing import Any, ClassVar
 
 import numpy as np
@@ -120,15 +118,3 @@ def gym_env(simulator: str, task: str, *, render_mode: str | None = None, **conf
         raise ValueError("gym_env builds a single env; drop n_envs (or pass n_envs=1)")
     env = make_env(simulator, task, n_envs=1, **config)
     return _env_class()(env, render_mode=render_mode)
-
-
-class _CallableModule(types.ModuleType):
-    """Importing a submodule binds its name on the package, which would shadow the lazy
-    ``safechem_core.gym_env`` function with this module; calling the module calls the
-    function, so ``safechem_core.gym_env(...)`` works whatever was imported first."""
-
-    def __call__(self, simulator: str, task: str, **kwargs: Any) -> Any:
-        return gym_env(simulator, task, **kwargs)
-
-
-sys.modules[__name__].__class__ = _CallableModule
