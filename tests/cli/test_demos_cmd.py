@@ -91,3 +91,24 @@ def test_asking_for_zero_demos_is_refused(
     rc = main(["demos", "--sim", "toy", "--task", "lift", "-n", "0", "--out",
                str(tmp_path / "x.hdf5")])  # fmt: skip
     assert rc == 2 and "at least one" in capsys.readouterr().err
+
+
+def test_collection_keeps_successes_in_episode_order_whatever_the_workers(tmp_path: Path) -> None:
+    from safechem_core.demos import collect_demos, collect_episodes
+
+    eps, counts = collect_episodes("toy", "toy", 5, seed=1, n_envs=3, policy="toy",
+                                   keep_failures=True)  # fmt: skip
+    assert [e.episode for e in eps] == sorted(e.episode for e in eps)
+    assert sum(e.success for e in eps) == 5 and counts["attempts"] == len(eps)
+    a, b = tmp_path / "a.hdf5", tmp_path / "b.hdf5"
+    ra = collect_demos("toy", "toy", 5, a, seed=1, n_envs=3, policy="toy", workers=1)
+    rb = collect_demos("toy", "toy", 5, b, seed=1, n_envs=3, policy="toy", workers=2)
+    assert ra.n_demos == rb.n_demos == 5
+    with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
+        assert fa["data"].attrs["env_args"] == fb["data"].attrs["env_args"]
+        for k in range(5):
+            for key in ("actions", "states", "obs/tcp_pose", "next_obs/object_pos"):
+                np.testing.assert_array_equal(
+                    fa[f"data/demo_{k}/{key}"][()], fb[f"data/demo_{k}/{key}"][()]
+                )
+    check_robomimic(a)
