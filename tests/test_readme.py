@@ -23,3 +23,10 @@ def test_quickstart_has_exactly_two_commands_and_ci_uses_the_test_one() -> None:
     assert "pytest" in test_cmd and "constraints.txt" in test_cmd
     main_cmd = README.split("<!-- main-command -->")[1].split("\n")[2]
     assert main_cmd.endswith("safechem-shield demo")
+
+
+def test_api_example_runs(capsys) -> None:  # type: ignore[no-untyped-def]
+    block = README.split("Using the API")[1].split("```python\n")[1].split("```")[0]
+    exec(compile(block, "README.md", "exec"), {})  # the README's own example, verbatim
+    out = capsys.readouterr().out
+    assert "learned" in out or "backup" in out
