@@ -9,9 +9,14 @@ Every env is in its own phase (`safechem_fsm.phases.PHASES`). Per `act`:
 3. each phase's end condition, evaluated on the privileged state for all envs at once;
 4. envs that entered a phase get its waypoint: a TCP pose solved once by the CasADi IK
    (warm-started from the previous waypoint), reached by a min-jerk joint-space motion whose
-   duration keeps every joint under ``speed`` x its velocity limit.
+   duration keeps every joint under ``speed`` x its velocity limit and the TCP under a speed
+   cap. The approach, pre-grasp and grasp are planned together, backwards from the grasp, so
+   they share one arm posture (side grasps pitch steeper near the base, where the elbow
+   would reach its limit); a swing that would pass low near the object gets a high via
+   point, and a waypoint whose IK switched arm posture is reached along the straight TCP line.
 
 The per-step cost is a few vector operations; IK runs only when a waypoint changes.
+Phase names, their start / end conditions and the sequences: `safechem_fsm.phases`.
 """
 
 from __future__ import annotations
