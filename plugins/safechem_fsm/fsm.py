@@ -400,7 +400,7 @@ class FsmController(BackupController):
             self.target_pos[i], self.target_quat[i] = pos, quat
             self.gripper[i] = grip
             dist = float(np.linalg.norm(pos - state.tcp_pos[i]))
-            high = self._via_if_low(i, pos, quat, self.plan_q[i, k], state) if k == 0 else []
+            high = self._approach_path(i, pos, quat, self.plan_q[i, k], state) if k == 0 else []
             self._plan_motion(i, self.plan_q[i, k], precise, dist, high)
             return
         best = self.ik.solve(pos, quat, self.q_goal[i])
@@ -424,17 +424,57 @@ class FsmController(BackupController):
         dist = float(np.linalg.norm(pos - state.tcp_pos[i]))
         self._plan_motion(i, q_end, precise, dist, via)
 
+    def _approach_path(
+        self, i: int, pos: np.ndarray, quat: np.ndarray, q_goal: np.ndarray, state: TaskState
+    ) -> list[np.ndarray]:
+        """Via points (joints) of the swing to the first approach waypoint.
+
+        A hand that is low and close to the object (a takeover mid-task) first rises
+        vertically, then follows the straight TCP line, which cannot dip below its ends; from
+        elsewhere the joint-space swing gets a high via point only if it would pass low near
+        the object (`_via_if_low`).
+        """
+        obj, tcp = state.object_pos[i], state.tcp_pos[i]
+        height = state.layout.get("object_height_m")
+        top = float(obj[2]) + 0.5 * (float(height[i]) if height is not None else 0.06)
+        near = float(np.linalg.norm(tcp[:2] - obj[:2])) < 0.25
+        if not (near and float(tcp[2]) < top + 0.15):
+            return self._via_if_low(i, pos, quat, q_goal, state)
+        vias: list[np.ndarray] = []
+        start, seed = tcp.copy(), self.q_cmd[i].copy()
+        if float(tcp[2]) < top + 0.06:
+            start[2] = top + 0.10
+            sol = self.ik.solve(start, state.tcp_quat[i], seed, restart=False)
+            if sol.success and np.max(np.abs(sol.q - seed)) < _JUMP_RAD:
+                vias.append(sol.q)
+                seed = sol.q
+            else:
+                start = tcp.copy()
+        line = self._line_ik(i, pos, quat, state, start=start, seed=seed)
+        if line is None or np.max(np.abs(line[-1] - q_goal)) > _JUMP_RAD / 2:
+            return vias + self._via_if_low(i, pos, quat, q_goal, state)
+        return vias + line[:-1]
+
     def _line_ik(
-        self, i: int, pos: np.ndarray, quat: np.ndarray, state: TaskState
+        self,
+        i: int,
+        pos: np.ndarray,
+        quat: np.ndarray,
+        state: TaskState,
+        *,
+        start: np.ndarray | None = None,
+        seed: np.ndarray | None = None,
     ) -> list[np.ndarray] | None:
-        """Joints along the straight line from the current TCP pose to (`pos`, `quat`),
-        `_PATH_K` points, each IK seeded by the previous; None when a step still jumps."""
-        p0, q0 = state.tcp_pos[i], state.tcp_quat[i]
+        """Joints along the straight line from the current TCP pose (or `start`, reached at
+        `seed`) to (`pos`, `quat`), `_PATH_K` points, each IK seeded by the previous; None
+        when a step still jumps."""
+        p0 = state.tcp_pos[i] if start is None else start
+        q0 = state.tcp_quat[i]
         q1 = np.asarray(quat, dtype=float)
         if float(q0 @ q1) < 0.0:
             q1 = -q1
         out: list[np.ndarray] = []
-        seed = self.q_cmd[i].copy()
+        seed = self.q_cmd[i].copy() if seed is None else seed.copy()
         for s in np.linspace(0.0, 1.0, _PATH_K + 1)[1:]:
             quat_s = (1.0 - s) * q0 + s * q1
             sol = self.ik.solve(
