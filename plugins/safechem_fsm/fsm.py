@@ -430,7 +430,7 @@ class FsmController(BackupController):
         """Via points (joints) of the swing to the first approach waypoint.
 
         A hand that is low and close to the object (a takeover mid-task) first rises
-        vertically, then follows the straight TCP line, which cannot dip below its ends; from
+        vertically to the waypoint's height, then follows the straight TCP line there; from
         elsewhere the joint-space swing gets a high via point only if it would pass low near
         the object (`_via_if_low`).
         """
@@ -442,8 +442,10 @@ class FsmController(BackupController):
             return self._via_if_low(i, pos, quat, q_goal, state)
         vias: list[np.ndarray] = []
         start, seed = tcp.copy(), self.q_cmd[i].copy()
-        if float(tcp[2]) < top + 0.06:
-            start[2] = top + 0.10
+        if float(tcp[2]) < float(pos[2]) - 0.01:
+            # rise to the approach height first (>= the object's top + _CLEAR_ABOVE_M): the
+            # open fingers reach well beyond the TCP
+            start[2] = float(pos[2])
             sol = self.ik.solve(start, state.tcp_quat[i], seed, restart=False)
             if sol.success and np.max(np.abs(sol.q - seed)) < _JUMP_RAD:
                 vias.append(sol.q)

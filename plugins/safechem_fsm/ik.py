@@ -27,7 +27,7 @@ from safechem_core.robot import RobotDescription, load_description
 from safechem_core.robot.rotations import matrix_from_quat, quat_angle, quat_from_matrix
 
 #: pose error scale ε (m): an error of ε costs 1
-_EPS_M = 1e-3
+_EPS_M = 2e-2
 #: weight ρ converting rotation error to an equivalent distance (m / rad)
 _RHO_M = 0.3
 
@@ -128,8 +128,11 @@ class CasadiIK:
             "ipopt.sb": "yes",
             "print_time": 0,
             "ipopt.max_iter": max_iter,
-            "ipopt.tol": 1e-10,
-            "ipopt.acceptable_tol": 1e-8,
+            "ipopt.tol": 1e-6,
+            "ipopt.acceptable_tol": 1e-4,
+            "ipopt.mu_strategy": "adaptive",
+            "ipopt.bound_push": 1e-6,
+            "ipopt.bound_frac": 1e-6,
         }
         self._solver = ca.nlpsol("fsm_ik", "ipopt", {"x": q, "p": p, "f": cost}, opts)
         rng = np.random.default_rng(7)
