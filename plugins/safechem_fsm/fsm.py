@@ -642,13 +642,21 @@ class FsmController(BackupController):
         if name == "transport":
             seq = ph.sequence_key(spec)
             goal = state.goal_pos[i]
+            if not self.plan_ok[i]:
+                # taken over with the object already in the hand: measure how it is held
+                r_tcp = np.asarray(matrix_from_quat(state.tcp_quat[i]))
+                self.offset_local[i] = r_tcp.T @ (obj - state.tcp_pos[i])
             if seq == "side_held":
                 quat = self.target_quat[i].copy()
                 obj_t = goal.copy()
             else:
                 z_c = ph.carry_bottom_z(spec, lay, float(st.carry_dz[i])) + half_h
                 if seq == "side_placed":
-                    quat = ph.grasp_quat(spec, goal[:2], st, i)
+                    if self.plan_ok[i]:  # our grasp: the same grasp, facing the goal
+                        quat = ph.grasp_quat(spec, goal[:2], st, i)
+                    else:  # someone else's grasp: keep it, turned about the vertical
+                        turn = float(np.arctan2(goal[1], goal[0]) - np.arctan2(obj[1], obj[0]))
+                        quat = ph.turned_about_vertical(state.tcp_quat[i], turn)
                     obj_t = np.array([goal[0], goal[1], z_c])
                 else:
                     quat = ph.upright_correction(state.tcp_quat[i], state.object_quat[i])

@@ -187,6 +187,13 @@ def upright_correction(tcp_quat: np.ndarray, obj_quat: np.ndarray) -> np.ndarray
     return np.asarray(quat_from_matrix(r_align @ r_tcp))
 
 
+def turned_about_vertical(quat: np.ndarray, angle_rad: float) -> np.ndarray:
+    """`quat` turned by `angle_rad` about the world vertical (the grasp itself unchanged)."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    r_z = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.asarray(quat_from_matrix(r_z @ np.asarray(matrix_from_quat(quat))))
+
+
 def tcp_for_object(
     obj_target: np.ndarray, quat_target: np.ndarray, offset_local: np.ndarray
 ) -> np.ndarray:
