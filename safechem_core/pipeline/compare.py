@@ -24,7 +24,11 @@ def run_compare(
     """Evaluate in `simulators` with `source`'s thresholds; write RUN/compare/."""
     if source not in simulators:
         simulators = [source, *simulators]
-    missing = [str(p) for p in thresholds_of(run, cfg, source).values() if not p.exists()]
+    # a size whose calibration failed (calibration_error.txt) is reported n/c, not an error
+    missing = [
+        str(p) for p in thresholds_of(run, cfg, source).values()
+        if not p.exists() and not (p.parent / "calibration_error.txt").exists()
+    ]  # fmt: skip
     if missing:
         raise ConfigError(
             f"no thresholds calibrated in {source!r}: {missing[0]} is missing. Fix: run "
@@ -63,11 +67,14 @@ def run_compare(
             )
         )
     report = ComparisonReport(
-        source_simulator=source, simulators=simulators, rows=rows, complete=sweep.complete
-    )
+        source_simulator=source, simulators=simulators, rows=rows,
+        uncalibrated=sweep.uncalibrated, complete=sweep.complete,
+    )  # fmt: skip
     write_json(run.compare / "comparison.json", report.model_dump(mode="json"))
     head, body = comparison_table(report)
-    write_text(run.compare / "comparison.md", markdown_table(head, body))
+    note = "".join(f"\n- not run (no thresholds in {source}): {r}" for r in report.uncalibrated)
+    text = markdown_table(head, body) + note + ("\n" if note else "")
+    write_text(run.compare / "comparison.md", text)
     write_text(run.compare / "comparison.csv", csv_table(head, body))
     return report
 

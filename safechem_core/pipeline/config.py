@@ -314,6 +314,9 @@ class ComparisonReport(StrictModel):
     source_simulator: str = Field(description="where the thresholds were calibrated")
     simulators: list[str]
     rows: list[ComparisonRow]
+    uncalibrated: list[str] = Field(
+        default_factory=list, description="hybrid rows not run: no thresholds in the source"
+    )
     complete: bool
 
 
