@@ -100,6 +100,7 @@ def main() -> int:
     shield = Shield(SoakEstimator(inj), switcher, SoakBackup(inj), thr)
     env = ToyTaskEnv(args.n_envs, seed=args.seed, max_steps=args.episode + 1)
     lat = np.empty(args.steps, dtype=np.float64)
+    lat.fill(0.0)  # touch every page now, so the RSS figures measure the shield, not this array
     sources = {"learned": 0, "backup": 0, "hold": 0}
     obs, _ = env.reset(seed=args.seed)
     shield.reset(args.n_envs)
