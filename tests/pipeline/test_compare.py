@@ -1,0 +1,50 @@
+"""Cross-simulator comparison: the source's thresholds are used unchanged in every simulator."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from safechem_core.datasets import file_sha256
+from safechem_core.hookspecs import hookimpl
+from safechem_core.pipeline.compare import run_compare
+from safechem_core.pipeline.run_dir import RunDir
+from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts
+from safechem_core.schemas import SimulatorConfig
+
+
+@hookimpl
+def safechem_register(register) -> None:  # type: ignore[no-untyped-def]
+    # a second "engine" with the toy's dynamics: the comparison must show no difference
+    register(
+        kind="simulator",
+        name="toy-twin",
+        factory="safechem_core.testing.doubles:ToyTaskEnv.from_config",
+        config=SimulatorConfig,
+    )
+
+
+def test_compare_uses_the_source_thresholds_everywhere(tmp_path, host, small_config) -> None:
+    host.register_plugin(sys.modules[__name__], name="twin-test")
+    try:
+        run = RunDir(tmp_path / "run")
+        cfg = small_config()
+        run.write_config(cfg)
+        stage_rollouts(run, cfg)
+        stage_calibrate(run, cfg)  # in "toy" only
+        rep = run_compare(run, cfg, "toy", ["toy-twin"])
+        assert rep.simulators == ["toy", "toy-twin"] and rep.complete
+        hybrid = [r for r in rep.rows if r.mode == "hybrid"]
+        assert len(hybrid) == 2 and len(rep.rows) == 5
+        for r in rep.rows:
+            assert set(r.by_simulator) == {"toy", "toy-twin"}
+            assert r.success_diff == 0.0 and r.violation_diff == 0.0
+        th = file_sha256(run.thresholds("toy", "toy", 4))
+        twin_cells = [
+            json.loads(p.read_text())
+            for p in (run.compare / "cells").glob("toy-twin__toy__hybrid*.json")
+        ]
+        assert twin_cells and all(c["thresholds_sha256"] == th for c in twin_cells)
+        assert "Δ success" in (run.compare / "comparison.md").read_text()
+    finally:
+        host.unregister_plugin("twin-test")
