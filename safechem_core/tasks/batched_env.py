@@ -119,6 +119,8 @@ class BatchedTaskEnv(TaskEnv):
     bounds and `home`), then build their engine state.
     """
 
+    seeds_per_env = True  # reset(seed=array) gives each env the episode of its own seed
+
     def __init__(
         self,
         task: str | TaskSpec,
@@ -194,12 +196,14 @@ class BatchedTaskEnv(TaskEnv):
         self, seed: int | np.ndarray | None = None, mask: np.ndarray | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Draw new episodes (all envs, or those in `mask`) and reset them to the home pose."""
-        if seed is not None and not isinstance(seed, int | np.integer):
+        if seed is not None and not isinstance(seed, int | np.integer) and np.ndim(seed) != 1:
             raise ValueError(
-                f"seed={seed!r}: this simulator takes one int seed per reset (seeds_per_env is "
-                "False). Fix: pass an int, or reset envs one mask at a time"
+                f"seed={seed!r}: pass an int (the batch's seed) or an int array (n_envs,) "
+                "with one episode seed per env"
             )
-        drawn = self.sampler.draw(seed=None if seed is None else int(seed), mask=mask)
+        drawn = self.sampler.draw(
+            seed=None if seed is None else seed if np.ndim(seed) == 1 else int(seed), mask=mask
+        )
         return self._apply_episodes(drawn)
 
     def reset_to(

@@ -110,12 +110,25 @@ class EpisodeSampler:
         root = seed if seed is not None else int(np.random.SeedSequence().entropy)  # type: ignore[arg-type]
         self._rngs = [env_stream(root, i) for i in range(n_envs)]
 
-    def draw(self, seed: int | None = None, mask: np.ndarray | None = None) -> dict[int, Episode]:
+    def draw(
+        self, seed: int | np.ndarray | None = None, mask: np.ndarray | None = None
+    ) -> dict[int, Episode]:
         """New episodes for the envs in `mask` (all when None): ``{env_index: Episode}``.
 
-        With `seed`, those envs restart their streams from ``(seed, index)``; without, they
-        continue their streams.
+        With an int `seed`, those envs restart their streams from ``(seed, index)``; with an
+        int array `(n_envs,)`, env i restarts from ``(seed[i], 0)`` — the episode a single env
+        reset with ``seed[i]`` gets, whatever slot it runs in; without, they continue.
         """
+        per_env: np.ndarray | None = None
+        if seed is not None and np.ndim(seed) == 1:
+            per_env = np.asarray(seed)
+            if per_env.shape != (self.n_envs,) or per_env.dtype.kind not in "iu":
+                raise ValueError(
+                    f"seed array has shape {per_env.shape} and dtype {per_env.dtype}; expected "
+                    f"({self.n_envs},) ints, one episode seed per env"
+                )
+            if np.any(per_env < 0):
+                raise ValueError(f"seeds must be >= 0; got {per_env.tolist()}")
         idx: list[int]
         if mask is None:
             idx = list(range(self.n_envs))
@@ -128,7 +141,9 @@ class EpisodeSampler:
             idx = np.flatnonzero(m).tolist()
         out: dict[int, Episode] = {}
         for i in idx:
-            if seed is not None:
+            if per_env is not None:
+                self._rngs[i] = env_stream(int(per_env[i]), 0)
+            elif seed is not None:
                 self._rngs[i] = env_stream(int(seed), i)
             out[i] = draw_episode(self.spec, self._rngs[i])
         return out

@@ -73,8 +73,11 @@ def test_seeding_uses_the_sdk_streams() -> None:
         ep = draw_episode(spec, env_stream(42, i))
         np.testing.assert_array_equal(obs[i, OBJECT_POS], ep.object_start_m)
         np.testing.assert_array_equal(obs[i, GOAL_POS], ep.goal_m)
-    with pytest.raises(ValueError, match="int seed"):
-        env.reset(seed=np.array([1, 2, 3]))
+    # one seed per env: env i gets the episode a single env reset with seed[i] gets
+    obs, _ = env.reset(seed=np.array([7, 8, 9]))
+    for i, s in enumerate((7, 8, 9)):
+        ep = draw_episode(spec, env_stream(s, 0))
+        np.testing.assert_array_equal(obs[i, OBJECT_POS], ep.object_start_m)
     env.close()
 
 

@@ -69,5 +69,7 @@ def test_without_the_limiter_targets_are_only_clipped() -> None:
     env.reset(seed=0)
     env.step(np.tile(np.r_[np.full(7, 10.0), 1.0], (2, 1)))
     np.testing.assert_array_equal(env.applied[0], np.tile(env.action_high, (2, 1)))
-    with pytest.raises(ValueError, match="int seed"):
-        env.reset(seed=np.array([1, 2]))
+    with pytest.raises(ValueError, match=r"expected \(2,\) ints"):
+        env.reset(seed=np.array([1, 2, 3]))  # one seed per env: 2 envs, 3 seeds
+    with pytest.raises(ValueError, match="an int array"):
+        env.reset(seed=np.zeros((2, 2), dtype=int))
