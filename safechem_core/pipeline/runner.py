@@ -16,8 +16,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..errors import SimulationError
 from ..interfaces import BackupController, TaskEnv, TaskState, UncertaintyEstimator
-from ..layout import ACTION_DIM
+from ..layout import ACTION_DIM, OBS_DIM
 
 
 @dataclass
@@ -256,7 +257,24 @@ def run_episodes(
             elif out.sigma2 is not None and int(seeds[s.episode]) in traced:
                 s.trace.append(np.asarray(out.sigma2[j]).copy())
         t3 = time.perf_counter()
-        obs, reward, terminated, truncated, info = env.step(action)
+        try:
+            obs, reward, terminated, truncated, info = env.step(action)
+        except Exception as exc:  # the simulator failed: fault these episodes, go on
+            obs, next_ep = _fault_running(
+                env,
+                policy,
+                slots,
+                seeds,
+                results,
+                next_ep,
+                out,
+                f"simulator raised {type(exc).__name__}: {exc}",
+                record,
+            )
+            done_count = sum(r is not None for r in results)
+            if progress is not None:
+                progress(done_count)
+            continue
         t4 = time.perf_counter()
         success = np.asarray(info.get("success", np.zeros(n, bool)), dtype=bool)
         violation = np.asarray(info.get("safety_violation", np.zeros(n, bool)), dtype=bool)
@@ -309,6 +327,48 @@ def run_episodes(
     return [r for r in results if r is not None]
 
 
+def _fault_running(
+    env: TaskEnv,
+    policy: Policy,
+    slots: list[_Slot],
+    seeds: Sequence[int],
+    results: list[EpisodeResult | None],
+    next_ep: int,
+    out: StepOut,
+    reason: str,
+    record: bool,
+) -> tuple[np.ndarray, int]:
+    """Record every running episode as faulted (not a success), then refill every slot.
+
+    The whole batch is reset because a raising engine leaves no env's state trustworthy.
+    A reset that fails too ends the run with a `SimulationError` naming both faults.
+    """
+    refill: dict[int, int] = {}
+    for j, s in enumerate(slots):
+        if s.episode >= 0:
+            for name in ("obs", "actions", "sigma2", "members", "trace"):
+                del getattr(s, name)[s.steps :]  # the failed step has no outcome: keep the rest
+            res = _finish(s, int(seeds[s.episode]), False, None, s.steps, out, j, record)
+            res.fault = reason
+            results[s.episode] = res
+            s.clear()
+        if next_ep < len(seeds):
+            s.episode = next_ep
+            refill[j] = int(seeds[next_ep])
+            next_ep += 1
+        else:
+            s.episode = -1
+            refill[j] = int(seeds[-1])  # idle slot: replays the last seed, steps ignored
+    try:
+        obs = reset_slots(env, refill)
+        policy.reset(n_envs=env.n_envs)
+    except Exception as exc:
+        raise SimulationError(
+            f"{reason}; resetting the envs afterwards failed too ({type(exc).__name__}: {exc})"
+        ) from exc
+    return obs, next_ep
+
+
 def _finish(
     s: _Slot,
     seed: int,
@@ -325,7 +385,7 @@ def _finish(
     res = EpisodeResult(seed, success, kind, length, switched, switch_step, fault)
     if record:
         t = len(s.actions)
-        res.obs = np.asarray(s.obs).reshape(t, -1)
+        res.obs = np.asarray(s.obs, dtype=np.float64).reshape(t, OBS_DIM)
         res.actions = np.asarray(s.actions).reshape(t, ACTION_DIM)
         res.rewards = np.asarray(s.rewards)
         if s.sigma2:

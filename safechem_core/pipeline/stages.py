@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -116,9 +117,15 @@ def stage_evaluate(
     files = sorted(p for p in run.evaluation.rglob("*") if p.is_file())
     run.record_stage("evaluate", files, time.perf_counter() - t0, inputs=input_files(cfg))
     if report.missing_cells:
+        errors_file = run.evaluation / "errors.json"
+        reasons: list[str] = []
+        if errors_file.exists():
+            errors = json.loads(errors_file.read_text())
+            reasons = sorted({str(errors[c]) for c in report.missing_cells if c in errors})
+        why = "".join(f"\n  cause: {r}" for r in reasons[:3])
         say(
             f"evaluation INCOMPLETE: {len(report.missing_cells)} cell(s) have no result: "
-            f"{report.missing_cells[:5]}; rerun the same command to resume"
+            f"{report.missing_cells[:5]}; rerun the same command to resume{why}"
         )
     return report
 
