@@ -24,12 +24,24 @@ def _ints(text: str, flag: str) -> list[int]:
 
 
 def _json(text: str, flag: str) -> Any:
+    where = flag
     if text.startswith("@"):
-        text = Path(text[1:]).read_text(encoding="utf-8")
+        path = Path(text[1:])
+        where = f"{flag} {path}"
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(
+                f"{where}: cannot read the file ({type(exc).__name__}: {exc}). Fix: check the "
+                "path, or pass the JSON inline."
+            ) from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ConfigError(f"{flag}: not valid JSON ({exc.msg}): {text[:60]!r}") from None
+        raise ConfigError(
+            f"{where}: not valid JSON ({exc.msg}, line {exc.lineno} column {exc.colno}): "
+            f"{text[:60]!r}. Fix: correct the JSON (is the file truncated?)."
+        ) from None
 
 
 def add_config_flags(p: argparse.ArgumentParser, *, components: bool = True) -> None:
@@ -104,7 +116,10 @@ def config_from_args(
         ev["thresholds"] = [v if v == "none" else float(v) for v in _csv(args.thresholds)]
     if ex.get("kind") == "ray" and get("address") and ex.get("workers") is None:
         ex["workers"] = 0
-    cfg: PipelineConfig = validate_model(PipelineConfig, data, source="pipeline settings")
+    source = "pipeline settings"
+    if getattr(args, "config", None):
+        source += f" (--config {args.config} and the command-line flags)"
+    cfg: PipelineConfig = validate_model(PipelineConfig, data, source=source)
     return cfg
 
 

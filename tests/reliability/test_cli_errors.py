@@ -1,0 +1,133 @@
+"""The CLI on bad input: non-zero exit, one paragraph naming the file, field and fix, no traceback.
+
+Run as real subprocesses, so a traceback anywhere (not just in-process exceptions) is caught.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+ENSEMBLE_HELPERS = Path(__file__).resolve().parents[1] / "ensemble"
+
+
+def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "safechem_core.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=dict(os.environ),
+        timeout=300,
+    )
+
+
+def assert_clean_error(proc: subprocess.CompletedProcess[str], *needles: str) -> None:
+    assert proc.returncode != 0, proc.stdout
+    assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout, proc.stderr
+    for needle in needles:
+        assert needle in proc.stderr, proc.stderr
+    assert "Fix" in proc.stderr or "fix" in proc.stderr, proc.stderr
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("cli")
+    code = (
+        f"import sys; sys.path.insert(0, {str(ENSEMBLE_HELPERS)!r});"
+        "from ensemble_helpers import random_checkpoint;"
+        "random_checkpoint(n_members=3)[0].save('ens.pt')"
+    )
+    subprocess.run([sys.executable, "-c", code], cwd=root, check=True)
+    return root
+
+
+def rollouts_args(run: str, checkpoint: Path) -> list[str]:
+    return [
+        "rollouts",
+        "--out",
+        run,
+        "--sims",
+        "toy",
+        "--tasks",
+        "toy",
+        "--estimator",
+        "bc-rnn-ensemble",
+        "--estimator-config",
+        json.dumps({"checkpoint": str(checkpoint)}),
+        "--rollout-episodes",
+        "2",
+        "--sizes",
+        "3",
+        "--workers",
+        "0",
+        "--no-progress",
+    ]
+
+
+def test_corrupted_checkpoint(workdir: Path) -> None:
+    bad = workdir / "bad.pt"
+    bad.write_bytes((workdir / "ens.pt").read_bytes()[:3000])  # truncated
+    proc = cli(*rollouts_args("run_bad", bad), cwd=workdir)
+    assert_clean_error(proc, "bad.pt", "CheckpointError", "truncated, corrupted")
+
+
+def test_mismatched_thresholds(workdir: Path) -> None:
+    from safechem_core.pipeline.run_dir import RunDir
+    from safechem_core.schemas import Thresholds
+
+    proc = cli(*rollouts_args("run_mm", workdir / "ens.pt"), cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    # thresholds that name another checkpoint, where the run expects this one's
+    Thresholds(
+        quantiles=[0.9, 0.95, 0.99],
+        components=list(range(7)),
+        theta=[[1.0] * 7] * 3,
+        bandwidths=[0.1] * 7,
+        n_samples=[10] * 7,
+        checkpoint_hash="00" * 32,
+        window=10,
+        n_peaks=8,
+    ).save(RunDir(workdir / "run_mm").thresholds("toy", "toy", 3))
+    proc = cli(
+        "evaluate",
+        "run_mm",
+        "--sizes",
+        "3",
+        "--groups",
+        "1",
+        "--episodes",
+        "2",
+        "--workers",
+        "0",
+        "--no-progress",
+        cwd=workdir,
+    )
+    assert proc.returncode != 0
+    out = proc.stdout + proc.stderr
+    assert "Traceback" not in out
+    assert "CheckpointError: thresholds were calibrated for checkpoint 0000" in out
+    assert "Fix: recalibrate" in out
+
+
+def test_malformed_config(workdir: Path) -> None:
+    (workdir / "cfg.json").write_text(json.dumps({"simulators": ["toy"], "taks": ["toy"]}))
+    proc = cli("evaluate", "run_mm", "--config", "cfg.json", "--no-progress", cwd=workdir)
+    assert_clean_error(proc, "cfg.json", "field 'taks'", "remove it or use one of")
+    (workdir / "cfg2.json").write_text('{"simulators": ["toy"')
+    proc = cli("evaluate", "run_mm", "--config", "cfg2.json", "--no-progress", cwd=workdir)
+    assert_clean_error(proc, "cfg2.json", "not valid JSON")
+    proc = cli("evaluate", "run_mm", "--config", "missing.json", "--no-progress", cwd=workdir)
+    assert_clean_error(proc, "missing.json", "cannot read the file")
+
+
+def test_not_a_dataset(workdir: Path) -> None:
+    proc = cli("train", "--dataset", "ens.pt", "--out", "x.pt", cwd=workdir)
+    assert_clean_error(proc, "ens.pt", "not a readable HDF5 file")
