@@ -70,11 +70,33 @@ class RunDir:
     def manifest_path(self) -> Path:
         return self.root / "manifest.json"
 
+    def inside(self, *parts: str) -> Path:
+        """`root / parts...`, refusing any path that would leave the run directory.
+
+        Simulator and task names come from configs; a name like ``../../etc`` or an absolute
+        path must not make the pipeline write outside the run.
+        """
+        for part in parts:
+            if not part or part in {".", ".."} or "/" in part or "\\" in part or "\0" in part:
+                raise ConfigError(
+                    f"{part!r} cannot be used as a path component of run directory "
+                    f"{self.root}: it would leave the run. Fix: use a plain simulator / task "
+                    "name such as 'mujoco' or 'lift'."
+                )
+        path = self.root.joinpath(*parts)
+        root = self.root.resolve()
+        if not path.resolve().is_relative_to(root):
+            raise ConfigError(
+                f"{path} resolves outside the run directory {root} (a symlink?). Fix: keep "
+                "the run's folders inside it."
+            )
+        return path
+
     def rollouts(self, sim: str, task: str, size: int) -> Path:
-        return self.root / "rollouts" / sim / task / f"m{size}.hdf5"
+        return self.inside("rollouts", sim, task, f"m{int(size)}.hdf5")
 
     def calibration(self, sim: str, task: str, size: int) -> Path:
-        return self.root / "calibration" / sim / task / f"m{size}"
+        return self.inside("calibration", sim, task, f"m{int(size)}")
 
     def thresholds(self, sim: str, task: str, size: int) -> Path:
         return self.calibration(sim, task, size) / "thresholds.json"

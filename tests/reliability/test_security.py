@@ -77,3 +77,25 @@ def test_no_shell_subprocesses() -> None:
             ):
                 found.append(f"{path.relative_to(ROOT)}:{call.lineno}")
     assert not found, "subprocess with shell=True:\n" + "\n".join(found)
+
+
+def test_run_directory_refuses_paths_that_leave_it(tmp_path: Path) -> None:
+    import pytest
+
+    from safechem_core.errors import ConfigError
+    from safechem_core.pipeline.run_dir import RunDir
+
+    run = RunDir(tmp_path / "run")
+    assert (
+        run.rollouts("mujoco", "lift", 5)
+        == tmp_path / "run" / "rollouts" / "mujoco" / "lift" / "m5.hdf5"
+    )
+    for bad in ("..", "../../etc", "/etc", "a/b", ""):
+        with pytest.raises(ConfigError, match="would leave the run"):
+            run.rollouts("mujoco", bad, 5)
+        with pytest.raises(ConfigError, match="would leave the run"):
+            run.thresholds(bad, "lift", 5)
+    (tmp_path / "run" / "rollouts").mkdir(parents=True)
+    (tmp_path / "run" / "rollouts" / "evil").symlink_to(tmp_path)
+    with pytest.raises(ConfigError, match="resolves outside the run directory"):
+        run.rollouts("evil", "lift", 5)
