@@ -384,9 +384,14 @@ def kde_fit(
     counts = np.empty(len(comps), dtype=np.int64)
     for i, col in enumerate(comps):
         x = positive_samples(col, f"component {names[i]}")
-        approx, h = _binned_quantiles(x, q_arr, n_bins)
-        theta[:, i] = approx if method == "binned" else _exact_quantiles(x, h, q_arr, approx)
-        bandwidths[i] = h
+        # the KDE is scale-equivariant: fit in units of the largest sample, so that squares of
+        # extreme magnitudes (variances span many decades) neither overflow nor underflow
+        scale = float(x.max())
+        xs = x / scale
+        approx, h = _binned_quantiles(xs, q_arr, n_bins)
+        t = approx if method == "binned" else _exact_quantiles(xs, h, q_arr, approx)
+        theta[:, i] = t * scale
+        bandwidths[i] = h * scale
         counts[i] = x.size
     # F is strictly increasing, so theta is too; keep float noise (1e-13) from breaking that
     order = np.argsort(q_arr, kind="stable")
