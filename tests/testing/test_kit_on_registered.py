@@ -25,7 +25,10 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: components whose kit run needs an artifact or heavy setup; the test that covers each
 COVERED_ELSEWHERE: dict[tuple[str, str], str] = {
-    ("estimator", "bc-rnn-ensemble"): "tests/ensemble/test_checkpoint.py (needs a trained checkpoint)",
+    (
+        "estimator",
+        "bc-rnn-ensemble",
+    ): "tests/ensemble/test_checkpoint.py (needs a trained checkpoint)",
     ("simulator", "mujoco"): "tests/mujoco/test_mujoco_env.py (every task)",
     ("simulator", "pybullet"): "tests/pybullet/test_pybullet_env.py (every task)",
     ("backup", "fsm"): "tests/fsm/test_fsm_sim.py (every task)",
