@@ -66,8 +66,9 @@ class SoakBackup(ToyBackup):
         super().__init__()
         self.inj = inj
 
-    def act(self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
-            ) -> BackupOutput:
+    def act(
+        self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
+    ) -> BackupOutput:
         if self.inj.current == "backup_raises":
             raise RuntimeError("injected")
         return super().act(state, obs, mask)
@@ -94,8 +95,13 @@ def main() -> int:
 
     logging.getLogger("safechem.shield").setLevel(logging.CRITICAL)  # faults are expected here
     inj = Injector(args.fault_rate, args.seed)
-    thr = Thresholds(quantiles=[0.95], components=list(range(7)), theta=[[1e-4] * 7],
-                     bandwidths=[1e-5] * 7, n_samples=[100] * 7)
+    thr = Thresholds(
+        quantiles=[0.95],
+        components=list(range(7)),
+        theta=[[1e-4] * 7],
+        bandwidths=[1e-5] * 7,
+        n_samples=[100] * 7,
+    )
     switcher = safechem_core.create("switcher", "peak-window")
     shield = Shield(SoakEstimator(inj), switcher, SoakBackup(inj), thr)
     env = ToyTaskEnv(args.n_envs, seed=args.seed, max_steps=args.episode + 1)
@@ -132,13 +138,17 @@ def main() -> int:
     gc.collect()
     rss1 = rss_mib()
     p50, p99 = np.percentile(lat, [50, 99]) * 1e3
-    print(f"shield soak: {args.steps:,} steps, n_envs={args.n_envs}, fault rate {args.fault_rate}"
-          f" per step, wall {wall:.1f} s ({args.steps / wall:,.0f} steps/s incl. the toy env)")
+    print(
+        f"shield soak: {args.steps:,} steps, n_envs={args.n_envs}, fault rate {args.fault_rate}"
+        f" per step, wall {wall:.1f} s ({args.steps / wall:,.0f} steps/s incl. the toy env)"
+    )
     print(f"  injected: {inj.counts}")
     print(f"  controller steps: {sources}")
     print(f"  step latency: p50 {p50:.3f} ms  p99 {p99:.3f} ms  max {lat.max() * 1e3:.3f} ms")
-    print(f"  memory (RSS): start {rss0:.1f} MiB, after 10% {rss_mid:.1f} MiB, end {rss1:.1f} MiB;"
-          f" peak traced Python allocations {peak / 2**20:.2f} MiB")
+    print(
+        f"  memory (RSS): start {rss0:.1f} MiB, after 10% {rss_mid:.1f} MiB, end {rss1:.1f} MiB;"
+        f" peak traced Python allocations {peak / 2**20:.2f} MiB"
+    )
     print(f"  crashed: no (every fault handled; load average {os.getloadavg()[0]:.2f})")
     return 0
 
