@@ -81,3 +81,13 @@ def test_load_errors_name_file_and_field(tmp_path: Path) -> None:
 def test_switcher_config_rejects_unreachable_peaks() -> None:
     with pytest.raises(ValueError, match="n_peaks=12 can never be reached"):
         SwitcherConfig(window=10, n_peaks=12)
+
+
+def test_published_schema_accepts_real_records_and_rejects_typos() -> None:
+    """Tools in other languages validate with spec/schemas/*.json: it must agree with pydantic."""
+    jsonschema = pytest.importorskip("jsonschema")
+    schema = json.loads((SPEC / "Thresholds.json").read_text())
+    record = _thresholds().model_dump(mode="json")
+    jsonschema.validate(record, schema)
+    with pytest.raises(jsonschema.ValidationError, match="thetta"):
+        jsonschema.validate({**record, "thetta": record["theta"]}, schema)
