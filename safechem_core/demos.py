@@ -17,6 +17,11 @@ chunks of ``n_envs``; chunk ``c`` holds episodes ``c·n_envs ... c·n_envs + n_e
   actions in row ``env_index``.
 
 Policies with ``seed_episodes(seeds, mask)`` (the demonstrator) are re-seeded with ``s_e``.
+
+``hold_steps`` (default 0) keeps recording an episode that far past its first success step,
+the demonstrator holding the object at the goal; it is kept only if the success condition
+still holds then. A policy learned from such demos sees how to stay at the goal (episodes that
+stop at the first success step never show it).
 The first ``n`` successful episodes in attempt order are written, whatever the worker count.
 
 What a demo stores beyond robomimic's required keys:
@@ -167,6 +172,7 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
         lambda: create("backup", job["policy"], **pcfg),
     )
     seed, chunk = int(job["seed"]), int(job["chunk"])
+    hold = int(job.get("hold_steps") or 0)
     episodes = np.arange(chunk * n, chunk * n + n)
     seeds = np.array([episode_seed(seed, int(e)) for e in episodes], dtype=np.int64)
     per_env = bool(getattr(env, "seeds_per_env", False))
@@ -181,6 +187,7 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
     rec: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "next", "act", "rew", "st")}
     phases: list[list[str]] = []
     end_step = np.full(n, -1)
+    first_success = np.full(n, -1)
     success = np.zeros(n, dtype=bool)
     violation: list[str | None] = [None] * n
     first = env.task_state()
@@ -198,7 +205,11 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
         phases.append(list(out.phase))
         succ = np.asarray(info["success"], dtype=bool)
         viol = np.asarray(info["safety_violation"], dtype=bool)
-        finished = alive & (succ | viol | np.asarray(term, bool) | np.asarray(trunc, bool))
+        first_success = np.where((first_success < 0) & succ & alive, t, first_success)
+        waiting = (first_success >= 0) & (t - first_success < hold) & ~viol
+        succ = succ & ~waiting
+        term = np.asarray(term, bool) & ~waiting
+        finished = alive & (succ | viol | term | np.asarray(trunc, bool))
         for i in np.flatnonzero(finished).tolist():
             end_step[i] = t
             success[i] = bool(succ[i]) and not bool(viol[i])
@@ -260,6 +271,7 @@ def collect_episodes(
     sim_config: Mapping[str, Any] | None = None,
     max_attempts: int | None = None,
     keep_failures: bool = False,
+    hold_steps: int = 0,
     progress: bool = False,
 ) -> tuple[list[RecordedEpisode], dict[str, int]]:
     """Run chunks until `n` episodes succeeded; return them (attempt order) and counts.
@@ -270,7 +282,11 @@ def collect_episodes(
     Args:
         keep_failures: return every attempted episode up to the n-th success instead.
         max_attempts: give up after this many episodes (default ``4 * n + 2 * n_envs``).
+        hold_steps: record this many control steps past each episode's first success (the
+            module docstring); 0 stops at the first success.
     """
+    if hold_steps < 0:
+        raise ConfigError(f"hold_steps={hold_steps} must be >= 0. Fix: pass 0 or more steps.")
     if n < 1:
         raise ConfigError(f"n={n}: ask for at least one demonstration. Fix: -n 1 or more.")
     if n_envs < 1 or workers < 1:
@@ -280,7 +296,7 @@ def collect_episodes(
     base = {
         "simulator": simulator, "task": task, "n_envs": n_envs, "seed": seed,
         "sim_config": dict(sim_config or {}), "policy": policy,
-        "policy_config": dict(policy_config or {}),
+        "policy_config": dict(policy_config or {}), "hold_steps": int(hold_steps),
     }  # fmt: skip
     kept: list[RecordedEpisode] = []
     n_success = 0
@@ -348,6 +364,7 @@ def collect_demos(
     sim_config: Mapping[str, Any] | None = None,
     valid_fraction: float = 0.1,
     max_attempts: int | None = None,
+    hold_steps: int = 0,
     progress: bool = False,
 ) -> DemoReport:
     """Collect `n` successful demonstrations and write them atomically in robomimic's layout.
@@ -361,7 +378,7 @@ def collect_demos(
     eps, counts = collect_episodes(
         simulator, task, n, seed=seed, n_envs=n_envs, workers=workers, policy=policy,
         policy_config=policy_config, sim_config=sim_config, max_attempts=max_attempts,
-        progress=progress,
+        hold_steps=hold_steps, progress=progress,
     )  # fmt: skip
     attempts = counts["attempts"]
     if len(eps) < n:
@@ -382,6 +399,7 @@ def collect_demos(
             "policy_config": dict(policy_config or {}),
             "seed": seed,
             "n_envs": n_envs,
+            "hold_steps": hold_steps,
             "state_columns": [list(c) for c in STATE_COLUMNS],
         },
         "replay": {name: ep.replay for name, ep in zip(names, eps)},

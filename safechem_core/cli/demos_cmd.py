@@ -27,6 +27,12 @@ def add_parser(sub: Any) -> None:
         "--policy-config", default="{}", help="JSON config of the policy, e.g. '{\"seed\": 3}'"
     )
     p.add_argument("--max-attempts", type=int, default=None, help="give up after this many")
+    p.add_argument(
+        "--hold-steps",
+        type=int,
+        default=0,
+        help="keep recording this many steps past each success, holding at the goal (default 0)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -55,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
         policy=args.policy,
         policy_config=policy_config,
         max_attempts=args.max_attempts,
+        hold_steps=args.hold_steps,
         progress=not args.no_progress,
     )
     print(

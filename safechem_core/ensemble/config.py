@@ -15,6 +15,7 @@ from ..schemas import StrictModel, validate_model
 
 Strategy = Literal["auto", "sequential", "grouped", "processes"]
 ActionMode = Literal["best_mode", "mixture_mean"]
+ActionFrame = Literal["absolute", "joint_delta"]
 
 
 class BcRnnTrainConfig(StrictModel):
@@ -48,6 +49,13 @@ class BcRnnTrainConfig(StrictModel):
         0.25, gt=0.0, le=1.0, description="fraction of the train demos each member sees"
     )
     seed: int = Field(0, ge=0, description="base seed; member m uses the seed sequence (seed, m)")
+    action_frame: ActionFrame = Field(
+        "absolute",
+        description="what the members learn for the 7 joint targets: 'absolute' (the recorded "
+        "targets, rad) or 'joint_delta' (target minus the observed joint position, rad; the "
+        "estimator adds the joint position back, so its actions and variances stay absolute). "
+        "The gripper width is absolute in both. 'joint_delta' needs the 29-D layout observations",
+    )
     std_floor: float = Field(
         1e-3, gt=0.0, description="floor on the obs/action standard deviation for normalising"
     )

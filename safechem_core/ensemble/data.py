@@ -7,6 +7,7 @@ loss (robomimic pads such windows the same way, without the mask).
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -14,6 +15,30 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..datasets.robomimic import Episode
+from ..errors import DatasetError
+from ..layout import JOINT_POS, OBS_DIM
+
+
+def in_action_frame(episodes: Sequence[Episode], frame: str) -> list[Episode]:
+    """The demos with the actions the members learn (`BcRnnTrainConfig.action_frame`).
+
+    ``"absolute"``: unchanged. ``"joint_delta"``: the 7 joint targets minus the observed joint
+    positions, ``a[:, :7] - obs[:, JOINT_POS]`` (rad); the gripper width stays absolute.
+    """
+    if frame == "absolute":
+        return list(episodes)
+    out = []
+    for ep in episodes:
+        if ep.obs.ndim != 2 or ep.obs.shape[1] != OBS_DIM:
+            raise DatasetError(
+                f"{ep.name}: obs has shape {ep.obs.shape} but action_frame={frame!r} needs the "
+                f"{OBS_DIM}-D layout observations (joint positions at {JOINT_POS}). Fix: read "
+                "the dataset with the default obs_keys or use action_frame='absolute'."
+            )
+        act = np.array(ep.actions, dtype=np.float64, copy=True)
+        act[:, :7] -= ep.obs[:, JOINT_POS]
+        out.append(dataclasses.replace(ep, actions=act))
+    return out
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,8 @@
 Per control step, for all members and envs at once: normalise the observation, one
 `torch.baddbmm` per LSTM layer over the member dimension (`lstm_cell_step`), one for the GMM
 head, then each member's action (the mean of its most likely component, or the mixture mean),
-de-normalised to the env's units. No Python loop over members.
+de-normalised to the env's units (plus the observed joint positions for a checkpoint trained
+with ``action_frame="joint_delta"``). No Python loop over members.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import torch
 
 from ..errors import ConfigError
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
+from ..layout import JOINT_POS
 from ..uncertainty import ensemble_variance
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
@@ -208,6 +210,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
         member_actions = self._step(torch.as_tensor(x, dtype=torch.float32))
         self._steps += 1
         a = member_actions.astype(np.float64)
+        if self.config.action_frame == "joint_delta":  # the members predict target - joint_pos
+            a[:, :, :7] += x[None, :, JOINT_POS]
         return EstimatorOutput(action=a.mean(axis=0), sigma2=ensemble_variance(a), member_actions=a)
 
     @torch.inference_mode()

@@ -22,7 +22,14 @@ from ..errors import ConfigError, DatasetError
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint
 from .config import BcRnnTrainConfig
-from .data import Normaliser, SequenceData, arrays_sha256, member_rng, member_subset
+from .data import (
+    Normaliser,
+    SequenceData,
+    arrays_sha256,
+    in_action_frame,
+    member_rng,
+    member_subset,
+)
 from .model import NetShape
 from .strategies import (
     Job,
@@ -138,9 +145,11 @@ def train_ensemble(
     threads_before = torch.get_num_threads()
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
-    norm = Normaliser.fit(train_eps, config.std_floor)
-    train_data = SequenceData.build(train_eps, norm)
-    valid_data = SequenceData.build(valid_eps, norm) if valid_eps else None
+    learn_train = in_action_frame(train_eps, config.action_frame)
+    learn_valid = in_action_frame(valid_eps, config.action_frame)
+    norm = Normaliser.fit(learn_train, config.std_floor)
+    train_data = SequenceData.build(learn_train, norm)
+    valid_data = SequenceData.build(learn_valid, norm) if learn_valid else None
     valid_windows = None
     if valid_data is not None:
         rng = np.random.default_rng([config.seed, 10_007])
