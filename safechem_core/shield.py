@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import logging
+import queue
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,6 +66,38 @@ class ShieldInfo:
     def as_dict(self) -> dict[str, Any]:
         """Plain-dict view (e.g. to merge into an env's `info`)."""
         return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+class _Watchdog:
+    """One daemon worker thread that runs the estimator, so a step can stop waiting for it.
+
+    A daemon thread (not a ThreadPoolExecutor's) so that an estimator hung for good can never
+    keep the process from exiting.
+    """
+
+    def __init__(self) -> None:
+        self._jobs: queue.SimpleQueue[tuple[cf.Future[Any], Any, Any] | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(
+            target=self._work, name="safechem-estimator-watchdog", daemon=True
+        )
+        self._thread.start()
+
+    def _work(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            future, fn, arg = job
+            if future.set_running_or_notify_cancel():
+                try:
+                    future.set_result(fn(arg))
+                except BaseException as exc:  # handed to the caller through the future
+                    future.set_exception(exc)
+
+    def submit(self, fn: Any, arg: Any) -> cf.Future[Any]:
+        future: cf.Future[Any] = cf.Future()
+        self._jobs.put((future, fn, arg))
+        return future
+
+    def close(self) -> None:
+        self._jobs.put(None)
 
 
 class Shield:
@@ -121,7 +155,7 @@ class Shield:
                 f"components. Fix: use indices in 0..{action_dim - 1}."
             )
         self.components = np.asarray(components, dtype=np.int64)
-        self._pool: cf.ThreadPoolExecutor | None = None
+        self._pool: _Watchdog | None = None
         self._pending: cf.Future[EstimatorOutput] | None = None
         self.n_envs = 0
         self.reset(1)
@@ -166,7 +200,7 @@ class Shield:
     def close(self) -> None:
         """Stop the watchdog thread, if one was started."""
         if self._pool is not None:
-            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool.close()
             self._pool = None
 
     def _guard(self, what: str, fn: Any) -> None:
@@ -330,7 +364,7 @@ class Shield:
             if self._pending is not None and not self._pending.done():
                 return None, 0.0, "estimator still running from an earlier overrun (hung)"
             if self._pool is None:
-                self._pool = cf.ThreadPoolExecutor(1, thread_name_prefix="safechem-estimator")
+                self._pool = _Watchdog()
             future = self._pool.submit(self.estimator.predict, obs)
             try:
                 out = future.result(timeout=budget)

@@ -235,3 +235,32 @@ def test_config_errors() -> None:
         make_shield(components=[0, 1, 2])
     with pytest.raises(ConfigError, match="step_budget_s"):
         make_shield(step_budget_s=-1.0)
+
+
+def test_an_estimator_hung_for_good_does_not_keep_the_process_alive() -> None:
+    import subprocess
+    import sys
+
+    code = """
+import threading, numpy as np, safechem_core
+from safechem_core.shield import Shield
+from safechem_core.schemas import Thresholds
+from safechem_core.testing.doubles import ToyBackup, ToyEstimator, ToyTaskEnv
+
+class Stuck(ToyEstimator):
+    def predict(self, obs):
+        threading.Event().wait()  # never returns
+
+thr = Thresholds(quantiles=[0.95], components=list(range(7)), theta=[[1e-4] * 7],
+                 bandwidths=[1e-5] * 7, n_samples=[9] * 7)
+env = ToyTaskEnv(1, seed=0)
+obs, _ = env.reset(seed=0)
+shield = Shield(Stuck(3), safechem_core.create("switcher", "peak-window"), ToyBackup(), thr,
+                step_budget_s=0.05)
+shield.reset(1)
+_, info = shield.step(obs, env.task_state())
+print(info.source[0])
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "backup"
