@@ -8,6 +8,7 @@ otherwise reported in `TaskOutcome.error` — never silently dropped.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import multiprocessing as mp
 import traceback
 from collections.abc import Callable, Sequence
@@ -61,14 +62,26 @@ def _run_inline(
 ) -> dict[str, TaskOutcome]:
     out: dict[str, TaskOutcome] = {}
     for key, fn, args in tasks:
-        try:
-            res = TaskOutcome(key, fn(*args))
-        except Exception as exc:
-            res = TaskOutcome(key, error=_describe(exc))
-        out[key] = res
-        if on_done is not None:
-            on_done(res)
+        _settle(out, key, functools.partial(fn, *args), on_done)
     return out
+
+
+def _settle(
+    out: dict[str, TaskOutcome],
+    key: str,
+    get: Callable[[], Any],
+    on_done: Callable[[TaskOutcome], None] | None,
+) -> None:
+    """Record one task's outcome: its result, or its error as text (never raised here)."""
+    try:
+        res = TaskOutcome(key, get())
+    except cf.process.BrokenProcessPool as exc:
+        res = TaskOutcome(key, error=f"worker process died ({exc})")
+    except Exception as exc:  # RayTaskError, WorkerCrashedError, the task's own error, ...
+        res = TaskOutcome(key, error=_describe(exc))
+    out[key] = res
+    if on_done is not None:
+        on_done(res)
 
 
 def _run_pool(
@@ -83,16 +96,7 @@ def _run_pool(
     with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
         futures = {pool.submit(fn, *args): key for key, fn, args in tasks}
         for fut in cf.as_completed(futures):
-            key = futures[fut]
-            try:
-                res = TaskOutcome(key, fut.result())
-            except cf.process.BrokenProcessPool as exc:
-                res = TaskOutcome(key, error=f"worker process died ({exc})")
-            except Exception as exc:
-                res = TaskOutcome(key, error=_describe(exc))
-            out[key] = res
-            if on_done is not None:
-                on_done(res)
+            _settle(out, futures[fut], fut.result, on_done)
     return out
 
 
@@ -114,14 +118,7 @@ def _run_ray(
     while waiting:
         ready, waiting = ray.wait(waiting, num_returns=1)
         ref = ready[0]
-        key = refs[ref]
-        try:
-            res = TaskOutcome(key, ray.get(ref))
-        except Exception as exc:  # RayTaskError, WorkerCrashedError, ...
-            res = TaskOutcome(key, error=_describe(exc))
-        out[key] = res
-        if on_done is not None:
-            on_done(res)
+        _settle(out, refs[ref], functools.partial(ray.get, ref), on_done)
     return out
 
 
