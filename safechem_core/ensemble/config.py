@@ -100,9 +100,12 @@ class BcRnnTrainConfig(StrictModel):
 #: machine one torch thread trained ~8x faster than two (bench/bench_ensemble.py: threads fight
 #: the other tenants), so the CPU presets pin num_threads=1.
 PRESETS: dict[str, dict[str, Any]] = {
-    # a few hundred demos train in a couple of minutes on 2 CPU cores
+    # a few hundred demos train in a couple of minutes on 2 CPU cores. joint_delta: on MuJoCo
+    # lift (450 fsm-demo demos) the members then grasp and lift the vial in 43 of 48 rollouts,
+    # 3 of 48 with absolute targets (docs/results/pipeline_demo.md, bench/bench_quick_recipe.py)
     "quick": {
         "n_members": 5,
+        "action_frame": "joint_delta",
         "hidden_dim": 64,
         "n_modes": 5,
         "lr": 1e-3,

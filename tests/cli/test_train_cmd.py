@@ -91,6 +91,7 @@ def test_config_file_and_obs_keys(dataset: Path, tmp_path: Path) -> None:
                 "steps_per_epoch": 1,
                 "batch_size": 2,
                 "seq_length": 3,
+                "action_frame": "absolute",  # obs_keys below give 7-D observations
             }
         )
     )

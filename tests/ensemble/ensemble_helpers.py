@@ -42,7 +42,12 @@ def random_checkpoint(
     tensors["act_mean"] = torch.as_tensor(rng.normal(size=8), dtype=torch.float32)
     tensors["act_std"] = torch.as_tensor(rng.uniform(0.1, 1.0, size=8), dtype=torch.float32)
     cfg = train_config(
-        "quick", n_members=n_members, hidden_dim=hidden, n_layers=layers, n_modes=modes
+        "quick",
+        n_members=n_members,
+        hidden_dim=hidden,
+        n_layers=layers,
+        n_modes=modes,
+        action_frame="absolute",
     )
     meta = {"obs_dim": 29, "action_dim": 8, "n_members": n_members, "dataset": {"path": "none"}}
     return EnsembleCheckpoint(config=cfg, tensors=tensors, meta=meta), members

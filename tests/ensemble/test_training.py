@@ -26,6 +26,8 @@ TINY = {
     "batch_size": 8,
     "seq_length": 6,
     "num_threads": 1,
+    "action_frame": "absolute",  # the checks below use the recorded actions
+    "subset_fraction": 0.25,
 }
 
 
@@ -132,7 +134,9 @@ def _r2(pred: np.ndarray, truth: np.ndarray) -> float:
 @pytest.mark.slow
 def test_quick_ensemble_learns_a_smooth_policy_and_is_unsure_far_away(tmp_path: Path) -> None:
     path, eps = write_synthetic(tmp_path / "smooth.hdf5", n_demos=400, length=25, n_valid=20)
-    cfg = train_config("quick", epochs=8, steps_per_epoch=40, lr=3e-3, num_threads=1)
+    cfg = train_config(
+        "quick", epochs=8, steps_per_epoch=40, lr=3e-3, num_threads=1, action_frame="absolute"
+    )
     res = train_ensemble(path, cfg, tmp_path / "smooth.pt")
     est = BcRnnEnsemble.load(res.checkpoint, device="cpu")
     held = eps[-20:]  # mask/valid: never trained on
