@@ -19,7 +19,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--sims", default="mujoco", help="simulators (real components)")
     p.add_argument("--tasks", default="lift", help="tasks (real components)")
     p.add_argument("--out", default=None, help="run directory (default runs/<timestamp>)")
-    p.add_argument("--demos", type=int, default=150, help="scripted demos per task")
+    p.add_argument("--demos", type=int, default=450, help="scripted demos per task")
     p.add_argument("--members", type=int, default=5, help="ensemble size M to train")
     p.add_argument("--epochs", type=int, default=None, help="training epochs (preset's)")
     p.add_argument("--rollouts", type=int, default=None, help="rollouts per size")

@@ -24,7 +24,7 @@ from .stages import stage_calibrate, stage_evaluate, stage_rollouts
 class DemoSizes:
     """The demo's counts (each is a CLI flag)."""
 
-    demos: int = 150
+    demos: int = 450  # 150 are too few to learn lift (docs/results/pipeline_demo.md)
     members: int = 5
     epochs: int | None = None
     rollouts: int = 50
@@ -61,7 +61,12 @@ def real_config(run: RunDir, sims: list[str], tasks: list[str], sizes: DemoSizes
             "tasks": tasks,
             "estimator": {
                 "name": "bc-rnn-ensemble",
-                "config": {"checkpoint": str(run.root / "checkpoints" / "{task}.pt")},
+                # never resetting the LSTM state beats a reset every 16 steps for the quick
+                # preset's joint_delta members (docs/results/pipeline_demo.md)
+                "config": {
+                    "checkpoint": str(run.root / "checkpoints" / "{task}.pt"),
+                    "hidden_reset": "never",
+                },
             },
             "backup": {"name": "fsm", "config": {}},
             "rollouts": {"n_episodes": sizes.rollouts, "n_envs": 16},
