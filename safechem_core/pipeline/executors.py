@@ -12,6 +12,7 @@ import functools
 import multiprocessing as mp
 import traceback
 from collections.abc import Callable, Sequence
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any
 
@@ -75,7 +76,7 @@ def _settle(
     """Record one task's outcome: its result, or its error as text (never raised here)."""
     try:
         res = TaskOutcome(key, get())
-    except cf.process.BrokenProcessPool as exc:
+    except BrokenProcessPool as exc:
         res = TaskOutcome(key, error=f"worker process died ({exc})")
     except Exception as exc:  # RayTaskError, WorkerCrashedError, the task's own error, ...
         res = TaskOutcome(key, error=_describe(exc))
