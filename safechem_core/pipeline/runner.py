@@ -108,11 +108,8 @@ class BackupPolicy:
     def __init__(self, backup: BackupController) -> None:
         self.backup = backup
         self.estimator_s = 0.0
-        self._n = 0
 
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
-        if n_envs is not None:
-            self._n = n_envs
         self.backup.reset(n_envs=n_envs, mask=mask)
 
     def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
