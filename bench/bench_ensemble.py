@@ -110,17 +110,18 @@ def bench_inference(args: argparse.Namespace) -> None:
         for n_envs in (1, 100):
             rng = np.random.default_rng(0)
             obs = rng.normal(size=(n_envs, 29))
-            est = BcRnnEnsemble(ckpt, "bench", device="cpu", hidden_reset="never")
-            est.reset(n_envs)
             loop = MemberLoop(members, ckpt, n_envs)
             reps = args.repeats if n_envs == 1 else max(5, args.repeats // 4)
-            t_batched = _median_ms(functools.partial(est.predict, obs), reps)
             t_loop = _median_ms(functools.partial(loop.predict, obs), reps)
-            print(
-                f"  threads={threads} n_envs={n_envs:3d}: batched {t_batched:8.2f} ms/step | "
-                f"member loop {t_loop:8.2f} ms/step | batched is {t_loop / t_batched:5.1f}x "
-                f"faster | {load()}"
-            )
+            row = f"  threads={threads} n_envs={n_envs:3d}: member loop {t_loop:7.2f} ms"
+            for precision in ("float32", "bfloat16"):
+                est = BcRnnEnsemble(
+                    ckpt, "bench", device="cpu", hidden_reset="never", precision=precision
+                )
+                est.reset(n_envs)
+                t = _median_ms(functools.partial(est.predict, obs), reps)
+                row += f" | batched {precision} {t:7.2f} ms ({t_loop / t:4.1f}x)"
+            print(f"{row} | {load()}")
 
 
 # ---------------------------------------------------------------------- training

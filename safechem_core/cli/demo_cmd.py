@@ -20,7 +20,10 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--tasks", default="lift", help="tasks (real components)")
     p.add_argument("--out", default=None, help="run directory (default runs/<timestamp>)")
     p.add_argument("--demos", type=int, default=450, help="scripted demos per task")
-    p.add_argument("--members", type=int, default=5, help="ensemble size M to train")
+    p.add_argument(
+        "--preset", default="quick", help="training preset: quick (default), cpu or paper"
+    )
+    p.add_argument("--members", type=int, default=None, help="ensemble size M (preset's)")
     p.add_argument("--epochs", type=int, default=None, help="training epochs (preset's)")
     p.add_argument("--rollouts", type=int, default=None, help="rollouts per size")
     p.add_argument("--sizes", default=None, help="sweep sizes (default 1,5)")
@@ -49,7 +52,9 @@ def run(args: argparse.Namespace) -> int:
     )
 
     rd = demo_dir(args.out)
-    sizes = DemoSizes(demos=args.demos, members=args.members, epochs=args.epochs)
+    sizes = DemoSizes(
+        demos=args.demos, members=args.members, epochs=args.epochs, preset=args.preset
+    )
     before = None
     if args.sim == "toy":
         base = toy_config()

@@ -116,9 +116,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     # the best ensemble a 2-core machine trains in about half an hour: 15 members so that the
     # paper's sizes 1/5/10/15 can be evaluated; 15 x 1500 steps x 1600 samples at ~20k
-    # timestep-samples/s (measured at hidden 128, one thread)
+    # timestep-samples/s (measured at hidden 128, one thread); joint_delta as for quick
     "cpu": {
         "n_members": 15,
+        "action_frame": "joint_delta",
         "hidden_dim": 128,
         "n_modes": 5,
         "lr": 1e-3,
@@ -143,6 +144,9 @@ def train_config(preset: str = "quick", **overrides: Any) -> BcRnnTrainConfig:
     return cfg
 
 
+Precision = Literal["float32", "bfloat16"]
+
+
 class BcRnnEnsembleConfig(StrictModel):
     """How to load a trained ensemble as an `UncertaintyEstimator` (``create("estimator",
     "bc-rnn-ensemble", checkpoint=..., members=k)``)."""
@@ -163,6 +167,12 @@ class BcRnnEnsembleConfig(StrictModel):
         "robomimic's rollouts do (every training sequence length), 'never' carries it forever",
     )
     num_threads: int | None = Field(None, ge=1, description="torch CPU threads (None: leave)")
+    precision: Precision = Field(
+        "float32",
+        description="'float32' (exact: equals each member's own nn.LSTM to 1e-5) or 'bfloat16' "
+        "(the LSTM weights in bfloat16, accumulation and cell state in float32: half the "
+        "memory traffic per step; its variances differ slightly, so thresholds are bound to it)",
+    )
 
     @field_validator("hidden_reset")
     @classmethod

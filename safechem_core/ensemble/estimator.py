@@ -21,9 +21,9 @@ from ..layout import JOINT_POS
 from ..uncertainty import ensemble_variance
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
-from .config import ActionMode, BcRnnEnsembleConfig
+from .config import ActionMode, BcRnnEnsembleConfig, Precision
 from .gmm import best_mode_action, mixture_mean_action, split_means_logits
-from .model import lstm_cell_step
+from .model import bf16_weights, lstm_cell_step, lstm_cell_step_bf16
 
 
 class BcRnnEnsemble(UncertaintyEstimator):
@@ -37,12 +37,14 @@ class BcRnnEnsemble(UncertaintyEstimator):
         action_mode: 'best_mode' or 'mixture_mean'.
         hidden_reset: restart an env's LSTM state every this many steps ('seq_length': the
             training sequence length, as robomimic's rollouts do; 'never').
+        precision: 'float32' (exact) or 'bfloat16' (LSTM weights in bfloat16, accumulation in
+            float32; about half the time per step on CPU, see bench/bench_ensemble.py).
 
     Attributes:
         checkpoint_hash: the content hash, suffixed with ``+members=k`` when fewer than all
-            members are used, ``+mixture_mean`` in that mode and ``+hidden_reset=...`` when it
-            is not the default (thresholds calibrated for one such variant must not be used
-            with another: their variances differ).
+            members are used, ``+mixture_mean`` in that mode, ``+bfloat16`` in that precision
+            and ``+hidden_reset=...`` when it is not the default (thresholds calibrated for
+            one such variant must not be used with another: their variances differ).
     """
 
     def __init__(
@@ -54,6 +56,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
         device: str = "auto",
         action_mode: ActionMode = "best_mode",
         hidden_reset: int | str = "seq_length",
+        precision: Precision = "float32",
     ) -> None:
         total = checkpoint.n_members
         k = total if members is None else int(members)
@@ -66,6 +69,9 @@ class BcRnnEnsemble(UncertaintyEstimator):
             raise ConfigError(
                 f"action_mode={action_mode!r}. Fix: use 'best_mode' or 'mixture_mean'."
             )
+        if precision not in ("float32", "bfloat16"):
+            raise ConfigError(f"precision={precision!r}. Fix: use 'float32' or 'bfloat16'.")
+        self.precision: Precision = precision
         self.device = resolve_device(device)
         self.shape = checkpoint.shape
         self.config = checkpoint.config
@@ -81,6 +87,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             self.hidden_reset = int(hidden_reset)
         suffix = "" if k == total else f"+members={k}"
         suffix += "+mixture_mean" if action_mode == "mixture_mean" else ""
+        suffix += "+bfloat16" if precision == "bfloat16" else ""
         if self.hidden_reset != checkpoint.config.seq_length:
             suffix += f"+hidden_reset={self.hidden_reset or 'never'}"
         self.content_hash = content_hash
@@ -88,6 +95,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
         t = checkpoint.tensors
         dev = self.device
         self._w = [t[f"w{i}"][:k].to(dev).contiguous() for i in range(self.shape.n_layers)]
+        if precision == "bfloat16":
+            self._w = [bf16_weights(w) for w in self._w]
         self._b = [
             t[f"b{i}"][:k].to(dev).unsqueeze(1).contiguous() for i in range(self.shape.n_layers)
         ]
@@ -113,6 +122,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
         device: str = "auto",
         action_mode: ActionMode = "best_mode",
         hidden_reset: int | str = "seq_length",
+        precision: Precision = "float32",
     ) -> BcRnnEnsemble:
         """Load a checkpoint file (verified; a bad file is a `CheckpointError`)."""
         ckpt, digest = load_checkpoint(path)
@@ -123,6 +133,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             device=device,
             action_mode=action_mode,
             hidden_reset=hidden_reset,
+            precision=precision,
         )
 
     @classmethod
@@ -136,6 +147,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             device=config.device,
             action_mode=config.action_mode,
             hidden_reset=config.hidden_reset,
+            precision=config.precision,
         )
 
     # ------------------------------------------------------------------ state
@@ -221,10 +233,11 @@ class BcRnnEnsemble(UncertaintyEstimator):
         x = (obs.to(self.device) - self._obs_mean) / self._obs_std
         self._z[0][:, :, :d0] = x  # broadcast over members
         top = None
+        cell = lstm_cell_step_bf16 if self.precision == "bfloat16" else lstm_cell_step
         for layer in range(self.shape.n_layers):
             z = self._z[layer]
             start = d0 if layer == 0 else h
-            h_new, c_new = lstm_cell_step(z, self._w[layer], self._b[layer], self._c[layer])
+            h_new, c_new = cell(z, self._w[layer], self._b[layer], self._c[layer])
             self._c[layer].copy_(c_new)
             z[:, :, start:] = h_new
             if layer + 1 < self.shape.n_layers:

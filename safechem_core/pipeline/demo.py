@@ -25,12 +25,28 @@ class DemoSizes:
     """The demo's counts (each is a CLI flag)."""
 
     demos: int = 450  # 150 are too few to learn lift (docs/results/pipeline_demo.md)
-    members: int = 5
-    epochs: int | None = None
+    members: int | None = None  # None: the preset's
+    epochs: int | None = None  # None: the preset's
+    preset: str = "quick"
     rollouts: int = 50
     sizes: tuple[int, ...] = (1, 5)
     groups: int = 2
     episodes: int = 20
+
+    def train_overrides(self) -> dict[str, Any]:
+        """The preset fields these counts replace."""
+        out: dict[str, Any] = {}
+        if self.members is not None:
+            out["n_members"] = self.members
+        if self.epochs is not None:
+            out["epochs"] = self.epochs
+        return out
+
+    def n_members(self) -> int:
+        """The ensemble size the training will produce."""
+        from ..ensemble.config import train_config
+
+        return train_config(self.preset, **self.train_overrides()).n_members
 
 
 def toy_config(**evaluation: Any) -> PipelineConfig:
@@ -71,7 +87,7 @@ def real_config(run: RunDir, sims: list[str], tasks: list[str], sizes: DemoSizes
             "backup": {"name": "fsm", "config": {}},
             "rollouts": {"n_episodes": sizes.rollouts, "n_envs": 16},
             "evaluation": {
-                "sizes": [k for k in sizes.sizes if k <= sizes.members],
+                "sizes": [k for k in sizes.sizes if k <= sizes.n_members()],
                 "n_groups": sizes.groups,
                 "episodes_per_group": sizes.episodes,
                 "n_envs": 16,
@@ -88,7 +104,7 @@ def make_demos_and_train(
     say: Callable[[str], None],
     progress: bool = True,
 ) -> None:
-    """Scripted demonstrations (`safechem_core.demos`) and a quick ensemble per task
+    """Scripted demonstrations (`safechem_core.demos`) and an ensemble per task
     (`safechem_core.ensemble`); existing files are kept (a rerun resumes)."""
     from ..demos import collect_demos
     from ..ensemble.config import train_config
@@ -104,11 +120,8 @@ def make_demos_and_train(
             rep = collect_demos(sim, task, sizes.demos, demos, n_envs=16, progress=progress)
             say(f"demos: {rep.n_demos} of {rep.n_attempts} attempts in {rep.seconds:.0f} s")
         if not ckpt.exists():
-            overrides: dict[str, Any] = {"n_members": sizes.members}
-            if sizes.epochs is not None:
-                overrides["epochs"] = sizes.epochs
-            tcfg = train_config("quick", **overrides)
-            say(f"train: {tcfg.n_members} members x {tcfg.epochs} epochs (quick preset)")
+            tcfg = train_config(sizes.preset, **sizes.train_overrides())
+            say(f"train: {tcfg.n_members} members x {tcfg.epochs} epochs ({sizes.preset} preset)")
             train_ensemble(demos, tcfg, ckpt, progress=progress)
         if not done_before:  # a resumed run keeps the record of the run that made them
             run.record_stage(f"train:{task}", [demos, ckpt], time.perf_counter() - t0)

@@ -15,6 +15,7 @@ from ensemble_helpers import random_checkpoint  # noqa: E402
 
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
+from safechem_core.errors import ConfigError  # noqa: E402
 
 
 def reference_actions(
@@ -103,6 +104,35 @@ def test_first_k_members_are_the_first_k() -> None:
     assert full.checkpoint_hash == "abc" and part.checkpoint_hash == "abc+members=2"
     never = BcRnnEnsemble(ckpt, "abc", device="cpu", members=2, hidden_reset="never")
     assert never.checkpoint_hash == "abc+members=2+hidden_reset=never"
+
+
+def test_bfloat16_precision_tracks_float32_and_is_bound_to_its_thresholds() -> None:
+    # mixture_mean: a continuous function of the weights (best_mode may flip a near-tied mode)
+    ckpt, _ = random_checkpoint(n_members=4, hidden=32, layers=2)
+    f32 = BcRnnEnsemble(ckpt, "abc", device="cpu", action_mode="mixture_mean")
+    bf16 = BcRnnEnsemble(
+        ckpt, "abc", device="cpu", action_mode="mixture_mean", precision="bfloat16"
+    )
+    assert bf16._w[0].dtype == torch.bfloat16 and f32._w[0].dtype == torch.float32
+    assert bf16.checkpoint_hash == "abc+mixture_mean+bfloat16"
+    rng = np.random.default_rng(4)
+    f32.reset(3)
+    bf16.reset(3)
+    diffs, scales = [], []
+    for t in range(20):
+        if t == 9:
+            mask = np.array([False, True, False])
+            f32.reset(mask=mask)
+            bf16.reset(mask=mask)
+        obs = rng.normal(size=(3, 29))
+        a, b = f32.predict(obs), bf16.predict(obs)
+        diffs.append(np.abs(a.member_actions - b.member_actions).max())
+        scales.append(np.abs(a.member_actions).max())
+        assert b.member_actions.dtype == np.float64 and np.isfinite(b.sigma2).all()
+    # bfloat16 keeps 8 mantissa bits (relative 2^-9 per weight): measured ~0.6 % of the scale
+    assert 0.0 < max(diffs) < 0.03 * max(scales)
+    with pytest.raises(ConfigError, match="precision='half'"):
+        BcRnnEnsemble(ckpt, "abc", device="cpu", precision="half")  # type: ignore[arg-type]
 
 
 def test_outputs_are_float64_finite_and_far_inputs_stay_finite() -> None:

@@ -148,6 +148,14 @@ def test_create_through_the_registry(host: object, checkpoint_file: Path) -> Non
         device="cpu",
     )
     assert mixed.checkpoint_hash.endswith("+mixture_mean")
+    fast = safechem_core.create(
+        "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), precision="bfloat16"
+    )
+    assert fast.precision == "bfloat16" and fast.checkpoint_hash.endswith("+bfloat16")
+    with pytest.raises(ConfigError, match="precision"):
+        safechem_core.create(
+            "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), precision="fp8"
+        )
     with pytest.raises(ConfigError, match="members=9 but the checkpoint holds 3"):
         safechem_core.create(
             "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), members=9
@@ -158,6 +166,15 @@ def test_create_through_the_registry(host: object, checkpoint_file: Path) -> Non
         )
 
 
-@pytest.mark.parametrize("members", [1, 3])
-def test_conformance_kit(checkpoint_file: Path, members: int) -> None:
-    check_estimator(lambda: BcRnnEnsemble.load(checkpoint_file, members=members, device="cpu"))
+@pytest.mark.parametrize(
+    ("members", "precision"), [(1, "float32"), (3, "float32"), (3, "bfloat16")]
+)
+def test_conformance_kit(checkpoint_file: Path, members: int, precision: str) -> None:
+    check_estimator(
+        lambda: BcRnnEnsemble.load(
+            checkpoint_file,
+            members=members,
+            device="cpu",
+            precision=precision,  # type: ignore[arg-type]
+        )
+    )
