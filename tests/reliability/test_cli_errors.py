@@ -131,3 +131,17 @@ def test_malformed_config(workdir: Path) -> None:
 def test_not_a_dataset(workdir: Path) -> None:
     proc = cli("train", "--dataset", "ens.pt", "--out", "x.pt", cwd=workdir)
     assert_clean_error(proc, "ens.pt", "not a readable HDF5 file")
+
+
+def test_unknown_demo_preset_is_refused_before_any_work(workdir: Path) -> None:
+    proc = cli("demo", "--preset", "laptop", "--out", "run_preset", "--no-progress", cwd=workdir)
+    assert_clean_error(proc, "unknown preset 'laptop'", "cpu")
+    assert not (workdir / "run_preset" / "demos").exists()  # refused before the demos stage
+
+
+def test_demo_sizes_follow_the_preset() -> None:
+    from safechem_core.pipeline.demo import DemoSizes
+
+    assert DemoSizes().n_members() == 5  # quick
+    assert DemoSizes(preset="cpu").n_members() == 15
+    assert DemoSizes(preset="cpu", members=10).train_overrides() == {"n_members": 10}
