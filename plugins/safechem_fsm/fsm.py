@@ -687,7 +687,15 @@ class FsmController(BackupController):
                 pos = state.tcp_pos[i] - 0.10 * axis + 0.04 * up
             else:
                 pos = state.tcp_pos[i] + 0.10 * up
-            return pos, quat, opened, False
+            grip = opened
+            width = float(np.sum(state.finger_pos[i]))
+            radius = lay.get("object_radius_m", spec.object.radius_m)
+            if name == "clear" and width < 2.0 * radius - 0.002:
+                # fingers closed beside the object, not around it: opening them here would
+                # sweep a finger into it (taken over measured: a vial knocked over or flung
+                # off its stand); back off as they are, the approach opens them far away
+                grip = float(np.clip(width, 0.0, opened))
+            return pos, quat, grip, False
         raise ValueError(f"phase {name!r} has no waypoint")
 
     def _plan_grasp(self, i: int, state: TaskState, spec: TaskSpec) -> None:

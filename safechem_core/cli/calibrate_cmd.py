@@ -35,7 +35,7 @@ def add_parser(sub: Any) -> None:
         action="store_true",
         help="also the (window, n_peaks) grid search with lead times (safechem_core.pipeline): "
         "ROLLOUTS is a run directory (all its rollouts) or one pipeline rollouts .hdf5 (then "
-        "the outputs go beside --out)",
+        "the outputs go beside --out); exits 3 when some size could not be calibrated",
     )
     p.set_defaults(func=run)
 

@@ -131,12 +131,18 @@ def stage_evaluate(
 
 
 def calibrate_cli(target: str, out: str, say: Say = print) -> int:
-    """`calibrate --grid`: a run directory (every rollouts file) or one rollouts file."""
+    """`calibrate --grid`: a run directory (every rollouts file) or one rollouts file.
+
+    Returns 0, or 3 when some size of a run directory could not be calibrated (its reason is
+    in ``calibration_error.txt``; the hybrid rows of that size will be reported ``n/c``)."""
     path = Path(target)
+    missing = 0
     if path.is_dir():
         run = RunDir(path)
         cfg = run.config()
         reports = stage_calibrate(run, cfg, say)
+        missing = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
+        missing -= len(reports)
     else:
         cfg = PipelineConfig()
         out_dir = Path(out).parent if Path(out).suffix == ".json" else Path(out)
@@ -151,4 +157,11 @@ def calibrate_cli(target: str, out: str, say: Say = print) -> int:
             if path.is_dir()
             else ""
         )
+    if missing:
+        say(
+            f"{missing} (simulator, task, size) could not be calibrated: see their "
+            "calibration_error.txt. Fix: more rollouts (successful ones are what the "
+            "thresholds are fitted on), or a better-trained ensemble."
+        )
+        return 3
     return 0

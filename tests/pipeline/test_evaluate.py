@@ -132,7 +132,7 @@ def test_a_killed_worker_is_resumed_or_reported(host, tmp_path, retries, small_c
 
 
 def test_sizes_without_thresholds_are_reported_not_dropped(tmp_path, host, small_config) -> None:
-    from safechem_core.pipeline.stages import stage_evaluate
+    from safechem_core.pipeline.stages import calibrate_cli, stage_evaluate
 
     data = small_config().model_dump(mode="json")
     data["estimator"] = {"name": "toy-risky", "config": {"risk": 1.0}}  # every episode drops
@@ -142,6 +142,9 @@ def test_sizes_without_thresholds_are_reported_not_dropped(tmp_path, host, small
     stage_rollouts(run, cfg)
     assert stage_calibrate(run, cfg) == []  # nothing to calibrate on: no success
     assert (run.calibration("toy", "toy", 4) / "calibration_error.txt").exists()
+    said: list[str] = []
+    assert calibrate_cli(str(run.root), "unused", said.append) == 3  # not a silent success
+    assert "could not be calibrated" in said[-1]
     rep = stage_evaluate(run, cfg)
     assert rep.uncalibrated == ["toy/toy M=4 θ0.9", "toy/toy M=4 θ0.99"]
     assert not any(r.mode == "hybrid" for r in rep.rows)
