@@ -131,7 +131,19 @@ def test_lost_grasp_with_object_upright_reapproaches_via_clear() -> None:
     fsm.reset(n_envs=1)
     out = fsm.act(state, np.zeros((1, 29)))
     assert out.phase == ["clear"]
-    assert out.action[0, 7] == pytest.approx(0.08)
+    assert out.action[0, 7] == pytest.approx(0.08)  # fingers around the object: open
+
+
+def test_closed_fingers_beside_the_object_back_off_before_opening() -> None:
+    base = synthetic_state("lift", n=1)
+    q = _grasp_posture("lift", base)
+    state = synthetic_state("lift", n=1, q=q[None])
+    state.finger_pos[:] = 0.004  # closed on nothing, next to the vial: opening would hit it
+    fsm = FsmController()
+    fsm.reset(n_envs=1)
+    out = fsm.act(state, np.zeros((1, 29)))
+    assert out.phase == ["clear"]
+    assert out.action[0, 7] == pytest.approx(0.008)  # kept as it is while backing off
 
 
 def test_mask_and_masked_reset_touch_only_their_envs() -> None:
