@@ -1,16 +1,16 @@
 """The ``bc-rnn-ensemble`` estimator: M BC-RNN members advanced in one batched computation.
 
-Per control step, for all members and envs at once: normalise the observation, one
-`torch.baddbmm` per LSTM layer over the member dimension (`lstm_cell_step`), one for the GMM
-head, then each member's action (the mean of its most likely component, or the mixture mean),
-de-normalised to the env's units (plus the observed joint positions for a checkpoint trained
-with ``action_frame="joint_delta"``). No Python loop over members.
+Per control step, for all members and envs at once: normalise the observation, one batched
+GEMM per LSTM layer over the member dimension (`safechem_core.ensemble.kernels`, float32 or
+bfloat16 weights), one for the GMM head, then each member's action (the mean of its most
+likely component, or the mixture mean), de-normalised to the env's units (plus the observed
+joint positions for a checkpoint trained with ``action_frame="joint_delta"``). No Python
+loop over members.
 """
 
 from __future__ import annotations
 
 import os
-from typing import Any
 
 import numpy as np
 import torch
@@ -23,7 +23,7 @@ from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
 from .config import ActionMode, BcRnnEnsembleConfig, Precision
 from .gmm import best_mode_action, mixture_mean_action, split_means_logits
-from .model import bf16_weights, lstm_cell_step, lstm_cell_step_bf16
+from .kernels import Bfloat16Stack, Float32Stack
 
 
 class BcRnnEnsemble(UncertaintyEstimator):
@@ -94,12 +94,13 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self.checkpoint_hash = content_hash + suffix
         t = checkpoint.tensors
         dev = self.device
-        self._w = [t[f"w{i}"][:k].to(dev).contiguous() for i in range(self.shape.n_layers)]
-        if precision == "bfloat16":
-            self._w = [bf16_weights(w) for w in self._w]
-        self._b = [
-            t[f"b{i}"][:k].to(dev).unsqueeze(1).contiguous() for i in range(self.shape.n_layers)
-        ]
+        layers = range(self.shape.n_layers)
+        stack = Bfloat16Stack if precision == "bfloat16" else Float32Stack
+        self._stack = stack(
+            self.shape,
+            [t[f"w{i}"][:k].to(dev) for i in layers],
+            [t[f"b{i}"][:k].to(dev) for i in layers],
+        )
         self._head_w = t["head_w"][:k].to(dev).contiguous()
         self._head_b = t["head_b"][:k].to(dev).unsqueeze(1).contiguous()
         self._obs_mean = t["obs_mean"].to(dev)
@@ -107,8 +108,6 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self._act_mean = t["act_mean"].to(dev)
         self._act_std = t["act_std"].to(dev)
         self.n_envs = 0
-        self._z: list[torch.Tensor] = []  # per layer (M, N, in + H): [input | h]
-        self._c: list[torch.Tensor] = []  # per layer (M, N, H)
         self._steps = np.zeros(0, dtype=np.int64)  # steps since each env's last reset
 
     # ------------------------------------------------------------------ construction
@@ -162,24 +161,13 @@ class BcRnnEnsemble(UncertaintyEstimator):
                     "bool per env, or call reset(n_envs=...) first."
                 )
             if m.any():
-                idx = torch.as_tensor(np.flatnonzero(m), device=self.device)
-                d0 = self.shape.obs_dim
-                for layer, (z, c) in enumerate(zip(self._z, self._c)):
-                    start = d0 if layer == 0 else self.shape.hidden_dim
-                    z[:, idx, start:] = 0.0
-                    c[:, idx] = 0.0
+                self._stack.reset_envs(torch.as_tensor(np.flatnonzero(m), device=self.device))
                 self._steps[m] = 0
             return
         n = self.n_envs if n_envs is None else int(n_envs)
         if n < 1:
             raise ValueError(f"n_envs={n_envs}: need at least one env (call reset(n_envs=...)).")
-        h = self.shape.hidden_dim
-        opts: dict[str, Any] = {"device": self.device, "dtype": torch.float32}
-        self._z = [
-            torch.zeros(self.n_members, n, self.shape.in_dim(i) + h, **opts)
-            for i in range(self.shape.n_layers)
-        ]
-        self._c = [torch.zeros(self.n_members, n, h, **opts) for _ in range(self.shape.n_layers)]
+        self._stack.reset(n)
         self._steps = np.zeros(n, dtype=np.int64)
         self.n_envs = n
 
@@ -229,21 +217,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
     @torch.inference_mode()
     def _step(self, obs: torch.Tensor) -> np.ndarray:
         """Advance every member and env one step; return `(M, N, A)` actions (env units)."""
-        d0, h = self.shape.obs_dim, self.shape.hidden_dim
         x = (obs.to(self.device) - self._obs_mean) / self._obs_std
-        self._z[0][:, :, :d0] = x  # broadcast over members
-        top = None
-        cell = lstm_cell_step_bf16 if self.precision == "bfloat16" else lstm_cell_step
-        for layer in range(self.shape.n_layers):
-            z = self._z[layer]
-            start = d0 if layer == 0 else h
-            h_new, c_new = cell(z, self._w[layer], self._b[layer], self._c[layer])
-            self._c[layer].copy_(c_new)
-            z[:, :, start:] = h_new
-            if layer + 1 < self.shape.n_layers:
-                self._z[layer + 1][:, :, :h] = h_new
-            top = h_new
-        assert top is not None
+        top = self._stack.step(x)
         raw = torch.baddbmm(self._head_b, top, self._head_w)
         means, logits = split_means_logits(raw, self.shape.n_modes, self.shape.action_dim)
         if self.action_mode == "best_mode":

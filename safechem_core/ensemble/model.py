@@ -100,59 +100,6 @@ def unstack_member(tensors: dict[str, torch.Tensor], shape: NetShape, index: int
     return net
 
 
-def lstm_cell_step(
-    z: torch.Tensor, w: torch.Tensor, b: torch.Tensor, c: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """One LSTM step for all members at once.
-
-    Args:
-        z: `(M, N, in + H)` the input and the previous hidden state, concatenated.
-        w: `(M, in + H, 4H)`; b: `(M, 1, 4H)`.
-        c: `(M, N, H)` previous cell state.
-
-    Returns:
-        `(h, c)`, each `(M, N, H)`.
-    """
-    return lstm_gate_update(torch.baddbmm(b, z, w), c)
-
-
-def lstm_cell_step_bf16(
-    z: torch.Tensor, w_t: torch.Tensor, b: torch.Tensor, c: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """`lstm_cell_step` with the weights in bfloat16, stored transposed.
-
-    `w_t` is `(M, 4H, K)` bfloat16 (``w.transpose(1, 2)``, see `bf16_weights`): oneDNN's
-    bfloat16 batched GEMM is fastest in this orientation on CPU (bench/bench_ensemble.py), and
-    with K padded to a multiple of 16 (zero weights; 429 -> 432 cut that GEMM from 1.5 to
-    1.1 ms at M = 15, H = 400). The product accumulates in float32; bias, gates and the cell
-    state stay float32.
-    """
-    zb = z.to(torch.bfloat16)
-    if w_t.shape[-1] > zb.shape[-1]:
-        zb = nn.functional.pad(zb, (0, w_t.shape[-1] - zb.shape[-1]))
-    prod = torch.bmm(w_t, zb.transpose(1, 2))  # (M, 4H, N)
-    return lstm_gate_update(prod.transpose(1, 2).float() + b, c)
-
-
-def bf16_weights(w: torch.Tensor, multiple: int = 16) -> torch.Tensor:
-    """`w` `(M, in + H, 4H)` as the `(M, 4H, K)` bfloat16 tensor `lstm_cell_step_bf16` takes,
-    K = in + H rounded up to `multiple` with zero columns."""
-    k = w.shape[1]
-    w_t = w.transpose(1, 2)
-    pad = -k % multiple
-    if pad:
-        w_t = nn.functional.pad(w_t, (0, pad))
-    return w_t.contiguous().to(torch.bfloat16)
-
-
-def lstm_gate_update(gates: torch.Tensor, c: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """`(h, c)` from the pre-activation `gates` `(M, N, 4H)` (order i, f, g, o) and `c`."""
-    i, f, g, o = gates.chunk(4, dim=-1)
-    c_new = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-    h_new = torch.sigmoid(o) * torch.tanh(c_new)
-    return h_new, c_new
-
-
 class GroupedNet(nn.Module):
     """All members as stacked parameters, for training every member in one computation.
 

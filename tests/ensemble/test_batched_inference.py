@@ -113,7 +113,7 @@ def test_bfloat16_precision_tracks_float32_and_is_bound_to_its_thresholds() -> N
     bf16 = BcRnnEnsemble(
         ckpt, "abc", device="cpu", action_mode="mixture_mean", precision="bfloat16"
     )
-    assert bf16._w[0].dtype == torch.bfloat16 and f32._w[0].dtype == torch.float32
+    assert bf16._stack.w[0].dtype == torch.bfloat16 and f32._stack.w[0].dtype == torch.float32
     assert bf16.checkpoint_hash == "abc+mixture_mean+bfloat16"
     rng = np.random.default_rng(4)
     f32.reset(3)
