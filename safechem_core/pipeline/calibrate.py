@@ -6,12 +6,18 @@ Per component, the thresholds come from the non-zero variances of the successful
 switch rule fires at some step of it (offline, `safechem_core.switching.detect`). Per cell:
 detection rate, false-alarm rate, F1 and the lead time (steps from the first firing to the
 failure event, the episode's last step).
+
+With `NominalSettings` ``demos`` (or ``auto`` and too few successful rollouts) the nominal
+variances come from the demonstrations replayed through the ensemble instead
+(`demo_variances`), which then also serve as the grid's negatives.
 """
 
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,6 +29,9 @@ from ..schemas import Thresholds
 from ..switching import detect
 from .config import CalibrationReport, GridCell, PipelineConfig
 from .rollouts import RolloutSet, load_rollouts
+
+if TYPE_CHECKING:
+    from ..interfaces import UncertaintyEstimator
 from .tables import csv_table, markdown_table
 
 
@@ -32,11 +41,89 @@ def success_samples(rollouts: RolloutSet, components: list[int]) -> list[np.ndar
     if not good:
         raise CalibrationError(
             f"{rollouts.path}: none of the {len(rollouts.sigma2)} rollouts succeeded, so there "
-            "is no nominal variance to calibrate on. Fix: improve the policy or add episodes."
+            "is no nominal variance to calibrate on. Fix: improve the policy, add episodes, "
+            "or calibrate on the demonstrations (nominal.source 'auto' or 'demos')."
         )
+    return _samples(good, components)
+
+
+def demo_variances(
+    estimator: UncertaintyEstimator, demos_path: str | os.PathLike[str], max_demos: int
+) -> tuple[list[np.ndarray], list[str]]:
+    """The ensemble's per-step variance along demonstrations (teacher-forced).
+
+    The first `max_demos` demos of the ``mask/valid`` split (held out from every member),
+    then of the rest, are stepped together as envs from a fresh state; an env whose demo has
+    ended repeats its last observation and its steps are dropped.
+
+    Returns:
+        Per demo a `(T_d, A)` sigma2 array, and the demo names.
+    """
+    from ..datasets import read_robomimic
+
+    ds = read_robomimic(demos_path, with_hash=False)
+    valid = set(ds.masks.get("valid", []))
+    ordered = [e for e in ds.episodes if e.name in valid]
+    ordered += [e for e in ds.episodes if e.name not in valid]
+    eps = ordered[:max_demos]
+    if not eps:
+        raise CalibrationError(f"{demos_path}: holds no demonstrations. Fix: collect some.")
+    lengths = np.array([e.obs.shape[0] for e in eps])
+    estimator.reset(n_envs=len(eps))
+    sig: list[np.ndarray] = []
+    for t in range(int(lengths.max())):
+        obs = np.stack([e.obs[min(t, n - 1)] for e, n in zip(eps, lengths)])
+        sig.append(np.asarray(estimator.predict(obs).sigma2, dtype=np.float64))
+    stacked = np.stack(sig, axis=1)  # (E, T_max, A)
+    return [stacked[e, :n] for e, n in enumerate(lengths)], [e.name for e in eps]
+
+
+def with_demo_negatives(rollouts: RolloutSet, traces: list[np.ndarray]) -> RolloutSet:
+    """`rollouts` plus the demo `traces` as successful (negative) episodes."""
+    n = len(traces)
+    return replace(
+        rollouts,
+        sigma2=[*rollouts.sigma2, *traces],
+        success=np.concatenate([rollouts.success, np.ones(n, dtype=bool)]),
+        violation_kind=[*rollouts.violation_kind, *([None] * n)],
+        length=np.concatenate([rollouts.length, [t.shape[0] for t in traces]]).astype(int),
+        seed=np.concatenate([rollouts.seed, -np.ones(n, dtype=int)]),
+    )
+
+
+def _nominal_from_demos(
+    cfg: PipelineConfig, ro: RolloutSet, root: Path
+) -> tuple[RolloutSet, list[np.ndarray]]:
+    """(the grid's episode set, the nominal traces) from the demos (`NominalSettings`)."""
+    from .components import make_estimator
+
+    nom = cfg.nominal
+    sim, task = str(ro.attrs.get("simulator", "")), str(ro.attrs.get("task", ""))
+    size = int(ro.attrs.get("size", 0))
+    path = Path(str(nom.demos).replace("{task}", task))
+    path = path if path.is_absolute() else root / path
+    if not path.exists():
+        raise CalibrationError(
+            f"{ro.path}: {int(ro.success.sum())} successful rollouts, and the demos file "
+            f"{path} (nominal.demos) does not exist. Fix: point nominal.demos at the "
+            "demonstrations the ensemble was trained on."
+        )
+    est = make_estimator(cfg, sim, task, size)
+    got = getattr(est, "checkpoint_hash", None)
+    if ro.checkpoint_hash and got != ro.checkpoint_hash:
+        raise CalibrationError(
+            f"{ro.path}: its rollouts come from checkpoint {ro.checkpoint_hash[:16]}... but the "
+            f"configured estimator is {str(got)[:16]}...; thresholds would not match. Fix: "
+            "calibrate with the config the rollouts were made with."
+        )
+    traces, _ = demo_variances(est, path, nom.max_demos)
+    return with_demo_negatives(ro, traces), traces
+
+
+def _samples(traces: list[np.ndarray], components: list[int]) -> list[np.ndarray]:
     cols = []
     for c in components:
-        v = np.concatenate([s[:, c] for s in good])
+        v = np.concatenate([s[:, c] for s in traces])
         cols.append(v[v > 0.0])
     return cols
 
@@ -131,12 +218,18 @@ def calibrate_rollouts(
     root = Path(run_root) if run_root is not None else out
     comps = list(cfg.components)
     calibrator = get_host().create("calibrator", cfg.calibrator.name, **cfg.calibrator.config)
+    nom = cfg.nominal
+    from_demos = nom.source == "demos" or (
+        nom.source == "auto" and int(ro.success.sum()) < nom.min_success
+    )
+    episodes, traces = _nominal_from_demos(cfg, ro, root) if from_demos else (ro, [])
+    samples = _samples(traces, comps) if from_demos else success_samples(ro, comps)
     thresholds: Thresholds = calibrator.calibrate(
-        success_samples(ro, comps), tuple(cfg.quantiles), ro.checkpoint_hash, components=comps
+        samples, tuple(cfg.quantiles), ro.checkpoint_hash, components=comps
     )
     theta = thresholds.theta_for(cfg.grid.quantile)
     cells = grid_search(
-        ro, theta, comps, cfg.grid.windows, cfg.grid.n_peaks, cfg.grid.min_components
+        episodes, theta, comps, cfg.grid.windows, cfg.grid.n_peaks, cfg.grid.min_components
     )
     best = choose(cells)
     thresholds = thresholds.model_copy(update={"window": best.window, "n_peaks": best.n_peaks})
@@ -178,6 +271,8 @@ def calibrate_rollouts(
         n_success=int(ro.success.sum()),
         n_failed=int((~ro.success).sum()),
         n_violations=sum(k is not None for k in ro.violation_kind),
+        nominal_source="demos" if from_demos else "rollouts",
+        n_nominal_demos=len(traces),
         thresholds=_rel(th_path, root),
         thresholds_sha256=file_sha256(th_path),
         grid_quantile=cfg.grid.quantile,
@@ -193,7 +288,8 @@ def calibrate_rollouts(
     if figure:
         from .figures import density_figure
 
-        density_figure(ro, thresholds, comps, out / "density.png")
+        label = "success + demos (teacher-forced)" if from_demos else "success"
+        density_figure(episodes, thresholds, comps, out / "density.png", nominal_label=label)
     return report
 
 

@@ -75,6 +75,39 @@ class GridSettings(StrictModel):
         return sorted(v)
 
 
+class NominalSettings(StrictModel):
+    """Where calibration takes its nominal (in-distribution) variances from.
+
+    The paper fits the thresholds to the successful rollouts. An ensemble that never succeeds
+    in its calibration rollouts leaves nothing to fit (the hybrid rows would be ``n/c``);
+    ``demos`` (or ``auto`` below `min_success` successes) then replays the demonstrations
+    through the ensemble (teacher-forced: the members see the demonstrated observations) and
+    fits the thresholds to those variances; the grid search counts a firing on a demonstration
+    as a false alarm. Not the paper's procedure: `CalibrationReport.nominal_source` says which.
+    """
+
+    source: Literal["rollouts", "demos", "auto"] = Field(
+        "rollouts",
+        description="'rollouts' (the paper), 'demos', or 'auto' (demos when fewer than "
+        "min_success rollouts succeeded)",
+    )
+    demos: str | None = Field(
+        None,
+        description="robomimic demos file, '{task}' filled; relative to the run directory",
+    )
+    min_success: int = Field(3, ge=1, description="auto: the successes rollouts need")
+    max_demos: int = Field(64, ge=1, description="demos replayed (the valid split first)")
+
+    @model_validator(mode="after")
+    def _demos_named(self) -> NominalSettings:
+        if self.source != "rollouts" and not self.demos:
+            raise ValueError(
+                f"source={self.source!r} needs the demos file: set nominal.demos, e.g. "
+                "'demos/{task}.hdf5'"
+            )
+        return self
+
+
 def _default_thresholds() -> list[float | Literal["none"]]:
     return ["none", *DEFAULT_QUANTILES]
 
@@ -140,6 +173,7 @@ class PipelineConfig(StrictModel):
     latch: bool = True
     rollouts: RolloutSettings = Field(default_factory=RolloutSettings)
     grid: GridSettings = Field(default_factory=GridSettings)
+    nominal: NominalSettings = Field(default_factory=NominalSettings)
     evaluation: EvaluationSettings = Field(default_factory=EvaluationSettings)
     executor: ExecutorSettings = Field(default_factory=ExecutorSettings)
 
@@ -211,6 +245,10 @@ class CalibrationReport(StrictModel):
     grid_quantile: float
     min_components: int
     grid: list[GridCell]
+    nominal_source: Literal["rollouts", "demos"] = Field(
+        "rollouts", description="what the thresholds were fitted on (`NominalSettings`)"
+    )
+    n_nominal_demos: int = Field(0, description="demonstrations replayed (source 'demos')")
     window: int = Field(description="the chosen window")
     n_peaks: int = Field(description="the chosen n_peaks")
     chosen_f1: float

@@ -85,6 +85,9 @@ def real_config(run: RunDir, sims: list[str], tasks: list[str], sizes: DemoSizes
                 },
             },
             "backup": {"name": "fsm", "config": {}},
+            # an ensemble that never succeeds in its rollouts (the CPU-trained ones on
+            # pick_place / insertion) is calibrated on its own demonstrations instead
+            "nominal": {"source": "auto", "demos": "demos/{task}.hdf5"},
             "rollouts": {"n_episodes": sizes.rollouts, "n_envs": 16},
             "evaluation": {
                 "sizes": [k for k in sizes.sizes if k <= sizes.n_members()],

@@ -30,9 +30,16 @@ def _save(fig: Any, path: str | os.PathLike[str]) -> Path:
 
 
 def density_figure(
-    rollouts: Any, thresholds: Thresholds, components: list[int], path: str | os.PathLike[str]
+    rollouts: Any,
+    thresholds: Thresholds,
+    components: list[int],
+    path: str | os.PathLike[str],
+    nominal_label: str = "success",
 ) -> Path:
-    """Success vs failure densities of sigma2 per component with the thresholds (paper Fig. 4)."""
+    """Success vs failure densities of sigma2 per component with the thresholds (paper Fig. 4).
+
+    `nominal_label` names the successful group (e.g. "success + demos" when the thresholds
+    were fitted on demonstrations)."""
     plt = _plt()
     n = len(components)
     cols = min(4, n)
@@ -42,7 +49,7 @@ def density_figure(
     bad = [s for s, good in zip(rollouts.sigma2, rollouts.success) if not good]
     for ax, (i, c) in zip(axes.flat, enumerate(components)):
         series = []
-        for label, group, color in (("success", ok, "tab:blue"), ("failure", bad, "tab:red")):
+        for label, group, color in ((nominal_label, ok, "tab:blue"), ("failure", bad, "tab:red")):
             v = np.concatenate([s[:, c] for s in group]) if group else np.zeros(0)
             v = v[v > 0]
             series.append((label, v, color))
@@ -61,7 +68,7 @@ def density_figure(
     for ax in list(axes.flat)[n:]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=6)
-    fig.suptitle("ensemble variance: success vs failure, with θq", fontsize=10)
+    fig.suptitle(f"ensemble variance: {nominal_label} vs failure, with θq", fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
 
