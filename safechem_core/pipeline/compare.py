@@ -36,7 +36,15 @@ def run_compare(
         )
     ccfg = cfg.model_copy(update={"simulators": simulators})
     ccfg = PipelineConfig.model_validate(ccfg.model_dump(mode="json"))
-    sweep = run_sweep(ccfg, thresholds_of(run, ccfg, source), run.compare, progress=progress)
+    # cells that do not depend on the thresholds' simulator (ensemble alone, backup, and every
+    # cell in `source` itself) are the evaluation's own when their specs match: reused
+    sweep = run_sweep(
+        ccfg,
+        thresholds_of(run, ccfg, source),
+        run.compare,
+        progress=progress,
+        reuse=[run.evaluation / "cells"],
+    )
     index: dict[tuple[Any, ...], dict[str, RowSummary | None]] = {}
     for r in sweep.rows:
         key = (r.task, r.mode, r.size, r.threshold)

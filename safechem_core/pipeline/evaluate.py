@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -279,8 +279,14 @@ def run_sweep(
     out_dir: str | os.PathLike[str],
     progress: Callable[[Any], None] | None = None,
     figures: bool = True,
+    reuse: Sequence[str | os.PathLike[str]] = (),
 ) -> EvaluationReport:
-    """Run (or resume) the sweep into `out_dir`; write the report, tables and figures."""
+    """Run (or resume) the sweep into `out_dir`; write the report, tables and figures.
+
+    A cell whose result is already in `out_dir` (or in one of the `reuse` cell directories,
+    e.g. the run's evaluation when comparing simulators) with the same spec hash is not run
+    again; a reused one is copied into `out_dir`, which stays self-contained.
+    """
     out = Path(out_dir)
     cell_dir = out / "cells"
     specs = cell_specs(cfg, thresholds)
@@ -288,7 +294,13 @@ def run_sweep(
     have: dict[str, CellResult] = {}
     todo = []
     for spec in specs:
-        cell = load_cell(cell_dir / f"{spec['cell_id']}.json", spec["config_hash"])
+        name = f"{spec['cell_id']}.json"
+        cell = load_cell(cell_dir / name, spec["config_hash"])
+        for other in reuse:
+            if cell is None:
+                cell = load_cell(Path(other) / name, spec["config_hash"])
+                if cell is not None:
+                    write_json(cell_dir / name, cell.model_dump(mode="json"))
         if cell is not None:
             have[spec["cell_id"]] = cell
         else:

@@ -9,7 +9,7 @@ from safechem_core.datasets import file_sha256
 from safechem_core.hookspecs import hookimpl
 from safechem_core.pipeline.compare import run_compare
 from safechem_core.pipeline.run_dir import RunDir
-from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts
+from safechem_core.pipeline.stages import stage_calibrate, stage_evaluate, stage_rollouts
 from safechem_core.schemas import SimulatorConfig
 
 
@@ -46,5 +46,24 @@ def test_compare_uses_the_source_thresholds_everywhere(tmp_path, host, small_con
         ]
         assert twin_cells and all(c["thresholds_sha256"] == th for c in twin_cells)
         assert "Δ success" in (run.compare / "comparison.md").read_text()
+    finally:
+        host.unregister_plugin("twin-test")
+
+
+def test_compare_reuses_the_evaluations_cells(tmp_path, host, small_config) -> None:
+    host.register_plugin(sys.modules[__name__], name="twin-test")
+    try:
+        run = RunDir(tmp_path / "run")
+        cfg = small_config()
+        run.write_config(cfg)
+        stage_rollouts(run, cfg)
+        stage_calibrate(run, cfg)
+        stage_evaluate(run, cfg)
+        evaluated = {p.name: p.read_bytes() for p in (run.evaluation / "cells").glob("*.json")}
+        run_compare(run, cfg, "toy", ["toy-twin"])
+        toy = {p.name: p.read_bytes() for p in (run.compare / "cells").glob("toy__*.json")}
+        # the source's cells are the evaluation's, not rerun (a rerun records its own wall_s)
+        assert toy and toy == {k: evaluated[k] for k in toy}
+        assert len(list((run.compare / "cells").glob("toy-twin__*.json"))) == len(toy)
     finally:
         host.unregister_plugin("twin-test")
