@@ -114,9 +114,10 @@ PRESETS: dict[str, dict[str, Any]] = {
         "batch_size": 64,
         "num_threads": 1,
     },
-    # the best ensemble a 2-core machine trains in about half an hour: 15 members so that the
-    # paper's sizes 1/5/10/15 can be evaluated; 15 x 1500 steps x 1600 samples at ~20k
-    # timestep-samples/s (measured at hidden 128, one thread); joint_delta as for quick
+    # 15 members so that the paper's sizes 1/5/10/15 can be evaluated; 15 x 1500 steps x
+    # 1600 samples took ~11-13 min per task on the shared 2-core machine (~45 s a member,
+    # one thread); on MuJoCo lift it succeeds alone in 45-55 % of the episodes (M >= 5),
+    # pick_place and insertion not at all (docs/results/cpu_run/); joint_delta as for quick
     "cpu": {
         "n_members": 15,
         "action_frame": "joint_delta",
