@@ -9,8 +9,10 @@ Both advance every member and every env by one step with one batched GEMM per LS
   multiple of 16 (zero columns), and the state with envs as columns, ``z^T`` `(M, K, N)`,
   ``c^T`` `(M, H, N)`: oneDNN's bfloat16 batched GEMM is fastest in the `W @ z^T`
   orientation on CPU, and the gates come out contiguous per gate, so the element-wise LSTM
-  update needs no transposed copy. The products accumulate in float32; bias, gates and the
-  state stay float32. About half the memory traffic per step (bench/bench_ensemble.py).
+  update needs no transposed copy. The products accumulate in float32 and are rounded to
+  bfloat16 with the bias added; the gates and the cell state are float32, the GEMM's input
+  ``z^T`` is stored in bfloat16. About half the memory traffic per step
+  (bench/bench_ensemble.py).
 """
 
 from __future__ import annotations
@@ -97,14 +99,17 @@ class Bfloat16Stack:
         for w in weights:  # (M, K, 4H) -> (M, 4H, K padded) bfloat16
             w_t = nn.functional.pad(w.transpose(1, 2), (0, -w.shape[1] % self.PAD))
             self.w.append(w_t.contiguous().to(torch.bfloat16))
-        self.b = [b.unsqueeze(2).contiguous() for b in biases]  # (M, 4H, 1)
-        self.z: list[torch.Tensor] = []  # (M, K padded, N) float32
-        self.c: list[torch.Tensor] = []  # (M, H, N)
+        self.b = [b.unsqueeze(2).to(torch.bfloat16).contiguous() for b in biases]  # (M, 4H, 1)
+        # z^T is kept in bfloat16: it is rounded to bfloat16 for the GEMM anyway
+        self.z: list[torch.Tensor] = []  # (M, K padded, N) bfloat16
+        self.c: list[torch.Tensor] = []  # (M, H, N) float32
 
     def reset(self, n_envs: int) -> None:
         m, h = self.w[0].shape[0], self.shape.hidden_dim
         dev = self.w[0].device
-        self.z = [torch.zeros(m, w.shape[2], n_envs, device=dev) for w in self.w]
+        self.z = [
+            torch.zeros(m, w.shape[2], n_envs, device=dev, dtype=torch.bfloat16) for w in self.w
+        ]
         self.c = [torch.zeros(m, h, n_envs, device=dev) for _ in self.w]
 
     def reset_envs(self, idx: torch.Tensor) -> None:
@@ -118,9 +123,12 @@ class Bfloat16Stack:
         h = self.c[0]
         for layer in range(self.shape.n_layers):
             z, start = self.z[layer], self.shape.in_dim(layer)
-            gates = torch.bmm(self.w[layer], z.to(torch.bfloat16)).float() + self.b[layer]
-            i, f, g, o = gates.chunk(4, dim=1)  # each (M, H, N), contiguous
-            h, c = _gate_update(i, f, g, o, self.c[layer])
+            gates = torch.baddbmm(self.b[layer], self.w[layer], z).float()  # (M, 4H, N)
+            sig_if = torch.sigmoid(gates[:, : 2 * hd])  # gate order i, f, g, o
+            c = sig_if[:, hd:] * self.c[layer] + sig_if[:, :hd] * torch.tanh(
+                gates[:, 2 * hd : 3 * hd]
+            )
+            h = torch.sigmoid(gates[:, 3 * hd :]) * torch.tanh(c)
             self.c[layer].copy_(c)
             z[:, start : start + hd, :] = h
             if layer + 1 < self.shape.n_layers:
