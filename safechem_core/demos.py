@@ -307,7 +307,11 @@ def collect_episodes(
     if workers > 1:
         import multiprocessing as mp
 
-        pool = mp.get_context("spawn").Pool(workers)
+        from .workers import exit_with_parent
+
+        pool = mp.get_context("spawn").Pool(
+            workers, initializer=exit_with_parent, initargs=(os.getpid(),)
+        )
     try:
         chunk = 0
         while n_success < n and chunk < n_chunks_max:

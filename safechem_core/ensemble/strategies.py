@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..workers import exit_with_parent
 from .config import BcRnnTrainConfig
 from .data import BatchStream, SequenceData, member_torch_seed
 from .gmm import gmm_nll, split_head
@@ -252,7 +253,9 @@ def train_processes(
         queue = manager.Queue()
         # a ProcessPoolExecutor (not mp.Pool) so that a worker killed mid-training (e.g. out
         # of memory) fails the run with BrokenProcessPool instead of hanging it
-        with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(
+            workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
+        ) as pool:
             futures = [
                 pool.submit(_worker, _sub_job(job, share), threads, queue) for share in shares
             ]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import functools
 import multiprocessing as mp
+import os
 import traceback
 from collections.abc import Callable, Sequence
 from concurrent.futures.process import BrokenProcessPool
@@ -17,6 +18,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import DependencyNotInstalled, require
+from ..workers import exit_with_parent
 from .config import ExecutorSettings
 
 
@@ -94,7 +96,9 @@ def _run_pool(
     ctx = mp.get_context(settings.start_method)
     workers = max(1, min(settings.workers, len(tasks)))
     # a worker that dies breaks the pool: every unfinished task is reported and retried
-    with cf.ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+    with cf.ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
+    ) as pool:
         futures = {pool.submit(fn, *args): key for key, fn, args in tasks}
         for fut in cf.as_completed(futures):
             _settle(out, futures[fut], fut.result, on_done)
