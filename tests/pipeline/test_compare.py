@@ -4,10 +4,14 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Iterator
+
+import pytest
 
 from safechem_core.datasets import file_sha256
 from safechem_core.hookspecs import hookimpl
 from safechem_core.pipeline.compare import run_compare
+from safechem_core.pipeline.config import PipelineConfig
 from safechem_core.pipeline.run_dir import RunDir
 from safechem_core.pipeline.stages import stage_calibrate, stage_evaluate, stage_rollouts
 from safechem_core.schemas import SimulatorConfig
@@ -24,33 +28,9 @@ def safechem_register(register) -> None:  # type: ignore[no-untyped-def]
     )
 
 
-def test_compare_uses_the_source_thresholds_everywhere(tmp_path, host, small_config) -> None:
-    host.register_plugin(sys.modules[__name__], name="twin-test")
-    try:
-        run = RunDir(tmp_path / "run")
-        cfg = small_config()
-        run.write_config(cfg)
-        stage_rollouts(run, cfg)
-        stage_calibrate(run, cfg)  # in "toy" only
-        rep = run_compare(run, cfg, "toy", ["toy-twin"])
-        assert rep.simulators == ["toy", "toy-twin"] and rep.complete
-        hybrid = [r for r in rep.rows if r.mode == "hybrid"]
-        assert len(hybrid) == 2 and len(rep.rows) == 5
-        for r in rep.rows:
-            assert set(r.by_simulator) == {"toy", "toy-twin"}
-            assert r.success_diff == 0.0 and r.violation_diff == 0.0
-        th = file_sha256(run.thresholds("toy", "toy", 4))
-        twin_cells = [
-            json.loads(p.read_text())
-            for p in (run.compare / "cells").glob("toy-twin__toy__hybrid*.json")
-        ]
-        assert twin_cells and all(c["thresholds_sha256"] == th for c in twin_cells)
-        assert "Δ success" in (run.compare / "comparison.md").read_text()
-    finally:
-        host.unregister_plugin("twin-test")
-
-
-def test_compare_reuses_the_evaluations_cells(tmp_path, host, small_config) -> None:
+@pytest.fixture
+def calibrated(tmp_path, host, small_config) -> Iterator[tuple[RunDir, PipelineConfig]]:
+    """A toy run with rollouts and thresholds (in "toy" only), "toy-twin" registered."""
     host.register_plugin(sys.modules[__name__], name="twin-test")
     try:
         run = RunDir(tmp_path / "run")
@@ -58,12 +38,35 @@ def test_compare_reuses_the_evaluations_cells(tmp_path, host, small_config) -> N
         run.write_config(cfg)
         stage_rollouts(run, cfg)
         stage_calibrate(run, cfg)
-        stage_evaluate(run, cfg)
-        evaluated = {p.name: p.read_bytes() for p in (run.evaluation / "cells").glob("*.json")}
-        run_compare(run, cfg, "toy", ["toy-twin"])
-        toy = {p.name: p.read_bytes() for p in (run.compare / "cells").glob("toy__*.json")}
-        # the source's cells are the evaluation's, not rerun (a rerun records its own wall_s)
-        assert toy and toy == {k: evaluated[k] for k in toy}
-        assert len(list((run.compare / "cells").glob("toy-twin__*.json"))) == len(toy)
+        yield run, cfg
     finally:
         host.unregister_plugin("twin-test")
+
+
+def test_compare_uses_the_source_thresholds_everywhere(calibrated) -> None:
+    run, cfg = calibrated
+    rep = run_compare(run, cfg, "toy", ["toy-twin"])
+    assert rep.simulators == ["toy", "toy-twin"] and rep.complete
+    hybrid = [r for r in rep.rows if r.mode == "hybrid"]
+    assert len(hybrid) == 2 and len(rep.rows) == 5
+    for r in rep.rows:
+        assert set(r.by_simulator) == {"toy", "toy-twin"}
+        assert r.success_diff == 0.0 and r.violation_diff == 0.0
+    th = file_sha256(run.thresholds("toy", "toy", 4))
+    twin_cells = [
+        json.loads(p.read_text())
+        for p in (run.compare / "cells").glob("toy-twin__toy__hybrid*.json")
+    ]
+    assert twin_cells and all(c["thresholds_sha256"] == th for c in twin_cells)
+    assert "Δ success" in (run.compare / "comparison.md").read_text()
+
+
+def test_compare_reuses_the_evaluations_cells(calibrated) -> None:
+    run, cfg = calibrated
+    stage_evaluate(run, cfg)
+    evaluated = {p.name: p.read_bytes() for p in (run.evaluation / "cells").glob("*.json")}
+    run_compare(run, cfg, "toy", ["toy-twin"])
+    toy = {p.name: p.read_bytes() for p in (run.compare / "cells").glob("toy__*.json")}
+    # the source's cells are the evaluation's, not rerun (a rerun records its own wall_s)
+    assert toy and toy == {k: evaluated[k] for k in toy}
+    assert len(list((run.compare / "cells").glob("toy-twin__*.json"))) == len(toy)
