@@ -29,10 +29,10 @@ from ..schemas import Thresholds
 from ..switching import detect
 from .config import CalibrationReport, GridCell, PipelineConfig
 from .rollouts import RolloutSet, load_rollouts
+from .tables import csv_table, markdown_table
 
 if TYPE_CHECKING:
     from ..interfaces import UncertaintyEstimator
-from .tables import csv_table, markdown_table
 
 
 def success_samples(rollouts: RolloutSet, components: list[int]) -> list[np.ndarray]:
@@ -93,8 +93,8 @@ def with_demo_negatives(rollouts: RolloutSet, traces: list[np.ndarray]) -> Rollo
 
 def _nominal_from_demos(
     cfg: PipelineConfig, ro: RolloutSet, root: Path
-) -> tuple[RolloutSet, list[np.ndarray]]:
-    """(the grid's episode set, the nominal traces) from the demos (`NominalSettings`)."""
+) -> tuple[RolloutSet, list[np.ndarray], Path]:
+    """(the grid's episode set, the nominal traces, the demos file) (`NominalSettings`)."""
     from .components import make_estimator
 
     nom = cfg.nominal
@@ -117,7 +117,7 @@ def _nominal_from_demos(
             "calibrate with the config the rollouts were made with."
         )
     traces, _ = demo_variances(est, path, nom.max_demos)
-    return with_demo_negatives(ro, traces), traces
+    return with_demo_negatives(ro, traces), traces, path
 
 
 def _samples(traces: list[np.ndarray], components: list[int]) -> list[np.ndarray]:
@@ -222,7 +222,7 @@ def calibrate_rollouts(
     from_demos = nom.source == "demos" or (
         nom.source == "auto" and int(ro.success.sum()) < nom.min_success
     )
-    episodes, traces = _nominal_from_demos(cfg, ro, root) if from_demos else (ro, [])
+    episodes, traces, demos = _nominal_from_demos(cfg, ro, root) if from_demos else (ro, [], None)
     samples = _samples(traces, comps) if from_demos else success_samples(ro, comps)
     thresholds: Thresholds = calibrator.calibrate(
         samples, tuple(cfg.quantiles), ro.checkpoint_hash, components=comps
@@ -273,6 +273,8 @@ def calibrate_rollouts(
         n_violations=sum(k is not None for k in ro.violation_kind),
         nominal_source="demos" if from_demos else "rollouts",
         n_nominal_demos=len(traces),
+        nominal_demos=_rel(demos, root) if demos is not None else None,
+        nominal_demos_sha256=file_sha256(demos) if demos is not None else None,
         thresholds=_rel(th_path, root),
         thresholds_sha256=file_sha256(th_path),
         grid_quantile=cfg.grid.quantile,

@@ -249,6 +249,8 @@ class CalibrationReport(StrictModel):
         "rollouts", description="what the thresholds were fitted on (`NominalSettings`)"
     )
     n_nominal_demos: int = Field(0, description="demonstrations replayed (source 'demos')")
+    nominal_demos: str | None = Field(None, description="their file (relative to the run)")
+    nominal_demos_sha256: str | None = None
     window: int = Field(description="the chosen window")
     n_peaks: int = Field(description="the chosen n_peaks")
     chosen_f1: float

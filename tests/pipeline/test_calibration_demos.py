@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from safechem_core.calibration import kde_thresholds
+from safechem_core.datasets import file_sha256
 from safechem_core.demos import collect_demos
 from safechem_core.errors import CalibrationError
 from safechem_core.pipeline.calibrate import calibrate_rollouts, demo_variances
@@ -36,6 +37,8 @@ def test_auto_falls_back_to_the_demos_and_the_hybrid_runs(tmp_path, small_config
 
     (rep,) = stage_calibrate(run, cfg)
     assert rep.nominal_source == "demos" and rep.n_nominal_demos == 10
+    assert rep.nominal_demos == "demos/toy.hdf5"
+    assert rep.nominal_demos_sha256 == file_sha256(run.root / "demos" / "toy.hdf5")
     # the thresholds are the KDE quantiles of the demos' teacher-forced variances
     traces, names = demo_variances(make_estimator(cfg, "toy", "toy", 4), run.root / "demos" /
                                    "toy.hdf5", 10)  # fmt: skip
