@@ -77,7 +77,7 @@ class Float32Stack:
         """`x` `(N, obs_dim)` normalised -> the top layer's `h` `(M, N, H)`."""
         d0, hd = self.shape.obs_dim, self.shape.hidden_dim
         self.z[0][:, :, :d0] = x  # broadcast over members
-        h = self.z[0]
+        h = self.z[0]  # n_layers >= 1: replaced in the loop
         for layer in range(self.shape.n_layers):
             z = self.z[layer]
             h, c = lstm_cell_step(z, self.w[layer], self.b[layer], self.c[layer])
@@ -120,7 +120,7 @@ class Bfloat16Stack:
     def step(self, x: torch.Tensor) -> torch.Tensor:
         d0, hd = self.shape.obs_dim, self.shape.hidden_dim
         self.z[0][:, :d0, :] = x.t()
-        h = self.c[0]
+        h = self.c[0]  # n_layers >= 1: replaced in the loop
         for layer in range(self.shape.n_layers):
             z, start = self.z[layer], self.shape.in_dim(layer)
             gates = torch.baddbmm(self.b[layer], self.w[layer], z).float()  # (M, 4H, N)
