@@ -161,7 +161,8 @@ def calibrate_cli(target: str, out: str, say: Say = print) -> int:
         say(
             f"{missing} (simulator, task, size) could not be calibrated: see their "
             "calibration_error.txt. Fix: more rollouts (successful ones are what the "
-            "thresholds are fitted on), or a better-trained ensemble."
+            "thresholds are fitted on), a better-trained ensemble, or nominal.source 'auto' "
+            "with the demonstrations (spec/CALIBRATION.md, section 3.1)."
         )
         return 3
     return 0
