@@ -14,12 +14,29 @@ import threading
 import time
 
 
-def exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
-    """Pool initializer: end this worker (exit status 1) within `poll_s` of `parent_pid`
-    exiting (the worker is then re-parented, so ``os.getppid()`` changes)."""
+def exit_with_parent(owner_pid: int | None = None, poll_s: float = 0.5) -> None:
+    """Pool initializer: end this worker (exit status 1) within `poll_s` of the pool's owner
+    `owner_pid` (default: this worker's parent) exiting.
+
+    Two signs, either one enough: the worker's parent changes (it was re-parented: the "spawn"
+    and "fork" start methods, where the owner is the parent), or `owner_pid` no longer exists
+    (the "forkserver" start method, where the parent is the fork server, which may outlive the
+    owner).
+    """
+    parent = os.getppid()
+    owner = parent if owner_pid is None else int(owner_pid)
+
+    def owner_alive() -> bool:
+        try:
+            os.kill(owner, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:  # exists, another user's (the pid was reused)
+            return True
+        return True
 
     def watch() -> None:
-        while os.getppid() == parent_pid:
+        while os.getppid() == parent and owner_alive():
             time.sleep(poll_s)
         os._exit(1)
 

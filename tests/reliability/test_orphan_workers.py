@@ -20,7 +20,7 @@ def busy(_):
 if __name__ == "__main__":
     with_watch = sys.argv[1] == "1"
     kw = {"initializer": exit_with_parent, "initargs": (os.getpid(),)} if with_watch else {}
-    pool = cf.ProcessPoolExecutor(1, mp_context=mp.get_context("spawn"), **kw)
+    pool = cf.ProcessPoolExecutor(1, mp_context=mp.get_context(sys.argv[2]), **kw)
     pool.submit(busy, 0)
     time.sleep(120)
 """
@@ -39,12 +39,16 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-@pytest.mark.parametrize("watch", [True, False])
-def test_worker_exits_when_its_parent_is_killed(tmp_path, watch: bool) -> None:
+@pytest.mark.parametrize(
+    ("watch", "method"), [(True, "spawn"), (True, "forkserver"), (False, "spawn")]
+)
+def test_worker_exits_when_its_parent_is_killed(tmp_path, watch: bool, method: str) -> None:
     script = tmp_path / "parent.py"
     script.write_text(PARENT)
     proc = subprocess.Popen(
-        [sys.executable, str(script), "1" if watch else "0"], stdout=subprocess.PIPE, text=True
+        [sys.executable, str(script), "1" if watch else "0", method],
+        stdout=subprocess.PIPE,
+        text=True,
     )
     assert proc.stdout is not None
     worker = int(proc.stdout.readline())
