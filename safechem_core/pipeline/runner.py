@@ -219,11 +219,8 @@ def run_episodes(
     next_ep = 0
     first: dict[int, int] = {}
     for j in range(n):
-        # idle slots (fewer episodes than envs) replay the last seed; their steps are ignored
-        first[j] = int(seeds[min(next_ep, len(seeds) - 1)])
-        if next_ep < len(seeds):
-            slots[j].episode = next_ep
-            next_ep += 1
+        next_ep = _assign_next(slots[j], next_ep, len(seeds))
+        first[j] = _slot_seed(slots[j], seeds)
     t0 = time.perf_counter()
     obs = reset_slots(env, first)
     policy.reset(n_envs=n)
@@ -301,12 +298,9 @@ def run_episodes(
             if progress is not None:
                 progress(done_count)
             s.clear()
-            if next_ep < len(seeds):
-                s.episode = next_ep
-                refill[j] = int(seeds[next_ep])
-                next_ep += 1
-            else:
-                s.episode = -1
+            next_ep = _assign_next(s, next_ep, len(seeds))
+            if s.episode >= 0:
+                refill[j] = _slot_seed(s, seeds)
         t5 = time.perf_counter()
         if refill:
             obs = reset_slots(env, refill)
@@ -322,6 +316,21 @@ def run_episodes(
     tm.estimator_s += getattr(policy, "estimator_s", 0.0) - est0
     assert all(r is not None for r in results)
     return [r for r in results if r is not None]
+
+
+def _assign_next(s: _Slot, next_ep: int, n_episodes: int) -> int:
+    """Give slot `s` the next episode, or make it idle when none is left; the new next_ep."""
+    if next_ep < n_episodes:
+        s.episode = next_ep
+        return next_ep + 1
+    s.episode = -1
+    return next_ep
+
+
+def _slot_seed(s: _Slot, seeds: Sequence[int]) -> int:
+    """The seed slot `s` is reset with: its episode's, or for an idle slot the last seed (an
+    idle slot's steps are ignored)."""
+    return int(seeds[s.episode] if s.episode >= 0 else seeds[-1])
 
 
 def _fault_running(
@@ -349,13 +358,8 @@ def _fault_running(
             res.fault = reason
             results[s.episode] = res
             s.clear()
-        if next_ep < len(seeds):
-            s.episode = next_ep
-            refill[j] = int(seeds[next_ep])
-            next_ep += 1
-        else:
-            s.episode = -1
-            refill[j] = int(seeds[-1])  # idle slot: replays the last seed, steps ignored
+        next_ep = _assign_next(s, next_ep, len(seeds))
+        refill[j] = _slot_seed(s, seeds)
     try:
         obs = reset_slots(env, refill)
         policy.reset(n_envs=env.n_envs)

@@ -8,6 +8,8 @@ from typing import Any
 import pytest
 
 from safechem_core.pipeline.config import PipelineConfig
+from safechem_core.pipeline.run_dir import RunDir
+from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts
 
 
 def _small_config(**executor: Any) -> PipelineConfig:
@@ -32,3 +34,14 @@ def _small_config(**executor: Any) -> PipelineConfig:
 def small_config() -> Callable[..., PipelineConfig]:
     """`small_config(**executor)`: 40 rollouts, grid w=10 x n_peaks {2,4,8}, sizes {1,4}."""
     return _small_config
+
+
+@pytest.fixture
+def calibrated(tmp_path, host, small_config) -> tuple[RunDir, PipelineConfig]:
+    """A toy run of `small_config` with its rollouts and thresholds."""
+    run = RunDir(tmp_path / "run")
+    cfg = small_config()
+    run.write_config(cfg)
+    stage_rollouts(run, cfg)
+    stage_calibrate(run, cfg)
+    return run, cfg

@@ -11,9 +11,7 @@ import pytest
 from safechem_core.datasets import file_sha256
 from safechem_core.hookspecs import hookimpl
 from safechem_core.pipeline.compare import run_compare
-from safechem_core.pipeline.config import PipelineConfig
-from safechem_core.pipeline.run_dir import RunDir
-from safechem_core.pipeline.stages import stage_calibrate, stage_evaluate, stage_rollouts
+from safechem_core.pipeline.stages import stage_evaluate
 from safechem_core.schemas import SimulatorConfig
 
 
@@ -29,20 +27,16 @@ def safechem_register(register) -> None:  # type: ignore[no-untyped-def]
 
 
 @pytest.fixture
-def calibrated(tmp_path, host, small_config) -> Iterator[tuple[RunDir, PipelineConfig]]:
-    """A toy run with rollouts and thresholds (in "toy" only), "toy-twin" registered."""
+def twin(host) -> Iterator[None]:
+    """ "toy-twin" registered for the test."""
     host.register_plugin(sys.modules[__name__], name="twin-test")
     try:
-        run = RunDir(tmp_path / "run")
-        cfg = small_config()
-        run.write_config(cfg)
-        stage_rollouts(run, cfg)
-        stage_calibrate(run, cfg)
-        yield run, cfg
+        yield
     finally:
         host.unregister_plugin("twin-test")
 
 
+@pytest.mark.usefixtures("twin")
 def test_compare_uses_the_source_thresholds_everywhere(calibrated) -> None:
     run, cfg = calibrated
     rep = run_compare(run, cfg, "toy", ["toy-twin"])
@@ -61,6 +55,7 @@ def test_compare_uses_the_source_thresholds_everywhere(calibrated) -> None:
     assert "Δ success" in (run.compare / "comparison.md").read_text()
 
 
+@pytest.mark.usefixtures("twin")
 def test_compare_reuses_the_evaluations_cells(calibrated) -> None:
     run, cfg = calibrated
     stage_evaluate(run, cfg)

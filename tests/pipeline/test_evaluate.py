@@ -17,16 +17,6 @@ from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thres
 from safechem_core.pipeline.toy import RiskyToyConfig, RiskyToyEstimator
 
 
-@pytest.fixture
-def calibrated(tmp_path, host, small_config) -> tuple[RunDir, PipelineConfig]:
-    run = RunDir(tmp_path / "run")
-    cfg = small_config()
-    run.write_config(cfg)
-    stage_rollouts(run, cfg)
-    stage_calibrate(run, cfg)
-    return run, cfg
-
-
 def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(calibrated, tmp_path) -> None:
     run, cfg = calibrated
     th = thresholds_of(run, cfg)
