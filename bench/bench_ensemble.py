@@ -101,12 +101,28 @@ class MemberLoop:
         return stacked.mean(axis=0), stacked.var(axis=0)
 
 
+def weight_read_floor_ms(n_bytes: int, repeats: int) -> float:
+    """The time to read `n_bytes` once (a sum over a buffer of that size, not cache-warm for
+    the next repeat only when it exceeds the caches): a step cannot be faster at n_envs = 1,
+    where every weight is read once per step and used for one multiply-add."""
+    buf = torch.ones(n_bytes // 4)
+    return _median_ms(buf.sum, repeats)
+
+
 def bench_inference(args: argparse.Namespace) -> None:
     m, h = args.members, args.hidden
     print(f"\n== one control step: M={m}, {args.layers}x{h} LSTM, {args.modes} modes ({load()})")
     ckpt, members = make_ensemble(m, h, args.layers, args.modes)
+    n_weights = sum(t.numel() for k, t in ckpt.tensors.items() if k[0] == "w")
     for threads in args.threads:
         torch.set_num_threads(threads)
+        floors = {p: weight_read_floor_ms(n_weights * b, args.repeats) for p, b in BYTES.items()}
+        print(
+            f"  threads={threads}: reading the LSTM weights once ({n_weights / 1e6:.1f} M) takes "
+            + ", ".join(
+                f"{floors[p]:.2f} ms in {p} ({n_weights * BYTES[p] / 1e6:.0f} MB)" for p in BYTES
+            )
+        )
         for n_envs in (1, 100):
             rng = np.random.default_rng(0)
             obs = rng.normal(size=(n_envs, 29))
@@ -114,14 +130,18 @@ def bench_inference(args: argparse.Namespace) -> None:
             reps = args.repeats if n_envs == 1 else max(5, args.repeats // 4)
             t_loop = _median_ms(functools.partial(loop.predict, obs), reps)
             row = f"  threads={threads} n_envs={n_envs:3d}: member loop {t_loop:7.2f} ms"
-            for precision in ("float32", "bfloat16"):
+            for precision in BYTES:
                 est = BcRnnEnsemble(
                     ckpt, "bench", device="cpu", hidden_reset="never", precision=precision
                 )
                 est.reset(n_envs)
                 t = _median_ms(functools.partial(est.predict, obs), reps)
-                row += f" | batched {precision} {t:7.2f} ms ({t_loop / t:4.1f}x)"
+                row += f" | batched {precision} {t:7.2f} ms ({t_loop / t:4.1f}x loop"
+                row += f", {t / floors[precision]:.2f}x floor)" if n_envs == 1 else ")"
             print(f"{row} | {load()}")
+
+
+BYTES = {"float32": 4, "bfloat16": 2}  # bytes per LSTM weight in each estimator precision
 
 
 # ---------------------------------------------------------------------- training

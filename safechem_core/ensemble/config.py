@@ -171,8 +171,9 @@ class BcRnnEnsembleConfig(StrictModel):
     precision: Precision = Field(
         "float32",
         description="'float32' (exact: equals each member's own nn.LSTM to 1e-5) or 'bfloat16' "
-        "(the LSTM weights in bfloat16, accumulation and cell state in float32: half the "
-        "memory traffic per step; its variances differ slightly, so thresholds are bound to it)",
+        "(the LSTM and head weights in bfloat16, accumulation, gates and cell state in float32: "
+        "half the memory traffic per step; its variances differ slightly, so thresholds are "
+        "bound to it)",
     )
 
     @field_validator("hidden_reset")

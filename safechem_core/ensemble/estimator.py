@@ -22,7 +22,7 @@ from ..uncertainty import ensemble_variance
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
 from .config import ActionMode, BcRnnEnsembleConfig, Precision
-from .gmm import best_mode_action, mixture_mean_action, split_means_logits
+from .gmm import best_mode_action, inference_columns, mixture_mean_action, split_means_logits
 from .kernels import Bfloat16Stack, Float32Stack
 
 
@@ -37,8 +37,9 @@ class BcRnnEnsemble(UncertaintyEstimator):
         action_mode: 'best_mode' or 'mixture_mean'.
         hidden_reset: restart an env's LSTM state every this many steps ('seq_length': the
             training sequence length, as robomimic's rollouts do; 'never').
-        precision: 'float32' (exact) or 'bfloat16' (LSTM weights in bfloat16, accumulation in
-            float32; about half the time per step on CPU, see bench/bench_ensemble.py).
+        precision: 'float32' (exact) or 'bfloat16' (LSTM and head weights in bfloat16,
+            accumulation, gates and cell state in float32; about half the time per step on CPU
+            at n_envs = 1 and a third at 100, see bench/bench_ensemble.py).
 
     Attributes:
         checkpoint_hash: the content hash, suffixed with ``+members=k`` when fewer than all
@@ -96,13 +97,14 @@ class BcRnnEnsemble(UncertaintyEstimator):
         dev = self.device
         layers = range(self.shape.n_layers)
         stack = Bfloat16Stack if precision == "bfloat16" else Float32Stack
+        cols = inference_columns(self.shape.n_modes, self.shape.action_dim)
         self._stack = stack(
             self.shape,
             [t[f"w{i}"][:k].to(dev) for i in layers],
             [t[f"b{i}"][:k].to(dev) for i in layers],
+            t["head_w"][:k, :, cols].to(dev),
+            t["head_b"][:k, cols].to(dev),
         )
-        self._head_w = t["head_w"][:k].to(dev).contiguous()
-        self._head_b = t["head_b"][:k].to(dev).unsqueeze(1).contiguous()
         self._obs_mean = t["obs_mean"].to(dev)
         self._obs_std = t["obs_std"].to(dev)
         self._act_mean = t["act_mean"].to(dev)
@@ -218,8 +220,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
     def _step(self, obs: torch.Tensor) -> np.ndarray:
         """Advance every member and env one step; return `(M, N, A)` actions (env units)."""
         x = (obs.to(self.device) - self._obs_mean) / self._obs_std
-        top = self._stack.step(x)
-        raw = torch.baddbmm(self._head_b, top, self._head_w)
+        raw = self._stack.step(x)  # (M, N, KA + K): the head's means and logits
         means, logits = split_means_logits(raw, self.shape.n_modes, self.shape.action_dim)
         if self.action_mode == "best_mode":
             act = best_mode_action(means, logits)

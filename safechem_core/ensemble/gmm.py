@@ -33,12 +33,22 @@ def split_head(
     return means, std, logits
 
 
+def inference_columns(n_modes: int, action_dim: int) -> torch.Tensor:
+    """The head's output columns inference reads: the means and the logits, not the scales.
+
+    An estimator keeps only these columns of the head's weights, so its head GEMM skips the
+    K * A scale outputs (nearly half the head) and `split_means_logits` splits the result.
+    """
+    ka = n_modes * action_dim
+    return torch.cat([torch.arange(ka), torch.arange(2 * ka, 2 * ka + n_modes)])
+
+
 def split_means_logits(
     raw: torch.Tensor, n_modes: int, action_dim: int
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """`(..., 2KA + K)` -> means `(..., K, A)`, logits `(..., K)` (inference needs no std)."""
+    """`(..., KA + K)` (the `inference_columns`) -> means `(..., K, A)`, logits `(..., K)`."""
     ka = n_modes * action_dim
-    return raw[..., :ka].reshape(*raw.shape[:-1], n_modes, action_dim), raw[..., 2 * ka :]
+    return raw[..., :ka].reshape(*raw.shape[:-1], n_modes, action_dim), raw[..., ka:]
 
 
 def gmm_nll(

@@ -1,18 +1,24 @@
-"""The recurrent step of the batched estimator, one class per precision.
+"""The network step of the batched estimator, one class per precision.
 
-Both advance every member and every env by one step with one batched GEMM per LSTM layer
-(no Python loop over members) and keep the LSTM state between calls:
+Both advance every member and every env by one step with one batched GEMM per LSTM layer and
+one for the GMM head (no Python loop over members), keep the LSTM state between calls, and
+return the head's output columns that inference reads (`gmm.inference_columns`):
 
 * `Float32Stack`: the stacked weights as stored, `(M, in + H, 4H)`; the state rows are envs,
   ``z = [x | h]`` `(M, N, in + H)`. Exact: equals each member's own `nn.LSTM` to 1e-5.
-* `Bfloat16Stack`: the weights in bfloat16 as `(M, 4H, K)` with K = in + H rounded up to a
-  multiple of 16 (zero columns), and the state with envs as columns, ``z^T`` `(M, K, N)`,
-  ``c^T`` `(M, H, N)`: oneDNN's bfloat16 batched GEMM is fastest in the `W @ z^T`
-  orientation on CPU, and the gates come out contiguous per gate, so the element-wise LSTM
-  update needs no transposed copy. The products accumulate in float32 and are rounded to
-  bfloat16 with the bias added; the gates and the cell state are float32, the GEMM's input
-  ``z^T`` is stored in bfloat16. About half the memory traffic per step
-  (bench/bench_ensemble.py).
+* `Bfloat16Stack`: the weights in bfloat16 as `(M, 4H, K)`, and the state with envs as
+  columns: oneDNN's bfloat16 batched GEMM is fastest in the `W @ z^T` orientation on CPU,
+  and the gates come out contiguous per gate, so the element-wise LSTM update needs no
+  transposed copy. Every layer's input and hidden state live in one bfloat16 buffer
+  ``[x | h_0 | h_1 | ...]^T`` `(M, P + L H, N)` (P: the observation rows rounded up to 16), so
+  layer l's GEMM reads the row range ``[h_{l-1} | h_l]`` in place and a new ``h_l`` is
+  written once, where layer l and layer l + 1 both read it. The gate rows are reordered
+  i, f, o, g so one sigmoid covers three gates. The products accumulate in float32 and are
+  rounded to bfloat16 with the bias added; the gates and the cell state are float32,
+  updated in place in buffers allocated at reset (a fresh 10 MB tensor per op costs page
+  faults at n_envs = 100). The head is a bfloat16 GEMM too (its output, ~0.4 % relative
+  rounding, is returned as float32). About half the memory traffic per step of float32, and
+  AMX arithmetic where the CPU has it (bench/bench_ensemble.py).
 """
 
 from __future__ import annotations
@@ -48,12 +54,27 @@ def lstm_cell_step(
 
 
 class Float32Stack:
-    """The exact float32 step (module docstring)."""
+    """The exact float32 step (module docstring).
 
-    def __init__(self, shape: NetShape, weights: list[torch.Tensor], biases: list[torch.Tensor]):
+    Args:
+        shape: the member network's sizes.
+        weights, biases: per layer, ``w{l}`` `(M, in + H, 4H)` and ``b{l}`` `(M, 4H)`.
+        head_w, head_b: `(M, H, P)` and `(M, P)`, the head's columns the step computes.
+    """
+
+    def __init__(
+        self,
+        shape: NetShape,
+        weights: list[torch.Tensor],
+        biases: list[torch.Tensor],
+        head_w: torch.Tensor,
+        head_b: torch.Tensor,
+    ):
         self.shape = shape
         self.w = [w.contiguous() for w in weights]
         self.b = [b.unsqueeze(1).contiguous() for b in biases]  # (M, 1, 4H)
+        self.head_w = head_w.contiguous()
+        self.head_b = head_b.unsqueeze(1).contiguous()  # (M, 1, P)
         self.z: list[torch.Tensor] = []
         self.c: list[torch.Tensor] = []
 
@@ -74,7 +95,7 @@ class Float32Stack:
             c[:, idx] = 0.0
 
     def step(self, x: torch.Tensor) -> torch.Tensor:
-        """`x` `(N, obs_dim)` normalised -> the top layer's `h` `(M, N, H)`."""
+        """`x` `(N, obs_dim)` normalised -> the head's output `(M, N, P)` float32."""
         d0, hd = self.shape.obs_dim, self.shape.hidden_dim
         self.z[0][:, :, :d0] = x  # broadcast over members
         h = self.z[0]  # n_layers >= 1: replaced in the loop
@@ -85,52 +106,80 @@ class Float32Stack:
             z[:, :, self.shape.in_dim(layer) :] = h
             if layer + 1 < self.shape.n_layers:
                 self.z[layer + 1][:, :, :hd] = h
-        return h
+        return torch.baddbmm(self.head_b, h, self.head_w)
 
 
 class Bfloat16Stack:
-    """The bfloat16-weight step (module docstring)."""
+    """The bfloat16-weight step (module docstring); the arguments are `Float32Stack`'s."""
 
     PAD = 16
 
-    def __init__(self, shape: NetShape, weights: list[torch.Tensor], biases: list[torch.Tensor]):
+    def __init__(
+        self,
+        shape: NetShape,
+        weights: list[torch.Tensor],
+        biases: list[torch.Tensor],
+        head_w: torch.Tensor,
+        head_b: torch.Tensor,
+    ):
         self.shape = shape
-        self.w = []
-        for w in weights:  # (M, K, 4H) -> (M, 4H, K padded) bfloat16
-            w_t = nn.functional.pad(w.transpose(1, 2), (0, -w.shape[1] % self.PAD))
+        d0, hd = shape.obs_dim, shape.hidden_dim
+        self.pad = -(-d0 // self.PAD) * self.PAD  # the observation rows, padded
+        # gate rows i, f, o, g: one sigmoid covers the three contiguous sigmoid gates
+        perm = torch.cat([torch.arange(0, 2 * hd), torch.arange(3 * hd, 4 * hd)])
+        perm = torch.cat([perm, torch.arange(2 * hd, 3 * hd)]).to(weights[0].device)
+        self.w: list[torch.Tensor] = []  # (M, 4H, K_l) bfloat16
+        self.b: list[torch.Tensor] = []  # (M, 4H, 1) bfloat16
+        for layer, (w, b) in enumerate(zip(weights, biases)):
+            w_t = w.transpose(1, 2)[:, perm]  # (M, 4H, in + H)
+            if layer == 0:  # zero columns for the padding rows of the observation
+                w_t = torch.cat(
+                    [nn.functional.pad(w_t[:, :, :d0], (0, self.pad - d0)), w_t[:, :, d0:]], dim=2
+                )
             self.w.append(w_t.contiguous().to(torch.bfloat16))
-        self.b = [b.unsqueeze(2).to(torch.bfloat16).contiguous() for b in biases]  # (M, 4H, 1)
-        # z^T is kept in bfloat16: it is rounded to bfloat16 for the GEMM anyway
-        self.z: list[torch.Tensor] = []  # (M, K padded, N) bfloat16
+            self.b.append(b[:, perm].unsqueeze(2).to(torch.bfloat16).contiguous())
+        self.head_w = head_w.transpose(1, 2).contiguous().to(torch.bfloat16)  # (M, P, H)
+        self.head_b = head_b.unsqueeze(2).contiguous().to(torch.bfloat16)  # (M, P, 1)
+        # one state buffer ``[x | h_0 | ... | h_{L-1}]^T`` (M, pad + L H, N) bfloat16: layer l
+        # reads its input and its own previous h as one contiguous row range of it
+        self.z = torch.zeros(0)
         self.c: list[torch.Tensor] = []  # (M, H, N) float32
+        self._gates = torch.zeros(0)  # (M, 4H, N) float32 scratch
+        self._h = torch.zeros(0)  # (M, H, N) float32 scratch
+
+    def _rows(self, layer: int) -> tuple[int, int]:
+        """The rows of `z` that layer `layer` reads: its input, then its own previous h."""
+        hd = self.shape.hidden_dim
+        start = 0 if layer == 0 else self.pad + (layer - 1) * hd
+        return start, self.pad + (layer + 1) * hd
 
     def reset(self, n_envs: int) -> None:
-        m, h = self.w[0].shape[0], self.shape.hidden_dim
+        m, hd, n_layers = self.w[0].shape[0], self.shape.hidden_dim, self.shape.n_layers
         dev = self.w[0].device
-        self.z = [
-            torch.zeros(m, w.shape[2], n_envs, device=dev, dtype=torch.bfloat16) for w in self.w
-        ]
-        self.c = [torch.zeros(m, h, n_envs, device=dev) for _ in self.w]
+        self.z = torch.zeros(m, self.pad + n_layers * hd, n_envs, device=dev, dtype=torch.bfloat16)
+        self.c = [torch.zeros(m, hd, n_envs, device=dev) for _ in range(n_layers)]
+        self._gates = torch.zeros(m, 4 * hd, n_envs, device=dev)
+        self._h = torch.zeros(m, hd, n_envs, device=dev)
 
     def reset_envs(self, idx: torch.Tensor) -> None:
-        for layer, (z, c) in enumerate(zip(self.z, self.c)):
-            z[:, self.shape.in_dim(layer) :, idx] = 0.0
+        self.z[:, self.pad :, idx] = 0.0
+        for c in self.c:
             c[:, :, idx] = 0.0
 
     def step(self, x: torch.Tensor) -> torch.Tensor:
-        d0, hd = self.shape.obs_dim, self.shape.hidden_dim
-        self.z[0][:, :d0, :] = x.t()
-        h = self.c[0]  # n_layers >= 1: replaced in the loop
+        """`x` `(N, obs_dim)` normalised -> the head's output `(M, N, P)` float32."""
+        hd, z, gates, h = self.shape.hidden_dim, self.z, self._gates, self._h
+        z[:, : self.shape.obs_dim, :] = x.t()
         for layer in range(self.shape.n_layers):
-            z, start = self.z[layer], self.shape.in_dim(layer)
-            gates = torch.baddbmm(self.b[layer], self.w[layer], z).float()  # (M, 4H, N)
-            sig_if = torch.sigmoid(gates[:, : 2 * hd])  # gate order i, f, g, o
-            c = sig_if[:, hd:] * self.c[layer] + sig_if[:, :hd] * torch.tanh(
-                gates[:, 2 * hd : 3 * hd]
-            )
-            h = torch.sigmoid(gates[:, 3 * hd :]) * torch.tanh(c)
-            self.c[layer].copy_(c)
-            z[:, start : start + hd, :] = h
-            if layer + 1 < self.shape.n_layers:
-                self.z[layer + 1][:, :hd, :] = h
-        return h.transpose(1, 2)  # (M, N, H)
+            start, stop = self._rows(layer)
+            # the only pass over the weights; then every element-wise op is float32 and in place
+            gates.copy_(torch.baddbmm(self.b[layer], self.w[layer], z[:, start:stop, :]))
+            sig, g = gates[:, : 3 * hd], gates[:, 3 * hd :]
+            torch.sigmoid(sig, out=sig)
+            torch.tanh(g, out=g)
+            c = self.c[layer]
+            c.mul_(gates[:, hd : 2 * hd]).addcmul_(gates[:, :hd], g)  # f c + i g
+            torch.tanh(c, out=h).mul_(gates[:, 2 * hd : 3 * hd])  # o tanh(c)
+            z[:, stop - hd : stop, :] = h
+        raw = torch.baddbmm(self.head_b, self.head_w, z[:, stop - hd : stop, :])  # (M, P, N)
+        return raw.float().transpose(1, 2)

@@ -106,9 +106,14 @@ def test_first_k_members_are_the_first_k() -> None:
     assert never.checkpoint_hash == "abc+members=2+hidden_reset=never"
 
 
-def test_bfloat16_precision_tracks_float32_and_is_bound_to_its_thresholds() -> None:
-    # mixture_mean: a continuous function of the weights (best_mode may flip a near-tied mode)
-    ckpt, _ = random_checkpoint(n_members=4, hidden=32, layers=2)
+@pytest.mark.parametrize(("layers", "hidden"), [(2, 32), (1, 20), (3, 20)])
+def test_bfloat16_precision_tracks_float32_and_is_bound_to_its_thresholds(
+    layers: int, hidden: int
+) -> None:
+    # mixture_mean: a continuous function of the weights (best_mode may flip a near-tied mode);
+    # 1 and 3 layers and a hidden size off the 16-row padding: every row range of the shared
+    # state buffer (input, each layer's h) is read and written where it belongs
+    ckpt, _ = random_checkpoint(n_members=4, hidden=hidden, layers=layers)
     f32 = BcRnnEnsemble(ckpt, "abc", device="cpu", action_mode="mixture_mean")
     bf16 = BcRnnEnsemble(
         ckpt, "abc", device="cpu", action_mode="mixture_mean", precision="bfloat16"
