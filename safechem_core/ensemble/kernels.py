@@ -9,12 +9,15 @@ return the head's output columns that inference reads (`gmm.inference_columns`):
 * `Bfloat16Stack`: the weights in bfloat16 as `(M, 4H, K)`, and the state with envs as
   columns: oneDNN's bfloat16 batched GEMM is fastest in the `W @ z^T` orientation on CPU,
   and the gates come out contiguous per gate, so the element-wise LSTM update needs no
-  transposed copy. Every layer's input and hidden state live in one bfloat16 buffer
-  ``[x | h_0 | h_1 | ...]^T`` `(M, P + L H, N)` (P: the observation rows rounded up to 16), so
-  layer l's GEMM reads the row range ``[h_{l-1} | h_l]`` in place and a new ``h_l`` is
-  written once, where layer l and layer l + 1 both read it. The gate rows are reordered
-  i, f, o, g so one sigmoid covers three gates. The products accumulate in float32 and are
-  rounded to bfloat16 with the bias added; the gates and the cell state are float32,
+  transposed copy. Each GEMM reads one contiguous bfloat16 buffer ``[in, 1, 0.. | h_l]^T``
+  (layer 0's input is x, layer l's is h_{l-1}, the head's ``[h_top, 1, 0..]^T``; the input
+  block with its "1" row padded to 16 rows): the bias is the weight column that meets the "1"
+  row, so every GEMM is a plain `bmm` on a contiguous input (a `baddbmm` first broadcasts the
+  bias into its output, +0.7 ms per step at n_envs = 100; a strided view of a shared buffer
+  costs 0.1-0.2 ms at n_envs = 1). A new ``h_l`` is written where its layer and the next
+  read it. The gate rows are reordered i, f, o, g so one sigmoid covers three gates. The
+  products accumulate in float32 and are rounded to
+  bfloat16; the gates and the cell state are float32,
   updated in place in buffers allocated at reset (a fresh 10 MB tensor per op costs page
   faults at n_envs = 100). The head is a bfloat16 GEMM too (its output, ~0.4 % relative
   rounding, is returned as float32). About half the memory traffic per step of float32, and
@@ -24,7 +27,6 @@ return the head's output columns that inference reads (`gmm.inference_columns`):
 from __future__ import annotations
 
 import torch
-from torch import nn
 
 from .model import NetShape
 
@@ -112,7 +114,7 @@ class Float32Stack:
 class Bfloat16Stack:
     """The bfloat16-weight step (module docstring); the arguments are `Float32Stack`'s."""
 
-    PAD = 16
+    BLOCK = 16  # rows: an input block with its "1" row is padded to a multiple of this
 
     def __init__(
         self,
@@ -123,63 +125,80 @@ class Bfloat16Stack:
         head_b: torch.Tensor,
     ):
         self.shape = shape
-        d0, hd = shape.obs_dim, shape.hidden_dim
-        self.pad = -(-d0 // self.PAD) * self.PAD  # the observation rows, padded
+        hd = shape.hidden_dim
+        # rows of each GEMM's input buffer before its own h: the input and its "1" row, padded
+        self.in_rows = [self._padded(shape.in_dim(layer)) for layer in range(shape.n_layers)]
         # gate rows i, f, o, g: one sigmoid covers the three contiguous sigmoid gates
         perm = torch.cat([torch.arange(0, 2 * hd), torch.arange(3 * hd, 4 * hd)])
         perm = torch.cat([perm, torch.arange(2 * hd, 3 * hd)]).to(weights[0].device)
-        self.w: list[torch.Tensor] = []  # (M, 4H, K_l) bfloat16
-        self.b: list[torch.Tensor] = []  # (M, 4H, 1) bfloat16
+        self.w = []  # (M, 4H, in_rows + H) bfloat16
         for layer, (w, b) in enumerate(zip(weights, biases)):
             w_t = w.transpose(1, 2)[:, perm]  # (M, 4H, in + H)
-            if layer == 0:  # zero columns for the padding rows of the observation
-                w_t = torch.cat(
-                    [nn.functional.pad(w_t[:, :, :d0], (0, self.pad - d0)), w_t[:, :, d0:]], dim=2
-                )
-            self.w.append(w_t.contiguous().to(torch.bfloat16))
-            self.b.append(b[:, perm].unsqueeze(2).to(torch.bfloat16).contiguous())
-        self.head_w = head_w.transpose(1, 2).contiguous().to(torch.bfloat16)  # (M, P, H)
-        self.head_b = head_b.unsqueeze(2).contiguous().to(torch.bfloat16)  # (M, P, 1)
-        # one state buffer ``[x | h_0 | ... | h_{L-1}]^T`` (M, pad + L H, N) bfloat16: layer l
-        # reads its input and its own previous h as one contiguous row range of it
-        self.z = torch.zeros(0)
+            n_in = shape.in_dim(layer)
+            rest = w_t[:, :, n_in:]
+            self.w.append(self._with_bias(w_t[:, :, :n_in], b[:, perm], rest))
+        self.head_w = self._with_bias(head_w.transpose(1, 2), head_b)  # (M, P, H + 1 + 0..)
+        self.z: list[torch.Tensor] = []  # per layer (M, in_rows + H, N) bfloat16, then the head's
         self.c: list[torch.Tensor] = []  # (M, H, N) float32
+        self._gemm = torch.zeros(0)  # (M, 4H, N) bfloat16 scratch: a layer's GEMM
         self._gates = torch.zeros(0)  # (M, 4H, N) float32 scratch
         self._h = torch.zeros(0)  # (M, H, N) float32 scratch
 
-    def _rows(self, layer: int) -> tuple[int, int]:
-        """The rows of `z` that layer `layer` reads: its input, then its own previous h."""
-        hd = self.shape.hidden_dim
-        start = 0 if layer == 0 else self.pad + (layer - 1) * hd
-        return start, self.pad + (layer + 1) * hd
+    @classmethod
+    def _padded(cls, n_in: int) -> int:
+        return -(-(n_in + 1) // cls.BLOCK) * cls.BLOCK
+
+    @classmethod
+    def _with_bias(
+        cls, w_in: torch.Tensor, bias: torch.Tensor, rest: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """``[w_in | bias | 0 ... | rest]`` in bfloat16: the bias in the column that meets the
+        input buffer's "1" row."""
+        m, out, n_in = w_in.shape
+        cols = [w_in, bias.unsqueeze(2), w_in.new_zeros(m, out, cls._padded(n_in) - n_in - 1)]
+        cols += [] if rest is None else [rest]
+        return torch.cat(cols, dim=2).contiguous().to(torch.bfloat16)
+
+    def _one_rows(self) -> list[int]:
+        """Per buffer in `z`, the row that holds 1."""
+        return [self.shape.in_dim(layer) for layer in range(self.shape.n_layers)] + [
+            self.shape.hidden_dim
+        ]
 
     def reset(self, n_envs: int) -> None:
-        m, hd, n_layers = self.w[0].shape[0], self.shape.hidden_dim, self.shape.n_layers
+        m, hd = self.w[0].shape[0], self.shape.hidden_dim
         dev = self.w[0].device
-        self.z = torch.zeros(m, self.pad + n_layers * hd, n_envs, device=dev, dtype=torch.bfloat16)
-        self.c = [torch.zeros(m, hd, n_envs, device=dev) for _ in range(n_layers)]
+        rows = [n_in + hd for n_in in self.in_rows] + [self._padded(hd)]
+        self.z = [torch.zeros(m, r, n_envs, device=dev, dtype=torch.bfloat16) for r in rows]
+        for z, one in zip(self.z, self._one_rows()):
+            z[:, one] = 1.0
+        self.c = [torch.zeros(m, hd, n_envs, device=dev) for _ in self.w]
+        self._gemm = torch.zeros(m, 4 * hd, n_envs, device=dev, dtype=torch.bfloat16)
         self._gates = torch.zeros(m, 4 * hd, n_envs, device=dev)
         self._h = torch.zeros(m, hd, n_envs, device=dev)
 
     def reset_envs(self, idx: torch.Tensor) -> None:
-        self.z[:, self.pad :, idx] = 0.0
+        for z, one in zip(self.z, self._one_rows()):
+            z[:, :, idx] = 0.0
+            z[:, one, idx] = 1.0
         for c in self.c:
             c[:, :, idx] = 0.0
 
     def step(self, x: torch.Tensor) -> torch.Tensor:
         """`x` `(N, obs_dim)` normalised -> the head's output `(M, N, P)` float32."""
-        hd, z, gates, h = self.shape.hidden_dim, self.z, self._gates, self._h
-        z[:, : self.shape.obs_dim, :] = x.t()
-        for layer in range(self.shape.n_layers):
-            start, stop = self._rows(layer)
-            # the only pass over the weights; then every element-wise op is float32 and in place
-            gates.copy_(torch.baddbmm(self.b[layer], self.w[layer], z[:, start:stop, :]))
+        hd, gates, h = self.shape.hidden_dim, self._gates, self._h
+        self.z[0][:, : self.shape.obs_dim, :] = x.t()
+        for layer, (w, z, c) in enumerate(zip(self.w, self.z, self.c)):
+            # the only pass over the weights: a plain bmm on a contiguous input (the bias rides
+            # on the "1" row; a baddbmm would first broadcast it into the output, and a strided
+            # input view costs 0.1-0.2 ms at n_envs = 1); then float32 and in place
+            gates.copy_(torch.bmm(w, z, out=self._gemm))
             sig, g = gates[:, : 3 * hd], gates[:, 3 * hd :]
             torch.sigmoid(sig, out=sig)
             torch.tanh(g, out=g)
-            c = self.c[layer]
             c.mul_(gates[:, hd : 2 * hd]).addcmul_(gates[:, :hd], g)  # f c + i g
             torch.tanh(c, out=h).mul_(gates[:, 2 * hd : 3 * hd])  # o tanh(c)
-            z[:, stop - hd : stop, :] = h
-        raw = torch.baddbmm(self.head_b, self.head_w, z[:, stop - hd : stop, :])  # (M, P, N)
+            z[:, -hd:, :] = h  # its own h for the next step
+            self.z[layer + 1][:, :hd, :] = z[:, -hd:, :]  # the next layer's (or head's) input
+        raw = torch.bmm(self.head_w, self.z[-1])  # (M, P, N)
         return raw.float().transpose(1, 2)
