@@ -145,7 +145,7 @@ def train_config(preset: str = "quick", **overrides: Any) -> BcRnnTrainConfig:
     return cfg
 
 
-Precision = Literal["float32", "bfloat16"]
+Precision = Literal["float32", "bfloat16", "int8"]
 
 
 class BcRnnEnsembleConfig(StrictModel):
@@ -172,8 +172,9 @@ class BcRnnEnsembleConfig(StrictModel):
         "float32",
         description="'float32' (exact: equals each member's own nn.LSTM to 1e-5) or 'bfloat16' "
         "(the LSTM and head weights in bfloat16, accumulation, gates and cell state in float32: "
-        "half the memory traffic per step; its variances differ slightly, so thresholds are "
-        "bound to it)",
+        "half the memory traffic per step) or 'int8' (the LSTM weights in int8, a scale per "
+        "gate row, the rest float32: a quarter of float32's bytes, the fastest at one env); "
+        "the variances differ slightly between precisions, so thresholds are bound to one",
     )
 
     @field_validator("hidden_reset")

@@ -1,16 +1,17 @@
 """The ``bc-rnn-ensemble`` estimator: M BC-RNN members advanced in one batched computation.
 
 Per control step, for all members and envs at once: normalise the observation, one batched
-GEMM per LSTM layer over the member dimension (`safechem_core.ensemble.kernels`, float32 or
-bfloat16 weights), one for the GMM head, then each member's action (the mean of its most
-likely component, or the mixture mean), de-normalised to the env's units (plus the observed
-joint positions for a checkpoint trained with ``action_frame="joint_delta"``). No Python
-loop over members.
+GEMM per LSTM layer over the member dimension (`safechem_core.ensemble.kernels`: float32 or
+bfloat16 weights; `safechem_core.ensemble.int8`: int8 weights), one for the GMM head, then
+each member's action (the mean of its most likely component, or the mixture mean),
+de-normalised to the env's units (plus the observed joint positions for a checkpoint trained
+with ``action_frame="joint_delta"``). No Python loop over members.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -23,7 +24,14 @@ from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
 from .config import ActionMode, BcRnnEnsembleConfig, Precision
 from .gmm import best_mode_action, inference_columns, mixture_mean_action, split_means_logits
-from .kernels import Bfloat16Stack, Float32Stack
+from .int8 import Int8Stack
+from .kernels import Bfloat16Stack, Float32Stack, NetStack
+
+STACKS: dict[str, Callable[..., NetStack]] = {
+    "float32": Float32Stack,
+    "bfloat16": Bfloat16Stack,
+    "int8": Int8Stack,
+}
 
 
 class BcRnnEnsemble(UncertaintyEstimator):
@@ -39,13 +47,16 @@ class BcRnnEnsemble(UncertaintyEstimator):
             training sequence length, as robomimic's rollouts do; 'never').
         precision: 'float32' (exact) or 'bfloat16' (LSTM and head weights in bfloat16,
             accumulation, gates and cell state in float32; about half the time per step on CPU
-            at n_envs = 1 and a third at 100, see bench/bench_ensemble.py).
+            at n_envs = 1 and a third at 100) or 'int8' (LSTM weights in int8 with a scale per
+            gate row, everything else float32; the fastest at one env: `safechem_core.
+            ensemble.int8`). See bench/bench_ensemble.py.
 
     Attributes:
         checkpoint_hash: the content hash, suffixed with ``+members=k`` when fewer than all
-            members are used, ``+mixture_mean`` in that mode, ``+bfloat16`` in that precision
-            and ``+hidden_reset=...`` when it is not the default (thresholds calibrated for
-            one such variant must not be used with another: their variances differ).
+            members are used, ``+mixture_mean`` in that mode, ``+bfloat16`` or ``+int8`` in
+            those precisions and ``+hidden_reset=...`` when it is not the default
+            (thresholds calibrated for one such variant must not be used with another: their
+            variances differ).
     """
 
     def __init__(
@@ -70,8 +81,10 @@ class BcRnnEnsemble(UncertaintyEstimator):
             raise ConfigError(
                 f"action_mode={action_mode!r}. Fix: use 'best_mode' or 'mixture_mean'."
             )
-        if precision not in ("float32", "bfloat16"):
-            raise ConfigError(f"precision={precision!r}. Fix: use 'float32' or 'bfloat16'.")
+        if precision not in STACKS:
+            raise ConfigError(
+                f"precision={precision!r}. Fix: use one of {', '.join(map(repr, STACKS))}."
+            )
         self.precision: Precision = precision
         self.device = resolve_device(device)
         self.shape = checkpoint.shape
@@ -88,7 +101,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             self.hidden_reset = int(hidden_reset)
         suffix = "" if k == total else f"+members={k}"
         suffix += "+mixture_mean" if action_mode == "mixture_mean" else ""
-        suffix += "+bfloat16" if precision == "bfloat16" else ""
+        suffix += "" if precision == "float32" else f"+{precision}"
         if self.hidden_reset != checkpoint.config.seq_length:
             suffix += f"+hidden_reset={self.hidden_reset or 'never'}"
         self.content_hash = content_hash
@@ -96,7 +109,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
         t = checkpoint.tensors
         dev = self.device
         layers = range(self.shape.n_layers)
-        stack = Bfloat16Stack if precision == "bfloat16" else Float32Stack
+        stack = STACKS[precision]
         cols = inference_columns(self.shape.n_modes, self.shape.action_dim)
         self._stack = stack(
             self.shape,

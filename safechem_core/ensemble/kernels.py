@@ -26,9 +26,25 @@ return the head's output columns that inference reads (`gmm.inference_columns`):
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import torch
 
 from .model import NetShape
+
+
+class NetStack(Protocol):
+    """What every precision's step class offers the estimator."""
+
+    def reset(self, n_envs: int) -> None:
+        """Zero state for `n_envs` envs (allocating the buffers for that many)."""
+
+    def reset_envs(self, idx: torch.Tensor) -> None:
+        """Zero the state of the envs `idx` (1-D index tensor)."""
+
+    def step(self, x: torch.Tensor) -> torch.Tensor:
+        """`x` `(N, obs_dim)` normalised -> the head's output `(M, N, P)` float32."""
+        ...
 
 
 def _gate_update(

@@ -106,35 +106,43 @@ def test_first_k_members_are_the_first_k() -> None:
     assert never.checkpoint_hash == "abc+members=2+hidden_reset=never"
 
 
+@pytest.mark.parametrize("precision", ["bfloat16", "int8"])
 @pytest.mark.parametrize(("layers", "hidden"), [(2, 32), (1, 20), (3, 20)])
-def test_bfloat16_precision_tracks_float32_and_is_bound_to_its_thresholds(
-    layers: int, hidden: int
+def test_reduced_precisions_track_float32_and_are_bound_to_their_thresholds(
+    precision: str, layers: int, hidden: int
 ) -> None:
     # mixture_mean: a continuous function of the weights (best_mode may flip a near-tied mode);
-    # 1 and 3 layers and a hidden size off the 16-row padding: every row range of the shared
-    # state buffer (input, each layer's h) is read and written where it belongs
+    # 1 and 3 layers and a hidden size off the 16-row padding: every row range of the state
+    # buffers (input, "1" row, each layer's h) is read and written where it belongs
     ckpt, _ = random_checkpoint(n_members=4, hidden=hidden, layers=layers)
     f32 = BcRnnEnsemble(ckpt, "abc", device="cpu", action_mode="mixture_mean")
-    bf16 = BcRnnEnsemble(
-        ckpt, "abc", device="cpu", action_mode="mixture_mean", precision="bfloat16"
+    low = BcRnnEnsemble(
+        ckpt,
+        "abc",
+        device="cpu",
+        action_mode="mixture_mean",
+        precision=precision,  # type: ignore[arg-type]
     )
-    assert bf16._stack.w[0].dtype == torch.bfloat16 and f32._stack.w[0].dtype == torch.float32
-    assert bf16.checkpoint_hash == "abc+mixture_mean+bfloat16"
+    assert f32._stack.w[0].dtype == torch.float32
+    weights = low._stack.q if precision == "int8" else low._stack.w  # type: ignore[attr-defined]
+    assert weights[0].dtype == getattr(torch, precision)
+    assert low.checkpoint_hash == f"abc+mixture_mean+{precision}"
     rng = np.random.default_rng(4)
     f32.reset(3)
-    bf16.reset(3)
+    low.reset(3)
     diffs, scales = [], []
     for t in range(20):
         if t == 9:
             mask = np.array([False, True, False])
             f32.reset(mask=mask)
-            bf16.reset(mask=mask)
+            low.reset(mask=mask)
         obs = rng.normal(size=(3, 29))
-        a, b = f32.predict(obs), bf16.predict(obs)
+        a, b = f32.predict(obs), low.predict(obs)
         diffs.append(np.abs(a.member_actions - b.member_actions).max())
         scales.append(np.abs(a.member_actions).max())
         assert b.member_actions.dtype == np.float64 and np.isfinite(b.sigma2).all()
-    # bfloat16 keeps 8 mantissa bits (relative 2^-9 per weight): measured ~0.6 % of the scale
+    # bfloat16 keeps 8 mantissa bits (relative 2^-9 per weight), int8 a 255-step grid per
+    # gate row: both measured well under 1 % of the scale
     assert 0.0 < max(diffs) < 0.03 * max(scales)
     with pytest.raises(ConfigError, match="precision='half'"):
         BcRnnEnsemble(ckpt, "abc", device="cpu", precision="half")  # type: ignore[arg-type]

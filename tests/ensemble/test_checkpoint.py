@@ -152,6 +152,10 @@ def test_create_through_the_registry(host: object, checkpoint_file: Path) -> Non
         "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), precision="bfloat16"
     )
     assert fast.precision == "bfloat16" and fast.checkpoint_hash.endswith("+bfloat16")
+    small = safechem_core.create(
+        "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), precision="int8"
+    )
+    assert small.precision == "int8" and small.checkpoint_hash.endswith("+int8")
     with pytest.raises(ConfigError, match="precision"):
         safechem_core.create(
             "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), precision="fp8"
@@ -167,7 +171,7 @@ def test_create_through_the_registry(host: object, checkpoint_file: Path) -> Non
 
 
 @pytest.mark.parametrize(
-    ("members", "precision"), [(1, "float32"), (3, "float32"), (3, "bfloat16")]
+    ("members", "precision"), [(1, "float32"), (3, "float32"), (3, "bfloat16"), (3, "int8")]
 )
 def test_conformance_kit(checkpoint_file: Path, members: int, precision: str) -> None:
     check_estimator(
