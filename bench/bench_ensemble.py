@@ -31,8 +31,8 @@ from safechem_core.ensemble.config import train_config
 from safechem_core.ensemble.data import Normaliser, SequenceData
 from safechem_core.ensemble.estimator import BcRnnEnsemble
 from safechem_core.ensemble.gmm import best_mode_action, split_head
-from safechem_core.ensemble.int8 import native_kernel
 from safechem_core.ensemble.model import MemberNet, NetShape, stack_members
+from safechem_core.ensemble.native import kernel as native_kernel
 from safechem_core.ensemble.strategies import (
     Job,
     MemberPlan,
@@ -113,7 +113,7 @@ def weight_read_floor_ms(n_bytes: int, repeats: int) -> float:
 def bench_inference(args: argparse.Namespace) -> None:
     m, h = args.members, args.hidden
     print(f"\n== one control step: M={m}, {args.layers}x{h} LSTM, {args.modes} modes ({load()})")
-    print(f"  int8 kernel: {native_kernel() or 'not built (torch float32 GEMM instead)'}")
+    print(f"  compiled kernels: {native_kernel() or 'not built (torch ops instead)'}")
     ckpt, members = make_ensemble(m, h, args.layers, args.modes)
     n_weights = sum(t.numel() for k, t in ckpt.tensors.items() if k[0] == "w")
     for threads in args.threads:

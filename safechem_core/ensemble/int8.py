@@ -9,10 +9,11 @@ unit of one member) is quantised symmetrically, ``q = round(w / s)`` with
     gates[m, n, r] = s[m, r] * sum_k q[m, r, k] * z[m, n, k] + b[m, r]
 
 with float32 activations ``z = [input | h]`` and float32 accumulation, computed by the compiled
-kernel ``_int8gemm`` (C, AVX-512 where the CPU has it, OpenMP threads) for up to
-`NATIVE_MAX_ENVS` envs, and otherwise, or where the kernel was not built, by a float32
+kernel (`safechem_core.ensemble.native`: C, AVX-512 where the CPU has it, OpenMP threads) for
+up to `NATIVE_MAX_ENVS` envs, and otherwise, or where the kernels were not built, by a float32
 `baddbmm` on the dequantised weights ``s * q`` (the same numbers to float32 rounding; tested).
-The gates, cell state and head are float32, updated in place as in the bfloat16 step. The
+The gates, cell state and head are float32; the element-wise update is the compiled fused one
+where it is built (torch ops otherwise). The
 quantisation moves the members' actions by a fraction of a percent of their scale (tested
 against float32); thresholds are bound to it through the ``+int8`` suffix of the checkpoint
 hash. This is the precision for one env (1.2 ms per step for M = 15, 2 x 400 on 2 cores);
@@ -21,33 +22,17 @@ with many envs the work is arithmetic, not bytes, and ``bfloat16`` (AMX) is the 
 
 from __future__ import annotations
 
-import importlib
-from types import ModuleType
+from collections.abc import Callable
 
 import torch
 
+from . import native
 from .model import NetShape
 
 ALIGN = 32  # the kernel's K granularity: each layer's input rows are zero-padded to it
 # above this many envs the kernel is compute-bound and the float32 GEMM on s q is faster
 # (measured on 2 cores, M = 15, 2 x 400: 9.4 vs 13.8 ms at 16 envs, 19.7 vs 12.7 ms at 32)
 NATIVE_MAX_ENVS = 16
-
-
-def _load_native() -> ModuleType | None:
-    try:
-        return importlib.import_module("safechem_core.ensemble._int8gemm")
-    except ImportError:
-        return None
-
-
-_NATIVE = _load_native()
-
-
-def native_kernel() -> str | None:
-    """The compiled kernel's inner loop ('avx512' or 'generic'), or None where it was not
-    built (no C compiler at install): ``precision="int8"`` then runs on torch alone."""
-    return None if _NATIVE is None else str(_NATIVE.kernel())
 
 
 def quantise_rows(w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -92,6 +77,7 @@ class Int8Stack:
         self._gates = torch.zeros(0)  # (M, N, 4H) float32 scratch
         self._h = torch.zeros(0)  # (M, N, H) float32 scratch
         self._native = False
+        self._cells: list[Callable[[], None]] = []  # the fused update per layer, when built
 
     def reset(self, n_envs: int) -> None:
         m, hd = self.q[0].shape[0], self.shape.hidden_dim
@@ -100,7 +86,16 @@ class Int8Stack:
         self.c = [torch.zeros(m, n_envs, hd, device=dev) for _ in self.q]
         self._gates = torch.zeros(m, n_envs, 4 * hd, device=dev)
         self._h = torch.zeros(m, n_envs, hd, device=dev)
-        self._native = _NATIVE is not None and dev.type == "cpu" and n_envs <= NATIVE_MAX_ENVS
+        built = native.NATIVE is not None and dev.type == "cpu"
+        self._native = built and n_envs <= NATIVE_MAX_ENVS
+        self._cells = []
+        if built:
+            nxt = [*[(z, 0, z.shape[2]) for z in self.z[1:]], (self._h, 0, hd)]
+            for layer, (z, c) in enumerate(zip(self.z, self.c)):
+                own = (z, self.shape.in_dim(layer), z.shape[2])
+                self._cells.append(
+                    native.lstm_cell_call(self._gates, m * n_envs, hd, c, [own, nxt[layer]])
+                )
         if not self._native and not self._deq:
             self._deq = [
                 (q.float() * s.unsqueeze(2)).transpose(1, 2).contiguous()
@@ -118,7 +113,7 @@ class Int8Stack:
         if self._native:
             q = self.q[layer]
             m, rows, k = q.shape
-            _NATIVE.gemm(  # type: ignore[union-attr]
+            native.NATIVE.gemm_int8(  # type: ignore[union-attr]
                 q.data_ptr(),
                 self.s[layer].data_ptr(),
                 self.b[layer].data_ptr(),
@@ -139,6 +134,9 @@ class Int8Stack:
         self.z[0][:, :, : self.shape.obs_dim] = x  # broadcast over members
         for layer, c in enumerate(self.c):
             self._gemm(layer, gates)
+            if self._cells:
+                self._cells[layer]()  # h into this layer's z and the next's (or the head's)
+                continue
             sig, g = gates[:, :, : 3 * hd], gates[:, :, 3 * hd :]
             torch.sigmoid(sig, out=sig)
             torch.tanh(g, out=g)

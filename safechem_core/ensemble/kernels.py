@@ -26,10 +26,12 @@ return the head's output columns that inference reads (`gmm.inference_columns`):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import torch
 
+from . import native
 from .model import NetShape
 
 
@@ -159,6 +161,7 @@ class Bfloat16Stack:
         self._gemm = torch.zeros(0)  # (M, 4H, N) bfloat16 scratch: a layer's GEMM
         self._gates = torch.zeros(0)  # (M, 4H, N) float32 scratch
         self._h = torch.zeros(0)  # (M, H, N) float32 scratch
+        self._cells: list[Callable[[], None]] = []  # the fused update per layer, when built
 
     @classmethod
     def _padded(cls, n_in: int) -> int:
@@ -192,6 +195,11 @@ class Bfloat16Stack:
         self._gemm = torch.zeros(m, 4 * hd, n_envs, device=dev, dtype=torch.bfloat16)
         self._gates = torch.zeros(m, 4 * hd, n_envs, device=dev)
         self._h = torch.zeros(m, hd, n_envs, device=dev)
+        self._cells = []
+        if native.NATIVE is not None and dev.type == "cpu":
+            for z, nxt, c in zip(self.z, self.z[1:], self.c):  # h: own rows, next's input
+                h = [(z, (z.shape[1] - hd) * n_envs, z[0].numel()), (nxt, 0, nxt[0].numel())]
+                self._cells.append(native.lstm_cell_call(self._gemm, m, hd * n_envs, c, h))
 
     def reset_envs(self, idx: torch.Tensor) -> None:
         for z, one in zip(self.z, self._one_rows()):
@@ -208,7 +216,11 @@ class Bfloat16Stack:
             # the only pass over the weights: a plain bmm on a contiguous input (the bias rides
             # on the "1" row; a baddbmm would first broadcast it into the output, and a strided
             # input view costs 0.1-0.2 ms at n_envs = 1); then float32 and in place
-            gates.copy_(torch.bmm(w, z, out=self._gemm))
+            torch.bmm(w, z, out=self._gemm)
+            if self._cells:  # the compiled fused update: h into z and the next layer's input
+                self._cells[layer]()
+                continue
+            gates.copy_(self._gemm)
             sig, g = gates[:, : 3 * hd], gates[:, 3 * hd :]
             torch.sigmoid(sig, out=sig)
             torch.tanh(g, out=g)

@@ -1,42 +1,17 @@
-"""The int8 precision: its quantisation, and its compiled kernel against the torch path."""
+"""The int8 precision: its quantisation, and its compiled kernels against the torch path."""
 
 from __future__ import annotations
-
-import os
 
 import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
 
+from conftest import has_loop  # noqa: E402
 from ensemble_helpers import random_checkpoint  # noqa: E402
 
-from safechem_core.ensemble import int8  # noqa: E402
+from safechem_core.ensemble import int8, native  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
-
-
-@pytest.fixture
-def native():  # type: ignore[no-untyped-def]
-    """The compiled kernel module. CI builds it (SAFECHEM_REQUIRE_NATIVE=1 there makes its
-    absence a failure); an install without a C compiler skips these tests, saying so."""
-    if int8._NATIVE is None:
-        if os.environ.get("SAFECHEM_REQUIRE_NATIVE"):
-            pytest.fail("safechem_core.ensemble._int8gemm was not built (see setup.py)")
-        pytest.skip("safechem_core.ensemble._int8gemm is not built here (no C compiler)")
-    yield int8._NATIVE
-    int8._NATIVE.select("avx512" if _has("avx512") else "generic")
-
-
-def _has(loop: str) -> bool:
-    assert int8._NATIVE is not None
-    before = int8._NATIVE.kernel()
-    try:
-        int8._NATIVE.select(loop)
-    except ValueError:
-        return False
-    finally:
-        int8._NATIVE.select(before)
-    return True
 
 
 def test_quantise_rows_is_within_half_a_step_of_each_weight() -> None:
@@ -65,26 +40,26 @@ def _rollout(est: BcRnnEnsemble, n_envs: int, steps: int = 12) -> np.ndarray:
 
 @pytest.mark.parametrize("loop", ["avx512", "generic"])
 @pytest.mark.parametrize(("layers", "hidden", "n_envs"), [(2, 32, 1), (1, 20, 3), (3, 20, 6)])
-def test_compiled_kernel_equals_the_torch_path(
-    native, monkeypatch: pytest.MonkeyPatch, loop: str, layers: int, hidden: int, n_envs: int
+def test_compiled_kernels_equal_the_torch_path(
+    compiled, monkeypatch: pytest.MonkeyPatch, loop: str, layers: int, hidden: int, n_envs: int
 ) -> None:
     # 1..3 layers, a hidden size whose rows are padded, 1 env (the two-row loop) and 3 or 6
     # (envs four at a time and a remainder), resets of some envs mid-rollout
-    if not _has(loop):
+    if not has_loop(compiled, loop):
         pytest.skip(f"this CPU has no {loop} loop")
-    native.select(loop)
+    compiled.select(loop)
     ckpt, _ = random_checkpoint(n_members=3, hidden=hidden, layers=layers)
-    compiled = BcRnnEnsemble(ckpt, "h", device="cpu", precision="int8", hidden_reset="never")
-    got = _rollout(compiled, n_envs)
-    assert compiled._stack._native  # type: ignore[attr-defined]
-    monkeypatch.setattr(int8, "_NATIVE", None)
+    fast = BcRnnEnsemble(ckpt, "h", device="cpu", precision="int8", hidden_reset="never")
+    got = _rollout(fast, n_envs)
+    assert fast._stack._native  # type: ignore[attr-defined]
+    monkeypatch.setattr(native, "NATIVE", None)
     plain = BcRnnEnsemble(ckpt, "h", device="cpu", precision="int8", hidden_reset="never")
     ref = _rollout(plain, n_envs)
     assert not plain._stack._native  # type: ignore[attr-defined]
     np.testing.assert_allclose(got, ref, atol=1e-5, rtol=0)
 
 
-def test_many_envs_take_the_float32_gemm_with_the_same_numbers(native) -> None:
+def test_many_envs_take_the_float32_gemm_with_the_same_numbers(compiled) -> None:
     ckpt, _ = random_checkpoint(n_members=2, hidden=16)
     n = int8.NATIVE_MAX_ENVS + 1
     est = BcRnnEnsemble(ckpt, "h", device="cpu", precision="int8", hidden_reset="never")
@@ -93,10 +68,3 @@ def test_many_envs_take_the_float32_gemm_with_the_same_numbers(native) -> None:
     narrow = _rollout(est, 1, steps=6)  # env 0 alone: the compiled kernel
     assert est._stack._native  # type: ignore[attr-defined]
     np.testing.assert_allclose(wide[:, :, :1], narrow, atol=1e-5, rtol=0)
-
-
-def test_kernel_refuses_sizes_it_cannot_run(native) -> None:
-    with pytest.raises(ValueError, match="K must be a positive multiple of 32"):
-        native.gemm(0, 0, 0, 0, 0, 1, 4, 40, 1, 1)
-    with pytest.raises(ValueError, match="'avx1024' is not available"):
-        native.select("avx1024")

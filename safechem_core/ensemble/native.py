@@ -1,0 +1,89 @@
+"""The estimator's optional compiled kernels (`_native.c`, built by setup.py where a C compiler
+is found): the int8-weight GEMM and the fused LSTM update. Where they were not built, every
+caller computes the same numbers with torch ops, only slower; `kernel()` says which is in use.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from types import ModuleType
+
+import torch
+
+
+def _load() -> ModuleType | None:
+    try:
+        return importlib.import_module("safechem_core.ensemble._native")
+    except ImportError:
+        return None
+
+
+NATIVE = _load()
+
+
+def kernel() -> str | None:
+    """The compiled kernels' inner loops ('avx512' or 'generic'), or None where they were not
+    built (no C compiler at install)."""
+    return None if NATIVE is None else str(NATIVE.kernel())
+
+
+def _address(t: torch.Tensor, offset: int = 0) -> int:
+    return t.data_ptr() + offset * t.element_size()
+
+
+def lstm_cell_call(
+    gates: torch.Tensor,
+    rows: int,
+    span: int,
+    c: torch.Tensor,
+    h: list[tuple[torch.Tensor, int, int]],
+) -> Callable[[], None]:
+    """A ready call of the fused LSTM update over buffers that outlive it (`_native.c`).
+
+    Args:
+        gates: each of `rows` rows holds the gate segments i, f, o, g of `span` values,
+            consecutive (float32 or bfloat16, contiguous).
+        c: `rows` rows of `span` float32 values, contiguous, updated in place.
+        h: one or two destinations ``(tensor, offset, row_stride)`` (elements) for h, all
+            float32 or all bfloat16.
+
+    Returns:
+        A function of no arguments that runs the update with torch's thread count.
+    """
+    if NATIVE is None:
+        raise RuntimeError("the compiled kernels are not built (see setup.py)")
+    for t in (gates, c, *(d for d, _, _ in h)):
+        if not t.is_contiguous() or t.device.type != "cpu":
+            raise ValueError("lstm_cell: every buffer must be a contiguous CPU tensor")
+    if c.dtype != torch.float32 or {d.dtype for d, _, _ in h} not in (
+        {torch.float32},
+        {torch.bfloat16},
+    ):
+        raise ValueError("lstm_cell: c is float32; the h destinations all float32 or bfloat16")
+    if gates.numel() != rows * 4 * span or c.numel() != rows * span:
+        raise ValueError(f"lstm_cell: gates/c do not hold {rows} rows of 4 x {span} / {span}")
+    for d, off, row in h:
+        if row < span or off + (rows - 1) * row + span > d.numel():
+            raise ValueError(f"lstm_cell: {rows} rows of {span} at {off} + k {row} overrun h")
+    (h0, off0, row0), (h1, off1, row1) = h[0], (h[1] if len(h) > 1 else (h[0], 0, 0))
+    args = (
+        gates.data_ptr(),
+        int(gates.dtype == torch.bfloat16),
+        rows,
+        span,
+        gates.numel() // rows,
+        c.data_ptr(),
+        c.numel() // rows,
+        _address(h0, off0),
+        row0,
+        _address(h1, off1) if len(h) > 1 else 0,
+        row1,
+        int(h0.dtype == torch.bfloat16),
+    )
+    fn = NATIVE.lstm_cell
+
+    def call() -> None:
+        fn(*args, torch.get_num_threads())
+
+    return call
