@@ -66,7 +66,7 @@ def lstm_cell_call(
     for d, off, row in h:
         if row < span or off + (rows - 1) * row + span > d.numel():
             raise ValueError(f"lstm_cell: {rows} rows of {span} at {off} + k {row} overrun h")
-    (h0, off0, row0), (h1, off1, row1) = h[0], (h[1] if len(h) > 1 else (h[0], 0, 0))
+    (h0, off0, row0), second = h[0], (h[1] if len(h) > 1 else None)
     args = (
         gates.data_ptr(),
         int(gates.dtype == torch.bfloat16),
@@ -77,8 +77,8 @@ def lstm_cell_call(
         c.numel() // rows,
         _address(h0, off0),
         row0,
-        _address(h1, off1) if len(h) > 1 else 0,
-        row1,
+        0 if second is None else _address(second[0], second[1]),
+        0 if second is None else second[2],
         int(h0.dtype == torch.bfloat16),
     )
     fn = NATIVE.lstm_cell
