@@ -16,6 +16,13 @@
  *              c = sigmoid(f) c + sigmoid(i) tanh(g),   h = sigmoid(o) tanh(c)
  *            exp is evaluated to ~1e-7 relative error (Cephes' polynomial).
  *
+ * gemv_bf16  one env's bfloat16 GEMM of the "bfloat16" precision, out[m, r] = bf16(sum_k
+ *            w[m, r, k] z[m, k]), w (M, R, K), z (M, K), out (M, R) bfloat16, C-contiguous: exact
+ *            products, float32 accumulation, rounded to nearest even once, as oneDNN's GEMM
+ *            does at more envs. With AVX512_BF16 (vdpbf16ps, 32 products per instruction) it
+ *            streams the weights faster than the library GEMM at one env; without it the
+ *            caller uses the library GEMM.
+ *
  * Work is shared out over OpenMP threads (`n_threads`, the caller's torch thread count) with
  * the GIL released.
  */
@@ -30,7 +37,7 @@
 #define AVX512 __attribute__((target("avx512f,avx512bw,avx512vl")))
 #endif
 
-static int use_avx512 = 0, have_avx512 = 0;
+static int use_avx512 = 0, have_avx512 = 0, have_bf16_dot = 0;
 
 #define ROW_BLOCK 32 /* rows per work unit shared out to the threads */
 
@@ -291,6 +298,112 @@ static PyObject *py_lstm_cell(PyObject *self, PyObject *args) {
     Py_END_ALLOW_THREADS Py_RETURN_NONE;
 }
 
+/* ---------------------------------------------------------------- gemv_bf16 */
+
+typedef struct {
+    const uint16_t *w, *z;
+    uint16_t *out;
+    int64_t m_count, rows, k;
+} gemv_args;
+
+static void gemv_generic(const gemv_args *a, int64_t m, int64_t r0, int64_t r1) {
+    const int64_t K = a->k, R = a->rows;
+    const uint16_t *zm = a->z + m * K;
+    for (int64_t r = r0; r < r1; ++r) {
+        const uint16_t *row = a->w + (m * R + r) * K;
+        float part[16] = {0};
+        int64_t k = 0;
+        for (; k + 16 <= K; k += 16)
+            for (int j = 0; j < 16; ++j) part[j] += bf16_to_f32(row[k + j]) * bf16_to_f32(zm[k + j]);
+        float acc = 0.0f;
+        for (int j = 0; j < 16; ++j) acc += part[j];
+        for (; k < K; ++k) acc += bf16_to_f32(row[k]) * bf16_to_f32(zm[k]);
+        a->out[m * R + r] = f32_to_bf16(acc);
+    }
+}
+
+#ifdef SAFECHEM_X86
+#define AVX512BF16 __attribute__((target("avx512f,avx512bw,avx512vl,avx512bf16")))
+
+AVX512BF16 static inline __m512bh load_bh(const uint16_t *p, __mmask32 k) {
+    return (__m512bh)_mm512_maskz_loadu_epi16(k, p);
+}
+
+AVX512BF16 static inline uint16_t round_sum(__m512 acc) {
+    return f32_to_bf16(_mm512_reduce_add_ps(acc));
+}
+
+AVX512BF16 static void gemv_avx512bf16(const gemv_args *a, int64_t m, int64_t r0, int64_t r1) {
+    const int64_t K = a->k, R = a->rows;
+    const uint16_t *zm = a->z + m * K;
+    uint16_t *om = a->out + m * R;
+    for (int64_t r = r0; r < r1; r += 2) { /* two rows, two accumulators each */
+        const int two = r + 1 < r1;
+        const uint16_t *w0 = a->w + (m * R + r) * K, *w1 = two ? w0 + K : w0;
+        __m512 a00 = _mm512_setzero_ps(), a01 = a00, a10 = a00, a11 = a00;
+        int64_t k = 0;
+        for (; k + 64 <= K; k += 64) {
+            const __m512bh z0 = load_bh(zm + k, ~0u), z1 = load_bh(zm + k + 32, ~0u);
+            a00 = _mm512_dpbf16_ps(a00, load_bh(w0 + k, ~0u), z0);
+            a01 = _mm512_dpbf16_ps(a01, load_bh(w0 + k + 32, ~0u), z1);
+            a10 = _mm512_dpbf16_ps(a10, load_bh(w1 + k, ~0u), z0);
+            a11 = _mm512_dpbf16_ps(a11, load_bh(w1 + k + 32, ~0u), z1);
+        }
+        for (; k < K; k += 32) { /* masked loads read zeros past K */
+            const __mmask32 mk = K - k >= 32 ? ~0u : (__mmask32)((1u << (K - k)) - 1u);
+            const __m512bh z0 = load_bh(zm + k, mk);
+            a00 = _mm512_dpbf16_ps(a00, load_bh(w0 + k, mk), z0);
+            a10 = _mm512_dpbf16_ps(a10, load_bh(w1 + k, mk), z0);
+        }
+        om[r] = round_sum(_mm512_add_ps(a00, a01));
+        if (two) om[r + 1] = round_sum(_mm512_add_ps(a10, a11));
+    }
+}
+#endif
+
+static void run_gemv(const gemv_args *a, int n_threads) {
+    const int64_t blocks = (a->rows + ROW_BLOCK - 1) / ROW_BLOCK;
+    const int64_t units = a->m_count * blocks;
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) num_threads(n_threads)
+#endif
+    for (int64_t u = 0; u < units; ++u) {
+        const int64_t m = u / blocks, r0 = (u % blocks) * ROW_BLOCK;
+        const int64_t r1 = r0 + ROW_BLOCK < a->rows ? r0 + ROW_BLOCK : a->rows;
+#ifdef SAFECHEM_X86
+        if (use_avx512 && have_bf16_dot) {
+            gemv_avx512bf16(a, m, r0, r1);
+            continue;
+        }
+#endif
+        gemv_generic(a, m, r0, r1);
+    }
+    (void)n_threads;
+}
+
+static PyObject *py_gemv_bf16(PyObject *self, PyObject *args) {
+    unsigned long long w, z, out;
+    Py_ssize_t m, rows, k;
+    int n_threads;
+    (void)self;
+    if (!PyArg_ParseTuple(args, "KKKnnni", &w, &z, &out, &m, &rows, &k, &n_threads)) return NULL;
+    if (m < 1 || rows < 1 || k < 1 || n_threads < 1) {
+        PyErr_Format(PyExc_ValueError, "gemv_bf16: bad sizes M=%zd R=%zd K=%zd threads=%d", m,
+                     rows, k, n_threads);
+        return NULL;
+    }
+    gemv_args a = {(const uint16_t *)(uintptr_t)w, (const uint16_t *)(uintptr_t)z,
+                   (uint16_t *)(uintptr_t)out, m, rows, k};
+    Py_BEGIN_ALLOW_THREADS run_gemv(&a, n_threads);
+    Py_END_ALLOW_THREADS Py_RETURN_NONE;
+}
+
+static PyObject *py_fast_bf16(PyObject *self, PyObject *unused) {
+    (void)self;
+    (void)unused;
+    return PyBool_FromLong(use_avx512 && have_bf16_dot);
+}
+
 static PyObject *py_gemm(PyObject *self, PyObject *args) {
     unsigned long long q, scale, bias, z, out;
     Py_ssize_t m, rows, k, n;
@@ -340,6 +453,11 @@ static PyMethodDef methods[] = {
     {"lstm_cell", py_lstm_cell, METH_VARARGS,
      "lstm_cell(g, g_bf16, rows, span, g_row, c, c_row, h0, h0_row, h1, h1_row, h_bf16, "
      "n_threads): the LSTM update in one pass (addresses; h1 = 0: one destination)"},
+    {"gemv_bf16", py_gemv_bf16, METH_VARARGS,
+     "gemv_bf16(w, z, out, M, R, K, n_threads): out[m,r] = bf16(sum_k w[m,r,k] z[m,k]) "
+     "(addresses of C-contiguous bfloat16 buffers)"},
+    {"fast_bf16", py_fast_bf16, METH_NOARGS,
+     "whether gemv_bf16 runs its AVX512_BF16 loop (else the caller should use its library GEMM)"},
     {"gemm_int8", py_gemm, METH_VARARGS,
      "gemm_int8(q, scale, bias, z, out, M, R, K, N, n_threads): out[m,n,r] = scale[m,r] * "
      "sum_k q[m,r,k] z[m,n,k] + bias[m,r] (addresses of C-contiguous buffers)"},
@@ -358,6 +476,7 @@ PyMODINIT_FUNC PyInit__native(void) {
     have_avx512 = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&
                   __builtin_cpu_supports("avx512vl");
     use_avx512 = have_avx512;
+    have_bf16_dot = have_avx512 && __builtin_cpu_supports("avx512bf16");
 #endif
     return PyModule_Create(&module);
 }

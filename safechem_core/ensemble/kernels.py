@@ -162,6 +162,8 @@ class Bfloat16Stack:
         self._gates = torch.zeros(0)  # (M, 4H, N) float32 scratch
         self._h = torch.zeros(0)  # (M, H, N) float32 scratch
         self._cells: list[Callable[[], None]] = []  # the fused update per layer, when built
+        self._gemvs: list[Callable[[], None]] = []  # one env: the compiled GEMMs, layers + head
+        self._head_out = torch.zeros(0)  # (M, P, 1) bfloat16, for the compiled head GEMM
 
     @classmethod
     def _padded(cls, n_in: int) -> int:
@@ -195,11 +197,15 @@ class Bfloat16Stack:
         self._gemm = torch.zeros(m, 4 * hd, n_envs, device=dev, dtype=torch.bfloat16)
         self._gates = torch.zeros(m, 4 * hd, n_envs, device=dev)
         self._h = torch.zeros(m, hd, n_envs, device=dev)
-        self._cells = []
+        self._cells, self._gemvs = [], []
         if native.NATIVE is not None and dev.type == "cpu":
             for z, nxt, c in zip(self.z, self.z[1:], self.c):  # h: own rows, next's input
                 h = [(z, (z.shape[1] - hd) * n_envs, z[0].numel()), (nxt, 0, nxt[0].numel())]
                 self._cells.append(native.lstm_cell_call(self._gemm, m, hd * n_envs, c, h))
+        if n_envs == 1 and dev.type == "cpu" and native.fast_bf16_gemv():
+            self._head_out = torch.zeros(m, self.head_w.shape[1], 1, dtype=torch.bfloat16)
+            self._gemvs = [native.gemv_bf16_call(w, z, self._gemm) for w, z in zip(self.w, self.z)]
+            self._gemvs.append(native.gemv_bf16_call(self.head_w, self.z[-1], self._head_out))
 
     def reset_envs(self, idx: torch.Tensor) -> None:
         for z, one in zip(self.z, self._one_rows()):
@@ -216,7 +222,10 @@ class Bfloat16Stack:
             # the only pass over the weights: a plain bmm on a contiguous input (the bias rides
             # on the "1" row; a baddbmm would first broadcast it into the output, and a strided
             # input view costs 0.1-0.2 ms at n_envs = 1); then float32 and in place
-            torch.bmm(w, z, out=self._gemm)
+            if self._gemvs:  # one env: the compiled GEMM streams the weights faster
+                self._gemvs[layer]()
+            else:
+                torch.bmm(w, z, out=self._gemm)
             if self._cells:  # the compiled fused update: h into z and the next layer's input
                 self._cells[layer]()
                 continue
@@ -228,5 +237,9 @@ class Bfloat16Stack:
             torch.tanh(c, out=h).mul_(gates[:, 2 * hd : 3 * hd])  # o tanh(c)
             z[:, -hd:, :] = h  # its own h for the next step
             self.z[layer + 1][:, :hd, :] = z[:, -hd:, :]  # the next layer's (or head's) input
-        raw = torch.bmm(self.head_w, self.z[-1])  # (M, P, N)
+        if self._gemvs:
+            self._gemvs[-1]()
+            raw = self._head_out
+        else:
+            raw = torch.bmm(self.head_w, self.z[-1])  # (M, P, N)
         return raw.float().transpose(1, 2)

@@ -1,6 +1,7 @@
 """The estimator's optional compiled kernels (`_native.c`, built by setup.py where a C compiler
-is found): the int8-weight GEMM and the fused LSTM update. Where they were not built, every
-caller computes the same numbers with torch ops, only slower; `kernel()` says which is in use.
+is found): the int8-weight GEMM, one env's bfloat16 GEMM and the fused LSTM update. Where
+they were not built, every caller computes the same numbers with torch ops, only slower;
+`kernel()` says which is in use.
 """
 
 from __future__ import annotations
@@ -82,6 +83,33 @@ def lstm_cell_call(
         int(h0.dtype == torch.bfloat16),
     )
     fn = NATIVE.lstm_cell
+
+    def call() -> None:
+        fn(*args, torch.get_num_threads())
+
+    return call
+
+
+def fast_bf16_gemv() -> bool:
+    """Whether one env's bfloat16 GEMM has its AVX512_BF16 loop here (else the library's
+    GEMM is the faster one)."""
+    return NATIVE is not None and bool(NATIVE.fast_bf16())
+
+
+def gemv_bf16_call(w: torch.Tensor, z: torch.Tensor, out: torch.Tensor) -> Callable[[], None]:
+    """A ready call of ``out = w @ z`` for one env: `w` `(M, R, K)`, `z` `(M, K, 1)`, `out`
+    `(M, R, 1)`, bfloat16, contiguous CPU tensors that outlive it (`_native.c`)."""
+    if NATIVE is None:
+        raise RuntimeError("the compiled kernels are not built (see setup.py)")
+    m, r, k = w.shape
+    for t, shape in ((w, (m, r, k)), (z, (m, k, 1)), (out, (m, r, 1))):
+        if t.shape != shape or t.dtype != torch.bfloat16 or not t.is_contiguous():
+            raise ValueError(
+                f"gemv_bf16: need contiguous bfloat16 w (M, R, K), z (M, K, 1), out (M, R, 1); "
+                f"got {tuple(w.shape)}, {tuple(z.shape)}, {tuple(out.shape)}"
+            )
+    args = (w.data_ptr(), z.data_ptr(), out.data_ptr(), m, r, k)
+    fn = NATIVE.gemv_bf16
 
     def call() -> None:
         fn(*args, torch.get_num_threads())

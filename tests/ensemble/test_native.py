@@ -66,6 +66,26 @@ def test_lstm_cell_bfloat16_rounds_to_nearest_even(compiled, loop: str) -> None:
     assert torch.all((h.float() - expected.float()).abs() <= step)
 
 
+@pytest.mark.parametrize("loop", LOOPS)
+@pytest.mark.parametrize("k", [432, 816, 45])  # the layers' K, and a tail of 13 past 32
+def test_gemv_bf16_rounds_the_float32_sum_as_the_library_gemm(compiled, loop: str, k: int) -> None:
+    _use(compiled, loop)
+    m, r = 3, 70  # an odd row count: the two-row loop's last row alone
+    gen = torch.Generator().manual_seed(k)
+    w = torch.randn(m, r, k, generator=gen).bfloat16()
+    z = torch.randn(m, k, 1, generator=gen).bfloat16()
+    out = torch.full((m, r, 1), 9.0, dtype=torch.bfloat16)
+    native.gemv_bf16_call(w, z, out)()
+    exact = torch.bmm(w.double(), z.double()).float().bfloat16()  # the sum, rounded once
+    library = torch.bmm(w, z)
+    step = exact.float().abs() * 2.0**-7 + 1e-30  # one bfloat16 step
+    for got in (out, library):  # both round a float32 sum; they differ by at most one step
+        assert (got == exact).float().mean().item() > 0.97
+        assert torch.all((got.float() - exact.float()).abs() <= step)
+    with pytest.raises(ValueError, match="contiguous bfloat16"):
+        native.gemv_bf16_call(w, z.float(), out)
+
+
 def test_layouts_that_would_overrun_are_refused(compiled) -> None:
     gates, c = torch.zeros(2, 40), torch.zeros(2, 10)
     with pytest.raises(ValueError, match="overrun h"):
