@@ -4,6 +4,7 @@ training throughput of each strategy (sequential nn.LSTM, grouped bmm, worker pr
     python bench/bench_ensemble.py                   # everything, paper-size inference
     python bench/bench_ensemble.py --skip-train      # inference only
     python bench/bench_ensemble.py --train-hidden 400 --train-steps 2
+    python bench/bench_ensemble.py --skip-train --torch-only   # without the compiled kernels
 
 The machine is shared: the load average is printed with every section; timings are medians.
 Prints side-by-side ratios; asserts nothing.
@@ -26,13 +27,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from safechem_core.datasets import Episode
+from safechem_core.ensemble import native
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint
 from safechem_core.ensemble.config import train_config
 from safechem_core.ensemble.data import Normaliser, SequenceData
 from safechem_core.ensemble.estimator import BcRnnEnsemble
 from safechem_core.ensemble.gmm import best_mode_action, split_head
 from safechem_core.ensemble.model import MemberNet, NetShape, stack_members
-from safechem_core.ensemble.native import kernel as native_kernel
 from safechem_core.ensemble.strategies import (
     Job,
     MemberPlan,
@@ -113,7 +114,9 @@ def weight_read_floor_ms(n_bytes: int, repeats: int) -> float:
 def bench_inference(args: argparse.Namespace) -> None:
     m, h = args.members, args.hidden
     print(f"\n== one control step: M={m}, {args.layers}x{h} LSTM, {args.modes} modes ({load()})")
-    print(f"  compiled kernels: {native_kernel() or 'not built (torch ops instead)'}")
+    if args.torch_only:
+        native.NATIVE = None  # the estimator's torch paths, as on an install without a compiler
+    print(f"  compiled kernels: {native.kernel() or 'not used (torch ops instead)'}")
     ckpt, members = make_ensemble(m, h, args.layers, args.modes)
     n_weights = sum(t.numel() for k, t in ckpt.tensors.items() if k[0] == "w")
     for threads in args.threads:
@@ -225,6 +228,9 @@ def main() -> None:
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--skip-train", action="store_true")
     p.add_argument("--skip-inference", action="store_true")
+    p.add_argument(
+        "--torch-only", action="store_true", help="leave the compiled kernels out (setup.py)"
+    )
     p.add_argument("--train-members", type=int, nargs="+", default=[5, 15])
     p.add_argument("--train-hidden", type=int, default=128, help="the cpu preset's size")
     p.add_argument("--train-steps", type=int, default=6)

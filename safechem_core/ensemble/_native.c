@@ -28,6 +28,7 @@
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <string.h>
 
@@ -38,6 +39,12 @@
 #endif
 
 static int use_avx512 = 0, have_avx512 = 0, have_bf16_dot = 0;
+
+/* GNU libgomp's threads do not survive fork(): a forked child (a process pool with the "fork"
+ * start method) that entered a parallel region after its parent had would hang. After a fork
+ * the kernels run on the calling thread alone. */
+static volatile int forked = 0;
+static void note_fork(void) { forked = 1; }
 
 #define ROW_BLOCK 32 /* rows per work unit shared out to the threads */
 
@@ -116,7 +123,7 @@ static void run(const gemm_args *a, int n_threads) {
     const int64_t blocks = (a->rows + ROW_BLOCK - 1) / ROW_BLOCK;
     const int64_t units = a->m_count * blocks;
 #ifdef _OPENMP
-#pragma omp parallel for schedule(static) num_threads(n_threads)
+#pragma omp parallel for schedule(static) num_threads(n_threads) if (!forked)
 #endif
     for (int64_t u = 0; u < units; ++u) {
         const int64_t m = u / blocks, r0 = (u % blocks) * ROW_BLOCK;
@@ -259,7 +266,7 @@ static void run_cell(const cell_args *a, int n_threads) {
     const int64_t chunks = (a->span + CELL_CHUNK - 1) / CELL_CHUNK;
     const int64_t units = a->rows * chunks;
 #ifdef _OPENMP
-#pragma omp parallel for schedule(static) num_threads(n_threads) if (units > 4)
+#pragma omp parallel for schedule(static) num_threads(n_threads) if (!forked && a->rows * a->span >= 32768)
 #endif
     for (int64_t u = 0; u < units; ++u) {
         const int64_t row = u / chunks, t0 = (u % chunks) * CELL_CHUNK;
@@ -365,7 +372,7 @@ static void run_gemv(const gemv_args *a, int n_threads) {
     const int64_t blocks = (a->rows + ROW_BLOCK - 1) / ROW_BLOCK;
     const int64_t units = a->m_count * blocks;
 #ifdef _OPENMP
-#pragma omp parallel for schedule(static) num_threads(n_threads)
+#pragma omp parallel for schedule(static) num_threads(n_threads) if (!forked)
 #endif
     for (int64_t u = 0; u < units; ++u) {
         const int64_t m = u / blocks, r0 = (u % blocks) * ROW_BLOCK;
@@ -471,6 +478,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "_native",
                                     methods, NULL, NULL, NULL, NULL};
 
 PyMODINIT_FUNC PyInit__native(void) {
+    pthread_atfork(NULL, NULL, note_fork);
 #ifdef SAFECHEM_X86
     __builtin_cpu_init();
     have_avx512 = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") &&

@@ -62,11 +62,13 @@ class TrainResult:
 def choose_strategy(config: BcRnnTrainConfig, device: torch.device) -> str:
     """The strategy for ``strategy="auto"``.
 
-    Measured by bench/bench_ensemble.py on the shared 2-core machine (2x128 LSTM, batch 100 x
-    16, one thread): member by member with the fused `nn.LSTM` ~20-24k timestep-samples/s,
-    the grouped bmm form 2.5-3.6x slower, two worker processes 0.6-1.0x in steady state (the
-    cores are shared), so CPU -> ``sequential``. On CUDA (not measured here: no GPU) the grouped
-    form is the choice: one kernel per step for all members instead of M small ones.
+    Measured by bench/bench_ensemble.py on the 2-core machine (2x128 LSTM, batch 100 x 16):
+    member by member with the fused `nn.LSTM` 86k timestep-samples/s at 2 threads (50-56k at
+    one), the grouped bmm form 2.6-3x slower, two single-thread worker processes 1.1x faster in
+    steady state when the machine is idle and 0.6-1.0x when its cores are shared, and they pay
+    seconds of start-up and twice the memory: so CPU -> ``sequential``. On CUDA (not measured
+    here: no GPU) the grouped form is the choice: one kernel per step for all members instead
+    of M small ones.
     """
     if config.strategy != "auto":
         return config.strategy

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import time
+
 import numpy as np
 import pytest
 
@@ -84,6 +87,31 @@ def test_gemv_bf16_rounds_the_float32_sum_as_the_library_gemm(compiled, loop: st
         assert torch.all((got.float() - exact.float()).abs() <= step)
     with pytest.raises(ValueError, match="contiguous bfloat16"):
         native.gemv_bf16_call(w, z.float(), out)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork() on this platform")
+def test_a_forked_child_runs_the_kernels_after_its_parent_did(compiled) -> None:
+    # libgomp's threads do not survive fork(): without the atfork guard the child hangs
+    w = torch.randn(4, 256, 96).bfloat16()
+    z = torch.randn(4, 96, 1).bfloat16()
+    out, again = (torch.zeros(4, 256, 1, dtype=torch.bfloat16) for _ in range(2))
+    args = (w.data_ptr(), z.data_ptr(), out.data_ptr(), 4, 256, 96, 2)
+    compiled.gemv_bf16(*args)  # the parent's thread team exists now
+    pid = os.fork()
+    if pid == 0:  # the child: only the compiled kernels, no torch op, then leave at once
+        compiled.gemv_bf16(w.data_ptr(), z.data_ptr(), again.data_ptr(), 4, 256, 96, 2)
+        same = np.array_equal(again.view(torch.int16).numpy(), out.view(torch.int16).numpy())
+        os._exit(0 if same else 1)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+            return
+        time.sleep(0.05)
+    os.kill(pid, 9)
+    os.waitpid(pid, 0)
+    pytest.fail("the forked child hung in the compiled kernels")
 
 
 def test_layouts_that_would_overrun_are_refused(compiled) -> None:
