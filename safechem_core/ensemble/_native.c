@@ -38,6 +38,8 @@
 #define AVX512 __attribute__((target("avx512f,avx512bw,avx512vl")))
 #endif
 
+#define ROW_BLOCK 32 /* rows per work unit shared out to the threads */
+
 static int use_avx512 = 0, have_avx512 = 0, have_bf16_dot = 0;
 
 /* GNU libgomp's threads do not survive fork(): a forked child (a process pool with the "fork"
@@ -46,7 +48,31 @@ static int use_avx512 = 0, have_avx512 = 0, have_bf16_dot = 0;
 static volatile int forked = 0;
 static void note_fork(void) { forked = 1; }
 
-#define ROW_BLOCK 32 /* rows per work unit shared out to the threads */
+typedef void (*unit_fn)(const void *ctx, int64_t u);
+
+/* unit(ctx, u) for u in [0, units), shared out in contiguous parts over `n_threads` OpenMP
+ * threads when `parallel` (each thread then streams one contiguous part of the weights). */
+static void for_units(unit_fn unit, const void *ctx, int64_t units, int n_threads, int parallel) {
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static) num_threads(n_threads) if (parallel && !forked)
+#endif
+    for (int64_t u = 0; u < units; ++u) unit(ctx, u);
+    (void)n_threads;
+    (void)parallel;
+}
+
+/* Work unit u of a per-member row loop: member *m, rows [*r0, *r1). */
+static inline void row_block(int64_t u, int64_t rows, int64_t *m, int64_t *r0, int64_t *r1) {
+    const int64_t blocks = (rows + ROW_BLOCK - 1) / ROW_BLOCK;
+    *m = u / blocks;
+    *r0 = (u % blocks) * ROW_BLOCK;
+    *r1 = *r0 + ROW_BLOCK < rows ? *r0 + ROW_BLOCK : rows;
+}
+
+static inline int64_t row_units(int64_t m_count, int64_t rows) {
+    return m_count * ((rows + ROW_BLOCK - 1) / ROW_BLOCK);
+}
+
 
 typedef struct {
     const int8_t *q;
@@ -119,24 +145,17 @@ AVX512 static void rows_avx512(const gemm_args *a,
 }
 #endif
 
-static void run(const gemm_args *a, int n_threads) {
-    const int64_t blocks = (a->rows + ROW_BLOCK - 1) / ROW_BLOCK;
-    const int64_t units = a->m_count * blocks;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(static) num_threads(n_threads) if (!forked)
-#endif
-    for (int64_t u = 0; u < units; ++u) {
-        const int64_t m = u / blocks, r0 = (u % blocks) * ROW_BLOCK;
-        const int64_t r1 = r0 + ROW_BLOCK < a->rows ? r0 + ROW_BLOCK : a->rows;
+static void gemm_unit(const void *ctx, int64_t u) {
+    const gemm_args *a = (const gemm_args *)ctx;
+    int64_t m, r0, r1;
+    row_block(u, a->rows, &m, &r0, &r1);
 #ifdef SAFECHEM_X86
-        if (use_avx512) {
-            rows_avx512(a, m, r0, r1);
-            continue;
-        }
-#endif
-        rows_generic(a, m, r0, r1);
+    if (use_avx512) {
+        rows_avx512(a, m, r0, r1);
+        return;
     }
-    (void)n_threads;
+#endif
+    rows_generic(a, m, r0, r1);
 }
 
 /* ---------------------------------------------------------------- lstm_cell */
@@ -262,24 +281,18 @@ AVX512 static void cell_avx512(const cell_args *a, int64_t row, int64_t t0, int6
 
 #define CELL_CHUNK 1024 /* values per work unit (a multiple of 16) */
 
-static void run_cell(const cell_args *a, int n_threads) {
+static void cell_unit(const void *ctx, int64_t u) {
+    const cell_args *a = (const cell_args *)ctx;
     const int64_t chunks = (a->span + CELL_CHUNK - 1) / CELL_CHUNK;
-    const int64_t units = a->rows * chunks;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(static) num_threads(n_threads) if (!forked && a->rows * a->span >= 32768)
-#endif
-    for (int64_t u = 0; u < units; ++u) {
-        const int64_t row = u / chunks, t0 = (u % chunks) * CELL_CHUNK;
-        const int64_t t1 = t0 + CELL_CHUNK < a->span ? t0 + CELL_CHUNK : a->span;
+    const int64_t row = u / chunks, t0 = (u % chunks) * CELL_CHUNK;
+    const int64_t t1 = t0 + CELL_CHUNK < a->span ? t0 + CELL_CHUNK : a->span;
 #ifdef SAFECHEM_X86
-        if (use_avx512) {
-            cell_avx512(a, row, t0, t1);
-            continue;
-        }
-#endif
-        cell_generic(a, row, t0, t1);
+    if (use_avx512) {
+        cell_avx512(a, row, t0, t1);
+        return;
     }
-    (void)n_threads;
+#endif
+    cell_generic(a, row, t0, t1);
 }
 
 static PyObject *py_lstm_cell(PyObject *self, PyObject *args) {
@@ -301,7 +314,9 @@ static PyObject *py_lstm_cell(PyObject *self, PyObject *args) {
     cell_args a = {(const void *)(uintptr_t)g, (float *)(uintptr_t)c, (void *)(uintptr_t)h0,
                    (void *)(uintptr_t)h1, rows, span, g_row, c_row, h0_row, h1_row, g_bf16 != 0,
                    h_bf16 != 0};
-    Py_BEGIN_ALLOW_THREADS run_cell(&a, n_threads);
+    const int64_t units = rows * ((span + CELL_CHUNK - 1) / CELL_CHUNK);
+    /* under ~32k values one thread is faster than waking a team */
+    Py_BEGIN_ALLOW_THREADS for_units(cell_unit, &a, units, n_threads, rows * span >= 32768);
     Py_END_ALLOW_THREADS Py_RETURN_NONE;
 }
 
@@ -368,24 +383,17 @@ AVX512BF16 static void gemv_avx512bf16(const gemv_args *a, int64_t m, int64_t r0
 }
 #endif
 
-static void run_gemv(const gemv_args *a, int n_threads) {
-    const int64_t blocks = (a->rows + ROW_BLOCK - 1) / ROW_BLOCK;
-    const int64_t units = a->m_count * blocks;
-#ifdef _OPENMP
-#pragma omp parallel for schedule(static) num_threads(n_threads) if (!forked)
-#endif
-    for (int64_t u = 0; u < units; ++u) {
-        const int64_t m = u / blocks, r0 = (u % blocks) * ROW_BLOCK;
-        const int64_t r1 = r0 + ROW_BLOCK < a->rows ? r0 + ROW_BLOCK : a->rows;
+static void gemv_unit(const void *ctx, int64_t u) {
+    const gemv_args *a = (const gemv_args *)ctx;
+    int64_t m, r0, r1;
+    row_block(u, a->rows, &m, &r0, &r1);
 #ifdef SAFECHEM_X86
-        if (use_avx512 && have_bf16_dot) {
-            gemv_avx512bf16(a, m, r0, r1);
-            continue;
-        }
-#endif
-        gemv_generic(a, m, r0, r1);
+    if (use_avx512 && have_bf16_dot) {
+        gemv_avx512bf16(a, m, r0, r1);
+        return;
     }
-    (void)n_threads;
+#endif
+    gemv_generic(a, m, r0, r1);
 }
 
 static PyObject *py_gemv_bf16(PyObject *self, PyObject *args) {
@@ -401,7 +409,7 @@ static PyObject *py_gemv_bf16(PyObject *self, PyObject *args) {
     }
     gemv_args a = {(const uint16_t *)(uintptr_t)w, (const uint16_t *)(uintptr_t)z,
                    (uint16_t *)(uintptr_t)out, m, rows, k};
-    Py_BEGIN_ALLOW_THREADS run_gemv(&a, n_threads);
+    Py_BEGIN_ALLOW_THREADS for_units(gemv_unit, &a, row_units(m, rows), n_threads, 1);
     Py_END_ALLOW_THREADS Py_RETURN_NONE;
 }
 
@@ -429,7 +437,7 @@ static PyObject *py_gemm(PyObject *self, PyObject *args) {
     gemm_args a = {(const int8_t *)(uintptr_t)q, (const float *)(uintptr_t)scale,
                    (const float *)(uintptr_t)bias, (const float *)(uintptr_t)z,
                    (float *)(uintptr_t)out, m, rows, k, n};
-    Py_BEGIN_ALLOW_THREADS run(&a, n_threads);
+    Py_BEGIN_ALLOW_THREADS for_units(gemm_unit, &a, row_units(m, rows), n_threads, 1);
     Py_END_ALLOW_THREADS Py_RETURN_NONE;
 }
 

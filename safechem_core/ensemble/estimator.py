@@ -25,9 +25,10 @@ from .checkpoint import EnsembleCheckpoint, load_checkpoint
 from .config import ActionMode, BcRnnEnsembleConfig, Precision
 from .gmm import best_mode_action, inference_columns, mixture_mean_action, split_means_logits
 from .int8 import Int8Stack
-from .kernels import Bfloat16Stack, Float32Stack, NetStack
+from .kernels import Bfloat16Stack, Float32Stack, NetParams, NetStack
+from .model import NetShape
 
-STACKS: dict[str, Callable[..., NetStack]] = {
+STACKS: dict[str, Callable[[NetShape, NetParams], NetStack]] = {
     "float32": Float32Stack,
     "bfloat16": Bfloat16Stack,
     "int8": Int8Stack,
@@ -111,13 +112,13 @@ class BcRnnEnsemble(UncertaintyEstimator):
         layers = range(self.shape.n_layers)
         stack = STACKS[precision]
         cols = inference_columns(self.shape.n_modes, self.shape.action_dim)
-        self._stack = stack(
-            self.shape,
+        params = NetParams(
             [t[f"w{i}"][:k].to(dev) for i in layers],
             [t[f"b{i}"][:k].to(dev) for i in layers],
             t["head_w"][:k, :, cols].to(dev),
             t["head_b"][:k, cols].to(dev),
         )
+        self._stack = stack(self.shape, params)
         self._obs_mean = t["obs_mean"].to(dev)
         self._obs_std = t["obs_std"].to(dev)
         self._act_mean = t["act_mean"].to(dev)

@@ -27,6 +27,7 @@ from collections.abc import Callable
 import torch
 
 from . import native
+from .kernels import NetParams
 from .model import NetShape
 
 ALIGN = 32  # the kernel's K granularity: each layer's input rows are zero-padded to it
@@ -44,33 +45,22 @@ def quantise_rows(w: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 class Int8Stack:
-    """The int8-weight step (module docstring); the arguments are `Float32Stack`'s."""
+    """The int8-weight step (module docstring); built as `Float32Stack`."""
 
-    def __init__(
-        self,
-        shape: NetShape,
-        weights: list[torch.Tensor],
-        biases: list[torch.Tensor],
-        head_w: torch.Tensor,
-        head_b: torch.Tensor,
-    ):
+    def __init__(self, shape: NetShape, params: NetParams):
         self.shape = shape
-        hd = shape.hidden_dim
-        # gate rows i, f, o, g: one sigmoid covers the three contiguous sigmoid gates
-        perm = torch.cat([torch.arange(0, 2 * hd), torch.arange(3 * hd, 4 * hd)])
-        perm = torch.cat([perm, torch.arange(2 * hd, 3 * hd)]).to(weights[0].device)
         self.q: list[torch.Tensor] = []  # (M, 4H, K_l) int8, K_l = in + H padded to ALIGN
         self.s: list[torch.Tensor] = []  # (M, 4H) float32
         self.b: list[torch.Tensor] = []  # (M, 4H) float32
-        for w, b in zip(weights, biases):
-            w_t = w.transpose(1, 2)[:, perm].float()  # (M, 4H, in + H)
-            w_t = torch.nn.functional.pad(w_t, (0, -w_t.shape[2] % ALIGN))
+        for layer in range(shape.n_layers):
+            w_t, b = params.gate_rows_ifog(layer)  # (M, 4H, in + H), (M, 4H)
+            w_t = torch.nn.functional.pad(w_t.float(), (0, -w_t.shape[2] % ALIGN))
             q, s = quantise_rows(w_t)
             self.q.append(q)
             self.s.append(s)
-            self.b.append(b[:, perm].float().contiguous())
-        self.head_w = head_w.float().contiguous()  # (M, H, P)
-        self.head_b = head_b.float().unsqueeze(1).contiguous()  # (M, 1, P)
+            self.b.append(b.float().contiguous())
+        self.head_w = params.head_w.float().contiguous()  # (M, H, P)
+        self.head_b = params.head_b.float().unsqueeze(1).contiguous()  # (M, 1, P)
         self._deq: list[torch.Tensor] = []  # (M, K_l, 4H) float32 s q, made when first needed
         self.z: list[torch.Tensor] = []  # (M, N, K_l) float32: [input | h | 0...]
         self.c: list[torch.Tensor] = []  # (M, N, H) float32

@@ -27,6 +27,7 @@ return the head's output columns that inference reads (`gmm.inference_columns`):
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Protocol
 
 import torch
@@ -73,28 +74,44 @@ def lstm_cell_step(
     return _gate_update(i, f, g, o, c)
 
 
-class Float32Stack:
-    """The exact float32 step (module docstring).
+@dataclass(frozen=True)
+class NetParams:
+    """The stacked parameters a step class is built from.
 
-    Args:
-        shape: the member network's sizes.
+    Attributes:
         weights, biases: per layer, ``w{l}`` `(M, in + H, 4H)` and ``b{l}`` `(M, 4H)`.
         head_w, head_b: `(M, H, P)` and `(M, P)`, the head's columns the step computes.
     """
 
-    def __init__(
-        self,
-        shape: NetShape,
-        weights: list[torch.Tensor],
-        biases: list[torch.Tensor],
-        head_w: torch.Tensor,
-        head_b: torch.Tensor,
-    ):
+    weights: list[torch.Tensor]
+    biases: list[torch.Tensor]
+    head_w: torch.Tensor
+    head_b: torch.Tensor
+
+    def gate_rows_ifog(self, layer: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """`layer`'s ``[W_ih | W_hh]`` as rows `(M, 4H, in + H)` and its bias `(M, 4H)`, the
+        gate rows reordered i, f, o, g (torch's are i, f, g, o): one sigmoid then covers the
+        three contiguous sigmoid gates."""
+        w, b = self.weights[layer], self.biases[layer]
+        hd = w.shape[2] // 4
+        order = [
+            torch.arange(0, 2 * hd),
+            torch.arange(3 * hd, 4 * hd),
+            torch.arange(2 * hd, 3 * hd),
+        ]
+        perm = torch.cat(order).to(w.device)
+        return w.transpose(1, 2)[:, perm], b[:, perm]
+
+
+class Float32Stack:
+    """The exact float32 step (module docstring); `shape`: the member network's sizes."""
+
+    def __init__(self, shape: NetShape, params: NetParams):
         self.shape = shape
-        self.w = [w.contiguous() for w in weights]
-        self.b = [b.unsqueeze(1).contiguous() for b in biases]  # (M, 1, 4H)
-        self.head_w = head_w.contiguous()
-        self.head_b = head_b.unsqueeze(1).contiguous()  # (M, 1, P)
+        self.w = [w.contiguous() for w in params.weights]
+        self.b = [b.unsqueeze(1).contiguous() for b in params.biases]  # (M, 1, 4H)
+        self.head_w = params.head_w.contiguous()
+        self.head_b = params.head_b.unsqueeze(1).contiguous()  # (M, 1, P)
         self.z: list[torch.Tensor] = []
         self.c: list[torch.Tensor] = []
 
@@ -130,31 +147,20 @@ class Float32Stack:
 
 
 class Bfloat16Stack:
-    """The bfloat16-weight step (module docstring); the arguments are `Float32Stack`'s."""
+    """The bfloat16-weight step (module docstring); built as `Float32Stack`."""
 
     BLOCK = 16  # rows: an input block with its "1" row is padded to a multiple of this
 
-    def __init__(
-        self,
-        shape: NetShape,
-        weights: list[torch.Tensor],
-        biases: list[torch.Tensor],
-        head_w: torch.Tensor,
-        head_b: torch.Tensor,
-    ):
+    def __init__(self, shape: NetShape, params: NetParams):
         self.shape = shape
-        hd = shape.hidden_dim
         # rows of each GEMM's input buffer before its own h: the input and its "1" row, padded
         self.in_rows = [self._padded(shape.in_dim(layer)) for layer in range(shape.n_layers)]
-        # gate rows i, f, o, g: one sigmoid covers the three contiguous sigmoid gates
-        perm = torch.cat([torch.arange(0, 2 * hd), torch.arange(3 * hd, 4 * hd)])
-        perm = torch.cat([perm, torch.arange(2 * hd, 3 * hd)]).to(weights[0].device)
         self.w = []  # (M, 4H, in_rows + H) bfloat16
-        for layer, (w, b) in enumerate(zip(weights, biases)):
-            w_t = w.transpose(1, 2)[:, perm]  # (M, 4H, in + H)
+        for layer in range(shape.n_layers):
+            w_t, b = params.gate_rows_ifog(layer)  # (M, 4H, in + H), (M, 4H)
             n_in = shape.in_dim(layer)
-            rest = w_t[:, :, n_in:]
-            self.w.append(self._with_bias(w_t[:, :, :n_in], b[:, perm], rest))
+            self.w.append(self._with_bias(w_t[:, :, :n_in], b, w_t[:, :, n_in:]))
+        head_w, head_b = params.head_w, params.head_b
         self.head_w = self._with_bias(head_w.transpose(1, 2), head_b)  # (M, P, H + 1 + 0..)
         self.z: list[torch.Tensor] = []  # per layer (M, in_rows + H, N) bfloat16, then the head's
         self.c: list[torch.Tensor] = []  # (M, H, N) float32
