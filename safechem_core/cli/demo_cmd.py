@@ -23,6 +23,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--preset", default="quick", help="training preset: quick (default), cpu or paper"
     )
+    p.add_argument(
+        "--precision",
+        choices=["float32", "bfloat16", "int8"],
+        default="float32",
+        help="the ensemble's inference precision (default float32, exact; bfloat16 and int8 "
+        "are faster: docs/results/ensemble.md)",
+    )
     p.add_argument("--members", type=int, default=None, help="ensemble size M (preset's)")
     p.add_argument("--epochs", type=int, default=None, help="training epochs (preset's)")
     p.add_argument("--rollouts", type=int, default=None, help="rollouts per size")
@@ -61,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         sims = [s for s in args.sims.split(",") if s] if args.sim is None else [args.sim]
         tasks = [t for t in args.tasks.split(",") if t]
-        base = real_config(rd, sims, tasks, sizes)
+        base = real_config(rd, sims, tasks, sizes, args.precision)
 
         def before() -> None:
             make_demos_and_train(rd, sims[0], tasks, sizes, print, not args.no_progress)

@@ -69,8 +69,15 @@ def toy_config(**evaluation: Any) -> PipelineConfig:
     )
 
 
-def real_config(run: RunDir, sims: list[str], tasks: list[str], sizes: DemoSizes) -> PipelineConfig:
-    """The trained ensemble (one checkpoint per task) with the FSM backup."""
+def real_config(
+    run: RunDir,
+    sims: list[str],
+    tasks: list[str],
+    sizes: DemoSizes,
+    precision: str = "float32",
+) -> PipelineConfig:
+    """The trained ensemble (one checkpoint per task, run in `precision`: the estimator's
+    'float32', 'bfloat16' or 'int8') with the FSM backup."""
     return PipelineConfig.model_validate(
         {
             "simulators": sims,
@@ -82,6 +89,7 @@ def real_config(run: RunDir, sims: list[str], tasks: list[str], sizes: DemoSizes
                 "config": {
                     "checkpoint": str(run.root / "checkpoints" / "{task}.pt"),
                     "hidden_reset": "never",
+                    "precision": precision,
                 },
             },
             "backup": {"name": "fsm", "config": {}},

@@ -43,6 +43,8 @@ def test_demo_runs_end_to_end_on_the_real_components(tmp_path) -> None:
         "2",
         "--max-steps",
         "60",
+        "--precision",
+        "bfloat16",  # the fast path end to end (float32 runs in the pipeline's other tests)
         "--no-progress",
     ]
     assert main(argv) == 0
@@ -52,5 +54,8 @@ def test_demo_runs_end_to_end_on_the_real_components(tmp_path) -> None:
     # the hybrid row ran, or is listed as not calibrated: never silently absent
     assert ("hybrid", 2) in modes or rep["uncalibrated"] == ["mujoco/lift M=2 θ0.9"]
     assert rep["complete"] and (run / "report.html").is_file()
+    if ("hybrid", 2) in modes:  # the thresholds are bound to the precision they were made in
+        thr = json.loads((run / "calibration/mujoco/lift/m2/thresholds.json").read_text())
+        assert thr["checkpoint_hash"].endswith("+bfloat16+hidden_reset=never")
     man = json.loads((run / "manifest.json").read_text())
     assert "train:lift" in man["stages"] and man["inputs"]  # the checkpoint's sha256

@@ -139,6 +139,13 @@ def test_unknown_demo_preset_is_refused_before_any_work(workdir: Path) -> None:
     assert not (workdir / "run_preset" / "demos").exists()  # refused before the demos stage
 
 
+def test_unknown_demo_precision_is_refused_before_any_work(workdir: Path) -> None:
+    proc = cli("demo", "--precision", "half", "--out", "run_half", "--no-progress", cwd=workdir)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert "--precision: invalid choice: 'half'" in proc.stderr and "'bfloat16'" in proc.stderr
+    assert not (workdir / "run_half").exists()
+
+
 def test_demo_sizes_follow_the_preset() -> None:
     from safechem_core.pipeline.demo import DemoSizes
 
