@@ -47,8 +47,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
         hidden_reset: restart an env's LSTM state every this many steps ('seq_length': the
             training sequence length, as robomimic's rollouts do; 'never').
         precision: 'float32' (exact) or 'bfloat16' (LSTM and head weights in bfloat16,
-            accumulation, gates and cell state in float32; about half the time per step on CPU
-            at n_envs = 1 and a third at 100) or 'int8' (LSTM weights in int8 with a scale per
+            accumulation, gates and cell state in float32; under half the time per step on CPU
+            at n_envs = 1 and a fifth at 100) or 'int8' (LSTM weights in int8 with a scale per
             gate row, everything else float32; the fastest at one env: `safechem_core.
             ensemble.int8`). See bench/bench_ensemble.py.
 
