@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint
+from ensemble_helpers import has_loop, random_checkpoint
 
 
 @pytest.fixture
@@ -21,18 +21,6 @@ def checkpoint_file(tmp_path: Path) -> Path:
     path = tmp_path / "ens.pt"
     ckpt.save(path)
     return path
-
-
-def has_loop(module: ModuleType, loop: str) -> bool:
-    """Whether the compiled kernels can run their `loop` inner loops on this CPU."""
-    before = module.kernel()
-    try:
-        module.select(loop)
-    except ValueError:
-        return False
-    finally:
-        module.select(before)
-    return True
 
 
 @pytest.fixture

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 import pytest
@@ -87,3 +88,15 @@ def write_synthetic(
     masks = {"train": names[: n_demos - n_valid], "valid": names[n_demos - n_valid :]}
     write_robomimic(path, eps, {"simulator": "synthetic", "task": "smooth"}, masks=masks)
     return path, eps
+
+
+def has_loop(module: ModuleType, loop: str) -> bool:
+    """Whether the compiled kernels can run their `loop` inner loops on this CPU."""
+    before = module.kernel()
+    try:
+        module.select(loop)
+    except ValueError:
+        return False
+    finally:
+        module.select(before)
+    return True

@@ -10,8 +10,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from conftest import has_loop  # noqa: E402
-from ensemble_helpers import random_checkpoint  # noqa: E402
+from ensemble_helpers import has_loop, random_checkpoint  # noqa: E402
 
 from safechem_core.ensemble import native  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
