@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from typing import Any, get_args
+
+from ..ensemble.config import Precision
 
 
 def add_parser(sub: Any) -> None:
@@ -25,7 +27,7 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument(
         "--precision",
-        choices=["float32", "bfloat16", "int8"],
+        choices=get_args(Precision),
         default="float32",
         help="the ensemble's inference precision (default float32, exact; bfloat16 and int8 "
         "are faster: docs/results/ensemble.md)",

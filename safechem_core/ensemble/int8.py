@@ -66,7 +66,7 @@ class Int8Stack:
         self.c: list[torch.Tensor] = []  # (M, N, H) float32
         self._gates = torch.zeros(0)  # (M, N, 4H) float32 scratch
         self._h = torch.zeros(0)  # (M, N, H) float32 scratch
-        self._native = False
+        self._gemms: list[Callable[[], None]] = []  # the compiled GEMM per layer, when used
         self._cells: list[Callable[[], None]] = []  # the fused update per layer, when built
 
     def reset(self, n_envs: int) -> None:
@@ -77,8 +77,12 @@ class Int8Stack:
         self._gates = torch.zeros(m, n_envs, 4 * hd, device=dev)
         self._h = torch.zeros(m, n_envs, hd, device=dev)
         built = native.NATIVE is not None and dev.type == "cpu"
-        self._native = built and n_envs <= NATIVE_MAX_ENVS
-        self._cells = []
+        self._gemms, self._cells = [], []
+        if built and n_envs <= NATIVE_MAX_ENVS:
+            self._gemms = [
+                native.gemm_int8_call(q, s, b, z, self._gates)
+                for q, s, b, z in zip(self.q, self.s, self.b, self.z)
+            ]
         if built:
             nxt = [*[(z, 0, z.shape[2]) for z in self.z[1:]], (self._h, 0, hd)]
             for layer, (z, c) in enumerate(zip(self.z, self.c)):
@@ -92,38 +96,27 @@ class Int8Stack:
                 for q, s in zip(self.q, self.s)
             ]
 
+    @property
+    def _native(self) -> bool:
+        """Whether the layers' GEMMs run in the compiled kernel (else the float32 GEMM)."""
+        return bool(self._gemms)
+
     def reset_envs(self, idx: torch.Tensor) -> None:
         for layer, (z, c) in enumerate(zip(self.z, self.c)):
             z[:, idx, self.shape.in_dim(layer) :] = 0.0
             c[:, idx] = 0.0
-
-    def _gemm(self, layer: int, out: torch.Tensor) -> None:
-        """``out = s * (q @ z) + b`` for `layer` (module docstring)."""
-        z = self.z[layer]
-        if self._native:
-            q = self.q[layer]
-            m, rows, k = q.shape
-            native.NATIVE.gemm_int8(  # type: ignore[union-attr]
-                q.data_ptr(),
-                self.s[layer].data_ptr(),
-                self.b[layer].data_ptr(),
-                z.data_ptr(),
-                out.data_ptr(),
-                m,
-                rows,
-                k,
-                z.shape[1],
-                torch.get_num_threads(),
-            )
-        else:
-            torch.baddbmm(self.b[layer].unsqueeze(1), z, self._deq[layer], out=out)
 
     def step(self, x: torch.Tensor) -> torch.Tensor:
         """`x` `(N, obs_dim)` normalised -> the head's output `(M, N, P)` float32."""
         hd, gates, h = self.shape.hidden_dim, self._gates, self._h
         self.z[0][:, :, : self.shape.obs_dim] = x  # broadcast over members
         for layer, c in enumerate(self.c):
-            self._gemm(layer, gates)
+            if self._gemms:  # gates = s (q @ z) + b (module docstring)
+                self._gemms[layer]()
+            else:
+                torch.baddbmm(
+                    self.b[layer].unsqueeze(1), self.z[layer], self._deq[layer], out=gates
+                )
             if self._cells:
                 self._cells[layer]()  # h into this layer's z and the next's (or the head's)
                 continue

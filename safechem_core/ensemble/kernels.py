@@ -6,22 +6,21 @@ return the head's output columns that inference reads (`gmm.inference_columns`):
 
 * `Float32Stack`: the stacked weights as stored, `(M, in + H, 4H)`; the state rows are envs,
   ``z = [x | h]`` `(M, N, in + H)`. Exact: equals each member's own `nn.LSTM` to 1e-5.
-* `Bfloat16Stack`: the weights in bfloat16 as `(M, 4H, K)`, and the state with envs as
-  columns: oneDNN's bfloat16 batched GEMM is fastest in the `W @ z^T` orientation on CPU,
-  and the gates come out contiguous per gate, so the element-wise LSTM update needs no
-  transposed copy. Each GEMM reads one contiguous bfloat16 buffer ``[in, 1, 0.. | h_l]^T``
-  (layer 0's input is x, layer l's is h_{l-1}, the head's ``[h_top, 1, 0..]^T``; the input
-  block with its "1" row padded to 16 rows): the bias is the weight column that meets the "1"
-  row, so every GEMM is a plain `bmm` on a contiguous input (a `baddbmm` first broadcasts the
-  bias into its output, +0.7 ms per step at n_envs = 100; a strided view of a shared buffer
-  costs 0.1-0.2 ms at n_envs = 1). A new ``h_l`` is written where its layer and the next
-  read it. The gate rows are reordered i, f, o, g so one sigmoid covers three gates. The
-  products accumulate in float32 and are rounded to
-  bfloat16; the gates and the cell state are float32,
-  updated in place in buffers allocated at reset (a fresh 10 MB tensor per op costs page
-  faults at n_envs = 100). The head is a bfloat16 GEMM too (its output, ~0.4 % relative
-  rounding, is returned as float32). About half the memory traffic per step of float32, and
-  AMX arithmetic where the CPU has it (bench/bench_ensemble.py).
+* `Bfloat16Stack`: the weights in bfloat16 as `(M, 4H, K)`, and the state with envs as columns:
+  oneDNN's bfloat16 batched GEMM is fastest in the `W @ z^T` orientation on CPU, and the gates
+  come out contiguous per gate, so the element-wise LSTM update needs no transposed copy. Each
+  GEMM reads one contiguous bfloat16 buffer ``[in, 1, 0.. | h_l]^T`` (layer 0's input is x,
+  layer l's is h_{l-1}, the head's ``[h_top, 1, 0..]^T``; the input block with its "1" row
+  padded to 16 rows): the bias is the weight column that meets the "1" row, so every GEMM is a
+  plain `bmm` on a contiguous input (a `baddbmm` first broadcasts the bias into its output, +0.7
+  ms per step at n_envs = 100; a strided view of a shared buffer costs 0.1-0.2 ms at n_envs =
+  1). A new ``h_l`` is written where its layer and the next read it. The gate rows are reordered
+  i, f, o, g so one sigmoid covers three gates. The products accumulate in float32 and are
+  rounded to bfloat16; the gates and the cell state are float32, updated in place in buffers
+  allocated at reset (a fresh 10 MB tensor per op costs page faults at n_envs = 100). The head
+  is a bfloat16 GEMM too (its output, ~0.4 % relative rounding, is returned as float32). About
+  half the memory traffic per step of float32, and AMX arithmetic where the CPU has it
+  (bench/bench_ensemble.py).
 """
 
 from __future__ import annotations
@@ -201,13 +200,15 @@ class Bfloat16Stack:
             z[:, one] = 1.0
         self.c = [torch.zeros(m, hd, n_envs, device=dev) for _ in self.w]
         self._gemm = torch.zeros(m, 4 * hd, n_envs, device=dev, dtype=torch.bfloat16)
-        self._gates = torch.zeros(m, 4 * hd, n_envs, device=dev)
-        self._h = torch.zeros(m, hd, n_envs, device=dev)
         self._cells, self._gemvs = [], []
         if native.NATIVE is not None and dev.type == "cpu":
             for z, nxt, c in zip(self.z, self.z[1:], self.c):  # h: own rows, next's input
                 h = [(z, (z.shape[1] - hd) * n_envs, z[0].numel()), (nxt, 0, nxt[0].numel())]
                 self._cells.append(native.lstm_cell_call(self._gemm, m, hd * n_envs, c, h))
+        # the torch update's float32 scratch, only where the fused one is not there
+        n = 0 if self._cells else n_envs
+        self._gates = torch.zeros(m, 4 * hd, n, device=dev)
+        self._h = torch.zeros(m, hd, n, device=dev)
         if n_envs == 1 and dev.type == "cpu" and native.fast_bf16_gemv():
             self._head_out = torch.zeros(m, self.head_w.shape[1], 1, dtype=torch.bfloat16)
             self._gemvs = [native.gemv_bf16_call(w, z, self._gemm) for w, z in zip(self.w, self.z)]

@@ -33,6 +33,21 @@ def _address(t: torch.Tensor, offset: int = 0) -> int:
     return t.data_ptr() + offset * t.element_size()
 
 
+def _module() -> ModuleType:
+    if NATIVE is None:
+        raise RuntimeError("the compiled kernels are not built (see setup.py)")
+    return NATIVE
+
+
+def _bound(fn: Callable[..., None], args: tuple[int, ...]) -> Callable[[], None]:
+    """`fn(*args, n_threads)` as a call of no arguments, with torch's thread count then."""
+
+    def call() -> None:
+        fn(*args, torch.get_num_threads())
+
+    return call
+
+
 def lstm_cell_call(
     gates: torch.Tensor,
     rows: int,
@@ -52,8 +67,7 @@ def lstm_cell_call(
     Returns:
         A function of no arguments that runs the update with torch's thread count.
     """
-    if NATIVE is None:
-        raise RuntimeError("the compiled kernels are not built (see setup.py)")
+    module = _module()
     for t in (gates, c, *(d for d, _, _ in h)):
         if not t.is_contiguous() or t.device.type != "cpu":
             raise ValueError("lstm_cell: every buffer must be a contiguous CPU tensor")
@@ -82,12 +96,7 @@ def lstm_cell_call(
         0 if second is None else second[2],
         int(h0.dtype == torch.bfloat16),
     )
-    fn = NATIVE.lstm_cell
-
-    def call() -> None:
-        fn(*args, torch.get_num_threads())
-
-    return call
+    return _bound(module.lstm_cell, args)
 
 
 def fast_bf16_gemv() -> bool:
@@ -99,8 +108,7 @@ def fast_bf16_gemv() -> bool:
 def gemv_bf16_call(w: torch.Tensor, z: torch.Tensor, out: torch.Tensor) -> Callable[[], None]:
     """A ready call of ``out = w @ z`` for one env: `w` `(M, R, K)`, `z` `(M, K, 1)`, `out`
     `(M, R, 1)`, bfloat16, contiguous CPU tensors that outlive it (`_native.c`)."""
-    if NATIVE is None:
-        raise RuntimeError("the compiled kernels are not built (see setup.py)")
+    module = _module()
     m, r, k = w.shape
     for t, shape in ((w, (m, r, k)), (z, (m, k, 1)), (out, (m, r, 1))):
         if t.shape != shape or t.dtype != torch.bfloat16 or not t.is_contiguous():
@@ -108,10 +116,29 @@ def gemv_bf16_call(w: torch.Tensor, z: torch.Tensor, out: torch.Tensor) -> Calla
                 f"gemv_bf16: need contiguous bfloat16 w (M, R, K), z (M, K, 1), out (M, R, 1); "
                 f"got {tuple(w.shape)}, {tuple(z.shape)}, {tuple(out.shape)}"
             )
-    args = (w.data_ptr(), z.data_ptr(), out.data_ptr(), m, r, k)
-    fn = NATIVE.gemv_bf16
+    return _bound(module.gemv_bf16, (w.data_ptr(), z.data_ptr(), out.data_ptr(), m, r, k))
 
-    def call() -> None:
-        fn(*args, torch.get_num_threads())
 
-    return call
+def gemm_int8_call(
+    q: torch.Tensor, scale: torch.Tensor, bias: torch.Tensor, z: torch.Tensor, out: torch.Tensor
+) -> Callable[[], None]:
+    """A ready call of ``out[m, n, r] = scale[m, r] * sum_k q[m, r, k] z[m, n, k] + bias[m, r]``:
+    `q` `(M, R, K)` int8 with K a multiple of 32, `scale` and `bias` `(M, R)`, `z` `(M, N, K)`,
+    `out` `(M, N, R)` float32, contiguous CPU tensors that outlive it (`_native.c`)."""
+    module = _module()
+    (m, r, k), n = q.shape, z.shape[1]
+    expect: list[tuple[torch.Tensor, torch.dtype, tuple[int, ...]]] = [
+        (q, torch.int8, (m, r, k)),
+        (scale, torch.float32, (m, r)),
+        (bias, torch.float32, (m, r)),
+        (z, torch.float32, (m, n, k)),
+        (out, torch.float32, (m, n, r)),
+    ]
+    for t, dtype, shape in expect:
+        if t.shape != shape or t.dtype != dtype or not t.is_contiguous():
+            raise ValueError(
+                f"gemm_int8: need contiguous q (M, R, K) int8, scale and bias (M, R), z (M, N, K) "
+                f"and out (M, N, R) float32; got a {t.dtype} {tuple(t.shape)} for {shape}"
+            )
+    ptrs = (q.data_ptr(), scale.data_ptr(), bias.data_ptr(), z.data_ptr(), out.data_ptr())
+    return _bound(module.gemm_int8, (*ptrs, m, r, k, n))
