@@ -7,6 +7,7 @@ Arrays are numpy, float64 unless stated. Units: m, rad, s, N, N·m.
 from __future__ import annotations
 
 import abc
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -90,11 +91,17 @@ class SwitchDecision:
         flagged: `(n_envs, A)` bool, the paper's D[i, t].
         counts: `(n_envs, A)` int, threshold crossings inside the window.
         switch: `(n_envs,)` bool, hand over to the backup.
+        score: `(n_envs,)` float or None, the switcher's detection statistic at this step,
+            normalised so that the switch fires (before latching) exactly when
+            ``score >= 1.0``; the detector metrics rank episodes by it (e.g. the peak-window
+            switcher's min_components-th largest window count / n_peaks). None: the switcher
+            exposes no score.
     """
 
     flagged: np.ndarray
     counts: np.ndarray
     switch: np.ndarray
+    score: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -206,10 +213,18 @@ class UncertaintyEstimator(abc.ABC):
 class ThresholdCalibrator(abc.ABC):
     """Turns per-component variances of successful rollouts into thresholds.
 
-    Contract: `calibrate(samples, quantiles, checkpoint_hash)` where `samples` is an `(N, A)`
-    array or a list of A one-dimensional arrays (ragged) returns a `Thresholds` record with
-    `theta` of shape `(len(quantiles), A)`, non-decreasing in the quantile.
+    Contract: ``calibrate(samples, quantiles, checkpoint_hash, components=comps,
+    episodes=eps)`` where `samples` is an `(N, A)` array or a list of A one-dimensional arrays
+    (ragged) of the successful steps' variances, `components` names the action component of
+    each of the A columns and `episodes` is a list of `(T_e, A)` sigma2 arrays, one per
+    successful episode (None when the caller has no episode structure). It returns a
+    `Thresholds` record with `theta` of shape `(len(quantiles), A)`, non-decreasing in the
+    quantile. A calibrator whose method needs whole episodes (e.g. split-conformal) declares
+    ``needs_episodes = True`` and raises `CalibrationError` when `episodes` is None.
     """
+
+    #: True: `calibrate` needs `episodes` (per-episode structure), not only pooled `samples`
+    needs_episodes: ClassVar[bool] = False
 
     @abc.abstractmethod
     def calibrate(
@@ -217,6 +232,9 @@ class ThresholdCalibrator(abc.ABC):
         samples: Any,
         quantiles: tuple[float, ...] = (0.90, 0.95, 0.99),
         checkpoint_hash: str | None = None,
+        *,
+        components: Sequence[int] | None = None,
+        episodes: Sequence[np.ndarray] | None = None,
     ) -> Any:
         """Return a `safechem_core.schemas.Thresholds` record."""
 
@@ -226,8 +244,26 @@ class Switcher(abc.ABC):
 
     Contract: a pure state machine with no simulator knowledge. `reset(n_envs)` starts every
     env afresh; `reset(mask=m)` restarts only the envs in `m` (their history is forgotten);
-    `update(sigma2 (n_envs, A), theta (A,))` -> `SwitchDecision`.
+    `update(sigma2 (n_envs, A), theta (A,))` -> `SwitchDecision`. A switcher that also reads
+    the observation (e.g. task progress) sets `needs_obs` True and has
+    ``update(sigma2, theta, obs=None)`` with `obs` the `(n_envs, 29)` observation of the step;
+    hosts call `decide`, which passes `obs` only to such switchers. When the decision carries
+    a `score`, ``score >= 1`` is exactly the step's (un-latched) vote.
     """
+
+    #: True: `update` takes the step's observation as ``obs=`` (an instance attribute, so
+    #: that a combining switcher can say whether any of its children needs it)
+    needs_obs: bool = False
+
+    def decide(
+        self, sigma2: np.ndarray, theta: np.ndarray, obs: np.ndarray | None = None
+    ) -> SwitchDecision:
+        """`update` as a host calls it: with ``obs=obs`` only when `needs_obs` is True."""
+        if self.needs_obs:
+            update: Any = self.update  # the subclass's signature has `obs`
+            decision: SwitchDecision = update(sigma2, theta, obs=obs)
+            return decision
+        return self.update(sigma2, theta)
 
     @abc.abstractmethod
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:

@@ -50,6 +50,13 @@ class SwitcherConfig(StrictModel):
         3, ge=1, description="flagged components at one step that trigger the switch"
     )
     latch: bool = Field(True, description="stay switched until reset (the conservative default)")
+    burn_in: int = Field(
+        0,
+        ge=0,
+        description="steps at the start of each episode whose sigma2 counts as below threshold "
+        "(the step-0 artifact: the members start from a zero recurrent state and disagree "
+        "most at the first steps)",
+    )
 
     @model_validator(mode="after")
     def _peaks_fit_window(self) -> SwitcherConfig:
@@ -70,11 +77,38 @@ class CalibratorConfig(StrictModel):
     n_bins: int = Field(4096, ge=64, le=1 << 22, description="grid size for method='binned'")
 
 
+class FalseAlarmBound(StrictModel):
+    """The finite-sample false-alarm statement a calibrator's thresholds support.
+
+    For a fresh nominal (successful) episode exchangeable with the calibration episodes, the
+    probability that a peak-window switcher with ``n_peaks >= 1``, ``min_components`` equal to
+    the one here, ``window <= window`` (any window when None) and ``burn_in >=`` the one here
+    fires anywhere in the episode, at the thresholds of quantile q, is at most ``alpha[q]``
+    (split conformal prediction; `safechem_core.calibration.conformal`).
+    """
+
+    alpha: list[float] = Field(description="per quantile q: the bound alpha = 1 - q")
+    min_components: int = Field(ge=1, description="the switcher's min_components it holds for")
+    window: int | None = Field(
+        ge=0, description="it holds for windows up to this (steps); None: for any window"
+    )
+    burn_in: int = Field(ge=0, description="it holds for switchers with at least this burn_in")
+    n_fit_episodes: int = Field(ge=1, description="episodes that set the per-component scales")
+    n_conformal_episodes: int = Field(
+        ge=1, description="episodes whose scores set tau (n in the bound)"
+    )
+    tau: list[float] = Field(description="per quantile: the conformal quantile of the scores")
+    scales: list[float] = Field(description="per component: the scale s_i; theta = tau * s_i")
+    statement: str = Field(description="the statement in words")
+
+
 class Thresholds(StrictModel):
     """Calibrated thresholds theta[q, i] for the monitored action components.
 
     Bound to the estimator checkpoint it was calibrated on (`checkpoint_hash`); the Shield
-    refuses a mismatch.
+    refuses a mismatch. `calibrator` names the calibrator that made it; `bandwidths` is the
+    KDE's (None for a calibrator without one); `false_alarm`, where present, is the
+    finite-sample statement the thresholds support.
     """
 
     schema_version: Literal[1] = 1
@@ -83,12 +117,23 @@ class Thresholds(StrictModel):
         min_length=1, description="indices of the monitored action components"
     )
     theta: list[list[float]] = Field(description="theta[q][i]: one row per quantile")
-    bandwidths: list[float] = Field(description="KDE bandwidth per component (variance units)")
-    n_samples: list[int] = Field(description="non-zero samples used per component")
-    method: str = Field("exact", description="how the quantiles were computed")
+    bandwidths: list[float] | None = Field(
+        None, description="KDE bandwidth per component (variance units); None: not a KDE"
+    )
+    n_samples: list[int] = Field(
+        description="samples used per component (kde: the non-zero sigma2; conformal: the "
+        "positive sigma2 of the fitting episodes, which set the scales)"
+    )
+    calibrator: str = Field("kde", description="the registered calibrator that made the record")
+    method: str = Field(
+        "exact", description="how the quantiles were computed (kde: 'exact' or 'binned')"
+    )
     checkpoint_hash: str | None = Field(None, description="hash of the estimator checkpoint")
     window: int | None = Field(None, ge=0, description="calibrated window w, if a grid was run")
     n_peaks: int | None = Field(None, ge=1, description="calibrated n_peaks, if a grid was run")
+    false_alarm: FalseAlarmBound | None = Field(
+        None, description="the false-alarm statement the thresholds support, if any"
+    )
 
     @field_validator("quantiles")
     @classmethod
@@ -109,8 +154,15 @@ class Thresholds(StrictModel):
                 f"component); got {[len(r) for r in self.theta]}"
             )
         for name in ("bandwidths", "n_samples"):
-            if len(getattr(self, name)) != n_a:
+            value = getattr(self, name)
+            if value is not None and len(value) != n_a:
                 raise ValueError(f"{name} must have {n_a} entries (one per component)")
+        fa = self.false_alarm
+        if fa is not None:
+            if len(fa.alpha) != n_q or len(fa.tau) != n_q:
+                raise ValueError(f"false_alarm.alpha and .tau must have {n_q} entries (quantiles)")
+            if len(fa.scales) != n_a:
+                raise ValueError(f"false_alarm.scales must have {n_a} entries (one per component)")
         for row in self.theta:
             if not all(np.isfinite(row)) or any(t < 0 for t in row):
                 raise ValueError(f"theta values must be finite and >= 0; got {row}")

@@ -256,7 +256,8 @@ class Shield:
         # 3. the switcher
         if self.theta is not None and not self.config.disabled and need_estimator:
             try:
-                decision = self.switcher.update(sigma2_mon, self.theta)
+                # only a switcher that declares needs_obs is given the observation
+                decision = self.switcher.decide(sigma2_mon, self.theta, obs=obs_arr)
                 self._last_flagged = np.asarray(decision.flagged, dtype=bool)
                 self._last_counts = np.asarray(decision.counts, dtype=np.int64)
                 fire = np.asarray(decision.switch, dtype=bool) & ~self._switched

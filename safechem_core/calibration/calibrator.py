@@ -38,6 +38,7 @@ class KdeCalibrator(ThresholdCalibrator):
         quantiles: tuple[float, ...] = DEFAULT_QUANTILES,
         checkpoint_hash: str | None = None,
         components: Sequence[int] | None = None,
+        episodes: Sequence[np.ndarray] | None = None,
     ) -> Thresholds:
         """Thresholds from the variances of successful rollouts.
 
@@ -48,6 +49,8 @@ class KdeCalibrator(ThresholdCalibrator):
             checkpoint_hash: hash of the estimator checkpoint the variances came from.
             components: the action-component index of each of the A columns (default 0..A-1);
                 recorded in the thresholds and used in error messages.
+            episodes: accepted for the interface and not used: the KDE pools the steps, so
+                `samples` holds everything it needs.
 
         Raises:
             CalibrationError: bad samples or quantiles (the message names the component).

@@ -112,7 +112,8 @@ def run(args: argparse.Namespace) -> int:
     header = ["component", "n", "bandwidth"] + [f"theta@{q:g}" for q in rec.quantiles]
     print("  ".join(f"{h:>12}" for h in header))
     for i, comp in enumerate(rec.components):
-        row = [str(comp), str(rec.n_samples[i]), f"{rec.bandwidths[i]:.4g}"]
+        bw = f"{rec.bandwidths[i]:.4g}" if rec.bandwidths is not None else "-"
+        row = [str(comp), str(rec.n_samples[i]), bw]
         row += [f"{rec.theta[r][i]:.6g}" for r in range(len(rec.quantiles))]
         print("  ".join(f"{v:>12}" for v in row))
     print(f"wrote {args.out}")

@@ -20,12 +20,15 @@ class Detection:
         flagged: `(T, A)` / `(E, T, A)` bool, D[i, t] per step.
         counts: `(T, A)` / `(E, T, A)` int, crossings inside each step's window.
         switch: `(T,)` / `(E, T)` bool, the switcher's verdict per step.
+        score: `(T,)` / `(E, T)` float, the switcher's score per step (`SwitchDecision.score`;
+            0 outside an episode's length); an episode's detection statistic is its maximum.
     """
 
     first_switch: int | np.ndarray
     flagged: np.ndarray
     counts: np.ndarray
     switch: np.ndarray
+    score: np.ndarray
 
 
 def detect(
@@ -36,13 +39,14 @@ def detect(
     min_components: int = 3,
     latch: bool = True,
     lengths: np.ndarray | None = None,
+    burn_in: int = 0,
 ) -> Detection:
     """Run `PeakWindowSwitcher` over whole episodes.
 
     Args:
         sigma2: `(T, A)` one episode or `(E, T, A)` a batch (one vectorised update per step).
         theta: `(A,)` thresholds.
-        window, n_peaks, min_components, latch: as `PeakWindowSwitcher`.
+        window, n_peaks, min_components, latch, burn_in: as `PeakWindowSwitcher`.
         lengths: `(E,)` true episode lengths of a padded batch; steps at or after an episode's
             length are not part of it (flags, counts and switch are False / 0 there).
 
@@ -56,14 +60,17 @@ def detect(
     if s.ndim != 3:
         raise ConfigError(f"sigma2 must have shape (T, A) or (E, T, A); got {np.shape(sigma2)}")
     n_ep, horizon, n_comp = s.shape
-    sw = PeakWindowSwitcher(window, n_peaks, min_components, latch)
+    sw = PeakWindowSwitcher(window, n_peaks, min_components, latch, burn_in)
     sw.reset(n_ep)
     flagged = np.zeros((n_ep, horizon, n_comp), dtype=bool)
     counts = np.zeros((n_ep, horizon, n_comp), dtype=np.int64)
     switch = np.zeros((n_ep, horizon), dtype=bool)
+    score = np.zeros((n_ep, horizon), dtype=np.float64)
     for t in range(horizon):
         d = sw.update(s[:, t], theta)
         flagged[:, t], counts[:, t], switch[:, t] = d.flagged, d.counts, d.switch
+        assert d.score is not None
+        score[:, t] = d.score
     first = sw.switch_step
     if lengths is not None:
         ln = np.asarray(lengths)
@@ -76,7 +83,8 @@ def detect(
         flagged[outside] = False
         counts[outside] = 0
         switch[outside] = False
+        score[outside] = 0.0
         first = np.where(first < ln, first, -1)
     if single:
-        return Detection(int(first[0]), flagged[0], counts[0], switch[0])
-    return Detection(first, flagged, counts, switch)
+        return Detection(int(first[0]), flagged[0], counts[0], switch[0], score[0])
+    return Detection(first, flagged, counts, switch, score)

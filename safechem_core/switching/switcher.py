@@ -17,9 +17,14 @@ class PeakWindowSwitcher(Switcher):
 
     Component i of env e is flagged at step t when
     ``D[i, t] = #{j in [t - window, t] : sigma2[e, i, j] >= theta[i]} >= n_peaks``; steps before
-    the episode's start count as below threshold. A NaN variance counts as a crossing: unknown
-    uncertainty is not certainty. With `latch=True` (the default) an env that switched stays
-    switched until it is reset. Work per step is O(A) per env (ring buffer + running counts).
+    the episode's start count as below threshold, and so do its first `burn_in` steps. A NaN
+    variance counts as a crossing: unknown uncertainty is not certainty. With `latch=True` (the
+    default) an env that switched stays switched until it is reset. Work per step is O(A) per
+    env (ring buffer + running counts).
+
+    The decision's `score` is the `min_components`-th largest window count over the
+    components divided by `n_peaks`: at least `min_components` components are flagged exactly
+    when it is >= 1.
 
     Args:
         window: w >= 0; the window holds w + 1 steps (paper: 10, 9 for insertion).
@@ -28,10 +33,18 @@ class PeakWindowSwitcher(Switcher):
         min_components: flagged components that trigger the switch (paper: "more than two",
             i.e. 3).
         latch: stay switched until `reset`.
+        burn_in: steps at the start of each episode whose sigma2 counts as below threshold,
+            NaN included (the members start from a zero recurrent state and disagree most at
+            the first steps; a non-finite variance is still a fault for the Shield).
     """
 
     def __init__(
-        self, window: int = 10, n_peaks: int = 8, min_components: int = 3, latch: bool = True
+        self,
+        window: int = 10,
+        n_peaks: int = 8,
+        min_components: int = 3,
+        latch: bool = True,
+        burn_in: int = 0,
     ) -> None:
         self.config: SwitcherConfig = validate_model(
             SwitcherConfig,
@@ -40,6 +53,7 @@ class PeakWindowSwitcher(Switcher):
                 "n_peaks": n_peaks,
                 "min_components": min_components,
                 "latch": latch,
+                "burn_in": burn_in,
             },
             source="PeakWindowSwitcher",
         )
@@ -53,7 +67,7 @@ class PeakWindowSwitcher(Switcher):
     @classmethod
     def from_config(cls, cfg: SwitcherConfig) -> PeakWindowSwitcher:
         """The plugin factory: ``create("switcher", "peak-window", window=9)``."""
-        return cls(cfg.window, cfg.n_peaks, cfg.min_components, cfg.latch)
+        return cls(cfg.window, cfg.n_peaks, cfg.min_components, cfg.latch, cfg.burn_in)
 
     # ------------------------------------------------------------------ settings and state
 
@@ -72,6 +86,10 @@ class PeakWindowSwitcher(Switcher):
     @property
     def latch(self) -> bool:
         return self.config.latch
+
+    @property
+    def burn_in(self) -> int:
+        return self.config.burn_in
 
     @property
     def n_envs(self) -> int | None:
@@ -97,7 +115,7 @@ class PeakWindowSwitcher(Switcher):
         c = self.config
         return (
             f"PeakWindowSwitcher(window={c.window}, n_peaks={c.n_peaks}, "
-            f"min_components={c.min_components}, latch={c.latch})"
+            f"min_components={c.min_components}, latch={c.latch}, burn_in={c.burn_in})"
         )
 
     # ------------------------------------------------------------------ the state machine
@@ -154,8 +172,8 @@ class PeakWindowSwitcher(Switcher):
             theta: `(A,)` thresholds (e.g. `Thresholds.theta_for(q)`).
 
         Returns:
-            `SwitchDecision` with `flagged` `(n_envs, A)` bool, `counts` `(n_envs, A)` int64
-            and `switch` `(n_envs,)` bool.
+            `SwitchDecision` with `flagged` `(n_envs, A)` bool, `counts` `(n_envs, A)` int64,
+            `switch` `(n_envs,)` bool and `score` `(n_envs,)` float64.
         """
         if not self._ready:
             raise ConfigError(
@@ -200,9 +218,14 @@ class PeakWindowSwitcher(Switcher):
             raise ConfigError(f"theta contains NaN ({th.tolist()}). Fix: recalibrate.")
         # ~(s < theta) is True where s >= theta and where s is NaN (conservative)
         crossed = ~(s < th)
+        if self.config.burn_in:
+            crossed[self._steps < self.config.burn_in] = False
         counts = self._win.push(crossed)
         flagged = counts >= self.n_peaks
         now = flagged.sum(axis=1) >= self.min_components  # (count_nonzero(axis) is slower)
+        # the k-th largest count reaches n_peaks exactly when k components are flagged
+        kth = np.partition(counts, a - self.min_components, axis=1)[:, a - self.min_components]
+        score = kth / float(self.n_peaks)
         if now.any():
             first = now & (self._switch_step < 0)
             self._switch_step[first] = self._steps[first]
@@ -211,4 +234,6 @@ class PeakWindowSwitcher(Switcher):
         else:
             self._switched = now
         self._steps += 1
-        return SwitchDecision(flagged=flagged, counts=counts.copy(), switch=self._switched.copy())
+        return SwitchDecision(
+            flagged=flagged, counts=counts.copy(), switch=self._switched.copy(), score=score
+        )

@@ -74,7 +74,7 @@ def _check_record(cal: Any, rec: Thresholds, samples: list[np.ndarray]) -> None:
             f"the record lists {len(rec.components)} components for {n_a} columns",
             "one component index per column of samples",
         )
-    bw = np.asarray(rec.bandwidths, dtype=np.float64)
+    bw = np.asarray(rec.bandwidths if rec.bandwidths is not None else [], dtype=np.float64)
     if not (np.all(np.isfinite(bw)) and np.all(bw > 0)):
         fail(
             cal,

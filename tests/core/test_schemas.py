@@ -91,3 +91,44 @@ def test_published_schema_accepts_real_records_and_rejects_typos() -> None:
     jsonschema.validate(record, schema)
     with pytest.raises(jsonschema.ValidationError, match="thetta"):
         jsonschema.validate({**record, "thetta": record["theta"]}, schema)
+
+
+def test_thresholds_written_before_the_calibrator_field_still_load(tmp_path: Path) -> None:
+    """A file from before `calibrator` / `false_alarm` existed reads as a KDE record."""
+    old = {
+        "schema_version": 1,
+        "quantiles": [0.9],
+        "components": [0],
+        "theta": [[1.0]],
+        "bandwidths": [0.1],
+        "n_samples": [5],
+        "method": "exact",
+        "checkpoint_hash": None,
+        "window": None,
+        "n_peaks": None,
+    }
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    t = Thresholds.load(tmp_path / "old.json")
+    assert t.calibrator == "kde" and t.bandwidths == [0.1] and t.false_alarm is None
+
+
+def test_thresholds_without_bandwidths_and_with_a_bound() -> None:
+    bound = {
+        "alpha": [0.1, 0.01],
+        "min_components": 2,
+        "window": 10,
+        "burn_in": 0,
+        "n_fit_episodes": 20,
+        "n_conformal_episodes": 200,
+        "tau": [1.0, 2.0],
+        "scales": [1.0, 2.0],
+        "statement": "s",
+    }
+    t = _thresholds(bandwidths=None, calibrator="conformal", false_alarm=bound)
+    assert t.bandwidths is None and t.false_alarm is not None
+    with pytest.raises(ValueError, match="bandwidths must have 2 entries"):
+        _thresholds(bandwidths=[0.1])
+    with pytest.raises(ValueError, match=r"false_alarm\.scales must have 2 entries"):
+        _thresholds(false_alarm={**bound, "scales": [1.0]})
+    with pytest.raises(ValueError, match=r"false_alarm\.alpha and \.tau must have 2 entries"):
+        _thresholds(false_alarm={**bound, "tau": [1.0]})

@@ -20,15 +20,19 @@ def reference(
     n_peaks: int,
     min_components: int,
     latch: bool,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Per env, per step t: count j in [max(start, t - window), t] with sigma2 >= theta.
+    burn_in: int = 0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per env, per step t: count j in [max(start + burn_in, t - window), t] with sigma2 >= theta.
 
-    `resets[t, e]` restarts env e just before step t. NaN counts as a crossing.
-    Returns counts (T, n, A), flagged (T, n, A), switch (T, n), first switch step (n,).
+    `resets[t, e]` restarts env e just before step t. NaN counts as a crossing, except in the
+    first `burn_in` steps of an episode, where nothing does.
+    Returns counts (T, n, A), flagged (T, n, A), switch (T, n), first switch step (n,) and
+    score (T, n): the min_components-th largest count / n_peaks.
     """
     horizon, n_envs, n_comp = sigma2.shape
     counts = np.zeros((horizon, n_envs, n_comp), dtype=int)
     switch = np.zeros((horizon, n_envs), dtype=bool)
+    score = np.zeros((horizon, n_envs))
     first = np.full(n_envs, -1)
     for e in range(n_envs):
         start, switched = 0, False
@@ -38,18 +42,19 @@ def reference(
             n_flagged = 0
             for i in range(n_comp):
                 c = 0
-                for j in range(max(start, t - window), t + 1):
+                for j in range(max(start + burn_in, t - window), t + 1):
                     v = sigma2[j, e, i]
                     if np.isnan(v) or v >= theta[i]:
                         c += 1
                 counts[t, e, i] = c
                 n_flagged += c >= n_peaks
             now = n_flagged >= min_components
+            score[t, e] = sorted(counts[t, e], reverse=True)[min_components - 1] / n_peaks
             if now and first[e] < 0:
                 first[e] = t - start
             switched = (switched or now) if latch else now
             switch[t, e] = switched
-    return counts, counts >= n_peaks, switch, first
+    return counts, counts >= n_peaks, switch, first, score
 
 
 def random_case(rng: np.random.Generator):
@@ -67,18 +72,19 @@ def random_case(rng: np.random.Generator):
     sigma2[rng.random(sigma2.shape) < 0.03] = np.nan
     resets = rng.random((horizon, n_envs)) < 0.06
     resets[0] = False
-    return sigma2, theta, resets, window, n_peaks, min_components, latch
+    burn_in = int(rng.choice([0, 0, 0, 1, 2, 5, 50]))
+    return sigma2, theta, resets, window, n_peaks, min_components, latch, burn_in
 
 
 def test_equals_reference_loop_on_random_sequences() -> None:
     rng = np.random.default_rng(2024)
     n_sequences = 0
     for _ in range(600):
-        sigma2, theta, resets, window, n_peaks, min_components, latch = random_case(rng)
-        ref_counts, ref_flagged, ref_switch, ref_first = reference(
-            sigma2, theta, resets, window, n_peaks, min_components, latch
+        sigma2, theta, resets, window, n_peaks, min_components, latch, burn_in = random_case(rng)
+        ref_counts, ref_flagged, ref_switch, ref_first, ref_score = reference(
+            sigma2, theta, resets, window, n_peaks, min_components, latch, burn_in
         )
-        sw = PeakWindowSwitcher(window, n_peaks, min_components, latch)
+        sw = PeakWindowSwitcher(window, n_peaks, min_components, latch, burn_in)
         sw.reset(sigma2.shape[1])
         for t in range(sigma2.shape[0]):
             if resets[t].any():
@@ -87,6 +93,8 @@ def test_equals_reference_loop_on_random_sequences() -> None:
             np.testing.assert_array_equal(d.counts, ref_counts[t])
             np.testing.assert_array_equal(d.flagged, ref_flagged[t])
             np.testing.assert_array_equal(d.switch, ref_switch[t])
+            assert d.score is not None
+            np.testing.assert_array_equal(d.score, ref_score[t])
             assert d.flagged.dtype == np.bool_ and d.switch.dtype == np.bool_
             assert d.counts.dtype.kind == "i"
         np.testing.assert_array_equal(sw.switch_step, ref_first)
@@ -109,14 +117,15 @@ def test_equals_reference_loop_on_random_sequences() -> None:
             ),
             st.integers(1, 3),
             st.booleans(),
+            st.integers(0, 30),
         )
     )
 )
 def test_detect_equals_reference(case) -> None:
-    window, n_peaks, rows, min_components, latch = case
+    window, n_peaks, rows, min_components, latch, burn_in = case
     sigma2 = np.array(rows)
     theta = np.array([1.0, 1.0, 0.5])
-    ref_counts, ref_flagged, ref_switch, ref_first = reference(
+    ref_counts, ref_flagged, ref_switch, ref_first, ref_score = reference(
         sigma2[:, None, :],
         theta,
         np.zeros((len(rows), 1), bool),
@@ -124,12 +133,66 @@ def test_detect_equals_reference(case) -> None:
         n_peaks,
         min_components,
         latch,
+        burn_in,
     )
-    det = detect(sigma2, theta, window, n_peaks, min_components, latch)
+    det = detect(sigma2, theta, window, n_peaks, min_components, latch, burn_in=burn_in)
     np.testing.assert_array_equal(det.counts, ref_counts[:, 0])
     np.testing.assert_array_equal(det.flagged, ref_flagged[:, 0])
     np.testing.assert_array_equal(det.switch, ref_switch[:, 0])
+    np.testing.assert_array_equal(det.score, ref_score[:, 0])
     assert det.first_switch == ref_first[0]
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    burn_in=st.integers(0, 12),
+    window=st.integers(0, 6),
+    horizon=st.integers(1, 20),
+    data=st.data(),
+)
+def test_burn_in_edges(burn_in: int, window: int, horizon: int, data) -> None:
+    """Steps < burn_in never count (NaN included); step burn_in is the first that can."""
+    sw = PeakWindowSwitcher(window=window, n_peaks=1, min_components=1, burn_in=burn_in)
+    sw.reset(1)
+    value = data.draw(st.sampled_from([2.0, float("nan")]))
+    got = [sw.update(np.array([[value]]), np.ones(1)) for _ in range(horizon)]
+    for t, d in enumerate(got):
+        assert int(d.counts[0, 0]) == max(0, min(t - burn_in + 1, window + 1))
+        assert bool(d.switch[0]) == (t >= burn_in)
+        assert d.score is not None and (d.score[0] >= 1.0) == (t >= burn_in)
+    want_first = burn_in if horizon > burn_in else -1
+    assert sw.switch_step.tolist() == [want_first]
+    assert (
+        detect(np.full((horizon, 1), value), np.ones(1), window, 1, 1, burn_in=burn_in).first_switch
+        == want_first
+    )
+
+
+def test_burn_in_restarts_with_each_episode() -> None:
+    """A per-env reset starts that env's burn-in again; the other envs are not affected."""
+    sw = PeakWindowSwitcher(window=0, n_peaks=1, min_components=1, latch=False, burn_in=2)
+    sw.reset(2)
+    high = np.full((2, 1), 5.0)
+    out = [sw.update(high, np.ones(1)).switch.tolist() for _ in range(3)]
+    assert out == [[False, False], [False, False], [True, True]]
+    sw.reset(mask=np.array([True, False]))
+    out = [sw.update(high, np.ones(1)).switch.tolist() for _ in range(3)]
+    assert out == [[False, True], [False, True], [True, True]]
+    assert safechem_core.create("switcher", "peak-window", burn_in=3).burn_in == 3
+    with pytest.raises(ConfigError, match="burn_in"):
+        safechem_core.create("switcher", "peak-window", burn_in=-1)
+
+
+def test_score_ranks_the_kth_component() -> None:
+    sw = PeakWindowSwitcher(window=3, n_peaks=4, min_components=2)
+    sw.reset(1)
+    theta = np.ones(3)
+    for _ in range(2):
+        d = sw.update(np.array([[2.0, 2.0, 0.0]]), theta)
+    assert d.score is not None and d.score.tolist() == [0.5]  # second-largest count 2 / 4
+    for _ in range(2):
+        d = sw.update(np.array([[2.0, 2.0, 0.0]]), theta)
+    assert d.score is not None and d.score.tolist() == [1.0] and d.switch.tolist() == [True]
 
 
 def test_detect_batch_with_lengths() -> None:
