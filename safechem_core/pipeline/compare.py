@@ -12,7 +12,8 @@ from typing import Any
 from ..atomic import write_json, write_text
 from ..errors import ConfigError
 from .config import ComparisonReport, ComparisonRow, PipelineConfig, RowSummary
-from .evaluate import _pct, run_sweep
+from .evaluate import run_sweep
+from .outputs import _pct
 from .run_dir import RunDir
 from .stages import thresholds_of
 from .tables import csv_table, markdown_table

@@ -108,6 +108,11 @@ class NominalSettings(StrictModel):
         return self
 
 
+#: a sweep row: the ensemble alone, the shield, the backup alone, the matched random trigger,
+#: the progress-timeout switcher
+Mode = Literal["ensemble", "hybrid", "backup", "random", "progress"]
+
+
 def _default_thresholds() -> list[float | Literal["none"]]:
     return ["none", *DEFAULT_QUANTILES]
 
@@ -126,6 +131,16 @@ class EvaluationSettings(StrictModel):
     n_envs: int = Field(16, ge=1, le=4096)
     backup_only: bool = Field(True, description="add the backup-only baseline row")
     n_traces: int = Field(3, ge=0, description="episodes of group 0 whose sigma2 is kept")
+    random_trigger: bool = Field(
+        True,
+        description="add, per hybrid row, the random trigger matched to its intervention rate "
+        "and switch times (the shield's switch steps permuted over the same seeds)",
+    )
+    progress_baseline: ComponentRef | None = Field(
+        default_factory=lambda: ComponentRef(name="progress"),
+        description="switcher of the progress-timeout baseline row per calibrated size (None: "
+        "no such row)",
+    )
 
     @field_validator("sizes")
     @classmethod
@@ -189,6 +204,21 @@ class PipelineConfig(StrictModel):
                     f"evaluation threshold {t} is not among quantiles "
                     f"{self.quantiles}; add it there"
                 )
+        return self
+
+    @model_validator(mode="after")
+    def _held_out(self) -> PipelineConfig:
+        # the detector metrics are computed on the evaluation's ensemble-alone episodes: their
+        # seeds must not be the calibration rollouts' (that would reuse calibration data)
+        r, ev = self.rollouts, self.evaluation
+        cal = (r.seed, r.seed + r.n_episodes)
+        test = (ev.seed, ev.seed + ev.n_groups * ev.episodes_per_group)
+        if cal[0] < test[1] and test[0] < cal[1]:
+            raise ValueError(
+                f"calibration rollout seeds {cal[0]}..{cal[1] - 1} overlap the evaluation seeds "
+                f"{test[0]}..{test[1] - 1}; the detector is tested on the evaluation episodes, "
+                "so they must be held out. Fix: move rollouts.seed or evaluation.seed apart"
+            )
         return self
 
     def backup_for(self, simulator: str) -> ComponentRef:
@@ -271,7 +301,7 @@ class CellResult(StrictModel):
     config_hash: str
     simulator: str
     task: str
-    mode: Literal["ensemble", "hybrid", "backup"]
+    mode: Mode
     size: int | None
     threshold: float | Literal["none"] | None
     group: int
@@ -297,7 +327,7 @@ class RowSummary(StrictModel):
 
     simulator: str
     task: str
-    mode: Literal["ensemble", "hybrid", "backup"]
+    mode: Mode
     size: int | None
     threshold: float | Literal["none"] | None
     groups: int
@@ -309,6 +339,95 @@ class RowSummary(StrictModel):
     mean_switch_step: Stat
     completion_time_s: Stat
     missing_groups: list[int] = Field(default_factory=list)
+
+
+class DetectorMetrics(StrictModel):
+    """How well one detector separates failing from successful held-out episodes.
+
+    Test episodes: the evaluation's ensemble-alone episodes of this size (seeds disjoint from
+    the calibration rollouts). Positive: the episode failed. Episode score: the highest value
+    of the detector's per-step statistic over the episode (`score` below); the detector "fires"
+    on an episode when its switch would have fired (score >= 1 for the switchers). Rates carry
+    95 % Wilson intervals, AUROC a bootstrap interval over episodes.
+    """
+
+    simulator: str
+    task: str
+    size: int
+    threshold: float | None = Field(description="θ quantile (None: the detector uses none)")
+    detector: str = Field(description="what was run, e.g. 'peak-window w=10 n_peaks=8'")
+    score: str = Field(description="the per-episode score the ROC ranks by")
+    calibrator: str | None = Field(None, description="who made θ (None: no θ)")
+    settings: dict[str, Any] = Field(default_factory=dict)
+    n_test: int
+    n_failed: int
+    n_success: int
+    auroc: float | None
+    auroc_ci: list[float] | None = None
+    roc_fpr: list[float] = Field(default_factory=list)
+    roc_tpr: list[float] = Field(default_factory=list)
+    tpr_at_fpr05: float | None = None
+    tpr_at_fpr10: float | None = None
+    tpr: float | None = Field(None, description="recall: failed episodes it fired on")
+    tpr_ci: list[float] | None = None
+    fpr: float | None = Field(None, description="false-alarm rate: successes it fired on")
+    fpr_ci: list[float] | None = None
+    precision: float | None = None
+    f1: float | None = None
+    f1_fire_always: float | None = Field(
+        None, description="F1 of a detector that fires on every episode (the class balance)"
+    )
+    calibration_f1: float | None = Field(
+        None, description="the same cell's F1 on the calibration rollouts (chosen there)"
+    )
+    fire_rate: float = Field(description="episodes it fired on / test episodes")
+    lead_time_steps: list[int] = Field(
+        default_factory=list, description="event - first firing, per detected failure"
+    )
+    lead_time_median_s: float | None = None
+    lead_time_iqr_s: list[float] | None = None
+    pre_emptive_fraction: float | None = Field(
+        None, description="detected failures where it fired before the failure event"
+    )
+    false_alarms_per_min: float | None = Field(
+        None, description="firings on successful episodes per minute of successful operation"
+    )
+    first_fire_steps: list[int] = Field(
+        default_factory=list, description="per test episode, the first firing step (-1: never)"
+    )
+    statement: str | None = Field(None, description="a false-alarm guarantee, where one holds")
+
+
+class TriggerComparison(StrictModel):
+    """The shield against the random trigger matched to it, on the same seeds (paired)."""
+
+    simulator: str
+    task: str
+    size: int
+    threshold: float
+    n_episodes: int
+    shield_success: float
+    random_success: float
+    success_diff: float = Field(description="shield minus random, paired over seeds")
+    success_diff_ci: list[float] | None
+    shield_violation: float
+    random_violation: float
+    violation_diff: float
+    violation_diff_ci: list[float] | None
+    shield_intervention: float
+    random_intervention: float
+    verdict: Literal["better", "worse", "indistinguishable"] = Field(
+        description="by the success difference's 95 % interval: above 0, below 0, or across"
+    )
+
+
+class ReportWarning(StrictModel):
+    """One line of the report's summary box."""
+
+    code: str
+    ok: bool = Field(description="False: this undermines the result")
+    message: str
+    where: str = Field("", description="'sim/task M=k θq', or '' for the whole run")
 
 
 class EvaluationReport(StrictModel):
@@ -333,13 +452,23 @@ class EvaluationReport(StrictModel):
     thresholds_source: dict[str, str] = Field(
         default_factory=dict, description="'sim/task/m<k>' -> sha256 of the thresholds used"
     )
+    detection: list[DetectorMetrics] = Field(
+        default_factory=list, description="detector metrics on the held-out test episodes"
+    )
+    triggers: list[TriggerComparison] = Field(
+        default_factory=list, description="each hybrid row against its matched random trigger"
+    )
+    warnings: list[ReportWarning] = Field(
+        default_factory=list, description="the summary box: what could undermine the result"
+    )
+    headline: str = Field("", description="whether the shield beats the random trigger")
 
 
 class ComparisonRow(StrictModel):
     """One row of the cross-simulator comparison."""
 
     task: str
-    mode: Literal["ensemble", "hybrid", "backup"]
+    mode: Mode
     size: int | None
     threshold: float | Literal["none"] | None
     by_simulator: dict[str, RowSummary | None]

@@ -20,15 +20,35 @@ from typing import Any
 
 import numpy as np
 
-from ..atomic import write_json, write_text
+from ..atomic import write_json
 from ..datasets import file_sha256
 from ..errors import ConfigError
+from ..plugins import get_host
 from ..schemas import Thresholds, validate_model
+from .baselines import ScheduledSwitcher, TriggerPolicy, matched_schedule
 from .components import estimator_config, make_backup, make_env, make_estimator, make_switcher
-from .config import CellResult, EvaluationReport, PipelineConfig, RowSummary, Stat, config_hash
+from .config import (
+    CellResult,
+    EvaluationReport,
+    PipelineConfig,
+    ReportWarning,
+    RowSummary,
+    Stat,
+    config_hash,
+)
+from .detection import conformal_on_rollouts, run_detection
+from .detection_figures import write_detection_figures
 from .executors import run_tasks
+from .outputs import write_detection_outputs, write_figures, write_tables
 from .runner import BackupPolicy, EnsemblePolicy, ShieldPolicy, run_episodes
-from .tables import csv_table, markdown_table
+from .summary import (
+    calibration_checks,
+    detector_checks,
+    headline,
+    outcome_checks,
+    trigger_comparisons,
+)
+from .traces import TRACES_SUFFIX, write_traces
 
 ThresholdsSource = dict[tuple[str, str, int], Path]  # (simulator, task, size) -> thresholds.json
 
@@ -45,7 +65,41 @@ def uncalibrated_rows(cfg: PipelineConfig, thresholds: ThresholdsSource) -> list
         for q in cfg.evaluation.thresholds
         if q != "none" and k >= 2
         and not (thresholds.get((sim, task, k)) is not None and thresholds[(sim, task, k)].exists())
+    ] + [
+        f"{sim}/{task} M={k} progress"
+        for sim in cfg.simulators for task in cfg.tasks for k in cfg.evaluation.sizes
+        if k >= 2 and cfg.evaluation.progress_baseline is not None
+        and not (thresholds.get((sim, task, k)) is not None and thresholds[(sim, task, k)].exists())
     ]  # fmt: skip
+
+
+def random_specs(
+    specs: list[dict[str, Any]], results: dict[str, CellResult]
+) -> list[dict[str, Any]]:
+    """The matched random trigger of every hybrid cell (`baselines.matched_schedule`).
+
+    Each is the hybrid cell's spec with mode ``random`` and the permuted switch steps; a hybrid
+    cell without a result still gets its random spec (with no schedule it is listed missing).
+    """
+    out = []
+    for spec in specs:
+        if spec["mode"] != "hybrid":
+            continue
+        hybrid = results.get(spec["cell_id"])
+        r = dict(spec)
+        r["mode"] = "random"
+        r["test_traces"] = False
+        r["schedule"] = (
+            {str(k): v for k, v in matched_schedule(hybrid).items()}
+            if hybrid is not None
+            else None
+        )
+        r["cell_id"] = spec["cell_id"].replace("__hybrid__", "__random__")
+        r["config_hash"] = config_hash(
+            {key: v for key, v in r.items() if key not in ("thresholds", "cell_id", "config_hash")}
+        )
+        out.append(r)
+    return out
 
 
 def cell_specs(
@@ -67,11 +121,14 @@ def cell_specs(
                         rows.append(("ensemble", k, "none"))
                     elif k >= 2:  # one member has zero variance: nothing to threshold
                         rows.append(("hybrid", k, float(q)))
+                if ev.progress_baseline is not None and k >= 2:
+                    rows.append(("progress", k, None))
             if ev.backup_only:
                 rows.append(("backup", None, None))
             for mode, size, thr in rows:
-                th_path = thresholds.get((sim, task, size)) if mode == "hybrid" and size else None
-                if mode == "hybrid" and (th_path is None or not th_path.exists()):
+                needs_th = mode in ("hybrid", "progress")
+                th_path = thresholds.get((sim, task, size)) if needs_th and size else None
+                if needs_th and (th_path is None or not th_path.exists()):
                     if strict:
                         raise ConfigError(
                             f"no thresholds for {sim}/{task} with M={size}. Fix: run "
@@ -96,7 +153,12 @@ def cell_specs(
                         "backup": cfg.backup_for(sim).model_dump(mode="json"),
                         "components": cfg.components,
                         "latch": cfg.latch,
-                        "switcher": cfg.switcher,
+                        "switcher": cfg.switcher
+                        if mode != "progress"
+                        else ev.progress_baseline.model_dump(mode="json")
+                        if ev.progress_baseline is not None
+                        else None,
+                        "test_traces": mode == "ensemble",
                         "min_components": cfg.grid.min_components,
                         "estimator": None
                         if mode == "backup"
@@ -115,41 +177,67 @@ def cell_specs(
     return specs
 
 
+def _policy(cfg: PipelineConfig, spec: dict[str, Any], backup: Any) -> tuple[Any, Any, Any]:
+    """The cell's controller: `(policy, window, n_peaks)`."""
+    mode, sim, task = spec["mode"], spec["simulator"], spec["task"]
+    if mode == "backup":
+        return BackupPolicy(backup), None, None
+    from ..shield import Shield
+
+    est = make_estimator(cfg, sim, task, int(spec["size"]))
+    if mode == "ensemble":
+        return EnsemblePolicy(est), None, None
+    th = Thresholds.load(spec["thresholds"]) if spec.get("thresholds") else None
+    window = n_peaks = None
+    if mode in ("hybrid", "random") and th is not None:
+        window = th.window if th.window is not None else 10
+        n_peaks = th.n_peaks if th.n_peaks is not None else 8
+    switcher: Any
+    if mode == "random":
+        switcher = ScheduledSwitcher({int(k): v for k, v in spec["schedule"].items()})
+    elif mode == "progress":
+        ref = spec["switcher"]
+        switcher = get_host().create("switcher", ref["name"], **ref["config"])
+    else:
+        switcher = make_switcher(cfg, window or 10, n_peaks or 8)
+    shield = Shield(
+        est,
+        switcher,
+        backup,
+        th,
+        quantile=float(spec["threshold"]) if mode in ("hybrid", "random") else _any_q(th),
+        components=list(spec["components"]),
+    )
+    if mode == "random":
+        return TriggerPolicy(shield, switcher), window, n_peaks
+    return ShieldPolicy(shield), window, n_peaks
+
+
+def _any_q(th: Thresholds | None) -> float:
+    """A quantile the thresholds have (the Shield needs one; rows that ignore θ use it)."""
+    return float(th.quantiles[0]) if th is not None and th.quantiles else 0.95
+
+
 def run_cell(cfg_data: dict[str, Any], spec: dict[str, Any], out_dir: str) -> dict[str, Any]:
-    """Run one cell and write its result file (a picklable executor task)."""
+    """Run one cell and write its result file (a picklable executor task).
+
+    An ensemble-alone cell also writes its episodes' per-step records (`traces`): they are the
+    held-out test set of the detector metrics.
+    """
     cfg = PipelineConfig.model_validate(cfg_data)
     t0 = time.perf_counter()
     sim, task, mode = spec["simulator"], spec["task"], spec["mode"]
     seeds = list(spec["seeds"])
     env = make_env(cfg, sim, task, min(int(spec["n_envs"]), len(seeds)))
-    window = n_peaks = None
+    record = mode == "ensemble" and bool(spec.get("test_traces"))
     try:
-        backup = make_backup(cfg, sim, task)
-        if mode == "backup":
-            policy: Any = BackupPolicy(backup)
-        else:
-            from ..shield import Shield
-
-            est = make_estimator(cfg, sim, task, int(spec["size"]))
-            th: Thresholds | None = None
-            if mode == "hybrid":
-                th = Thresholds.load(spec["thresholds"])
-                window = th.window if th.window is not None else 10
-                n_peaks = th.n_peaks if th.n_peaks is not None else 8
-            switcher = make_switcher(cfg, window or 10, n_peaks or 8)
-            shield = Shield(
-                est,
-                switcher,
-                backup,
-                th,
-                quantile=float(spec["threshold"]) if th is not None else 0.95,
-                components=list(spec["components"]),
-            )
-            policy = ShieldPolicy(shield) if mode == "hybrid" else EnsemblePolicy(est)
+        policy, window, n_peaks = _policy(cfg, spec, make_backup(cfg, sim, task))
         trace_seeds = seeds[: int(spec["n_traces"])]
-        episodes = run_episodes(env, policy, seeds, trace_seeds=trace_seeds)
+        episodes = run_episodes(env, policy, seeds, trace_seeds=trace_seeds, record=record)
     finally:
         env.close()
+    if record:
+        write_traces(Path(out_dir) / f"{spec['cell_id']}{TRACES_SUFFIX}", episodes)
     traces = [
         {
             "seed": ep.seed,
@@ -273,6 +361,54 @@ def summarise(
     return rows
 
 
+def _run_specs(
+    cfg: PipelineConfig,
+    specs: list[dict[str, Any]],
+    cell_dir: Path,
+    reuse: Sequence[str | os.PathLike[str]],
+    have: dict[str, CellResult],
+    progress: Callable[[Any], None] | None,
+) -> dict[str, str]:
+    """Run the cells of `specs` without a current result (filling `have`); their errors."""
+    data = cfg.model_dump(mode="json")
+    todo = []
+    for spec in specs:
+        name = f"{spec['cell_id']}.json"
+        cell = load_cell(cell_dir / name, spec["config_hash"])
+        for other in reuse:
+            if cell is None:
+                cell = load_cell(Path(other) / name, spec["config_hash"])
+                if cell is not None:
+                    write_json(cell_dir / name, cell.model_dump(mode="json"))
+                    _copy_traces(Path(other), cell_dir, spec["cell_id"])
+        if cell is not None and spec.get("test_traces"):
+            if not (cell_dir / f"{spec['cell_id']}{TRACES_SUFFIX}").exists():
+                cell = None  # its test traces are gone: run it again
+        if cell is not None:
+            have[spec["cell_id"]] = cell
+        else:
+            todo.append((spec["cell_id"], run_cell, (data, spec, str(cell_dir))))
+    outcomes = run_tasks(todo, cfg.executor, on_done=progress)
+    for o in outcomes:
+        if o.ok:
+            have[o.key] = validate_model(CellResult, o.result, source=o.key)
+            path = cell_dir / f"{o.key}.json"
+            if not path.exists():  # a remote worker (Ray cluster) may not share this disk
+                write_json(path, o.result)
+    return {o.key: str(o.error) for o in outcomes if not o.ok}
+
+
+def _copy_traces(src_dir: Path, dst_dir: Path, cell_id: str) -> None:
+    src = src_dir / f"{cell_id}{TRACES_SUFFIX}"
+    if src.exists():
+        import shutil
+
+        from ..atomic import atomic_path
+
+        with atomic_path(dst_dir / src.name) as tmp:
+            shutil.copyfile(src, tmp)
+
+
 def run_sweep(
     cfg: PipelineConfig,
     thresholds: ThresholdsSource,
@@ -280,6 +416,7 @@ def run_sweep(
     progress: Callable[[Any], None] | None = None,
     figures: bool = True,
     reuse: Sequence[str | os.PathLike[str]] = (),
+    rollouts_of: Callable[[str, str, int], Path] | None = None,
 ) -> EvaluationReport:
     """Run (or resume) the sweep into `out_dir`; write the report, tables and figures.
 
@@ -290,31 +427,34 @@ def run_sweep(
     out = Path(out_dir)
     cell_dir = out / "cells"
     specs = cell_specs(cfg, thresholds)
-    data = cfg.model_dump(mode="json")
     have: dict[str, CellResult] = {}
-    todo = []
-    for spec in specs:
-        name = f"{spec['cell_id']}.json"
-        cell = load_cell(cell_dir / name, spec["config_hash"])
-        for other in reuse:
-            if cell is None:
-                cell = load_cell(Path(other) / name, spec["config_hash"])
-                if cell is not None:
-                    write_json(cell_dir / name, cell.model_dump(mode="json"))
-        if cell is not None:
-            have[spec["cell_id"]] = cell
-        else:
-            todo.append((spec["cell_id"], run_cell, (data, spec, str(cell_dir))))
-    outcomes = run_tasks(todo, cfg.executor, on_done=progress)
-    errors = {o.key: o.error for o in outcomes if not o.ok}
-    for o in outcomes:
-        if o.ok:
-            have[o.key] = validate_model(CellResult, o.result, source=o.key)
-            path = cell_dir / f"{o.key}.json"
-            if not path.exists():  # a remote worker (Ray cluster) may not share this disk
-                write_json(path, o.result)
+    errors = _run_specs(cfg, specs, cell_dir, reuse, have, progress)
+    if cfg.evaluation.random_trigger:  # phase 2: needs the hybrid cells' switch steps
+        randoms = random_specs(specs, have)
+        errors.update(
+            _run_specs(
+                cfg,
+                [r for r in randoms if r["schedule"] is not None],
+                cell_dir,
+                reuse,
+                have,
+                progress,
+            )
+        )
+        specs = specs + randoms
     missing = [s["cell_id"] for s in specs if s["cell_id"] not in have]
     cells = [have[s["cell_id"]] for s in specs if s["cell_id"] in have]
+    rows = summarise(cells, specs)
+    conformal = conformal_on_rollouts(cfg, rollouts_of) if rollouts_of is not None else None
+    detection, skipped = run_detection(cfg, thresholds, cell_dir, conformal)
+    comparisons = trigger_comparisons(cells)
+    present = {key: p for key, p in thresholds.items() if p.exists()}
+    warnings = (
+        calibration_checks(present)
+        + detector_checks(detection, cfg.grid.quantile)
+        + outcome_checks(rows, comparisons)
+        + [ReportWarning(code="no-detector-metrics", ok=False, message=m) for m in skipped]
+    )
     report = EvaluationReport(
         config_hash=config_hash([s["config_hash"] for s in specs]),
         simulators=list(cfg.simulators),
@@ -323,7 +463,7 @@ def run_sweep(
         thresholds=list(cfg.evaluation.thresholds),
         n_groups=cfg.evaluation.n_groups,
         episodes_per_group=cfg.evaluation.episodes_per_group,
-        rows=summarise(cells, specs),
+        rows=rows,
         missing_cells=missing,
         uncalibrated=uncalibrated_rows(cfg, thresholds),
         complete=not missing,
@@ -332,147 +472,21 @@ def run_sweep(
             for (s, t, k), p in sorted(thresholds.items())
             if p.exists()
         },
+        detection=detection,
+        triggers=comparisons,
+        warnings=warnings,
+        headline=headline(comparisons),
     )
     write_json(out / "report.json", report.model_dump(mode="json"))
     if errors:
         write_json(out / "errors.json", errors)
     write_tables(report, out)
+    write_detection_outputs(report, out)
     if figures:
         write_figures(report, cells, out / "figures")
+        present = {key: p for key, p in thresholds.items() if p.exists()}
+        write_detection_figures(
+            report.detection, cell_dir, present, cfg.grid.quantile, cfg.evaluation.n_groups,
+            out / "figures",
+        )  # fmt: skip
     return report
-
-
-# ------------------------------------------------------------------------------ outputs
-
-
-def _pct(s: Stat | None) -> str:
-    if s is None or s.mean is None:
-        return "--"
-    return f"{100 * s.mean:.1f} ± {100 * (s.sd or 0.0):.1f}"
-
-
-def _row_label(r: RowSummary) -> str:
-    if r.missing_groups:
-        return f" (missing groups {r.missing_groups})"
-    return ""
-
-
-def paper_tables(report: EvaluationReport) -> dict[str, tuple[list[str], list[list[Any]]]]:
-    """The paper's tables: ensemble size (success of 'none'), success and violations by
-    size x threshold per (simulator, task), and every metric per row."""
-    out: dict[str, tuple[list[str], list[list[Any]]]] = {}
-    labels = [str(q) if q == "none" else f"θ{float(q):.2f}" for q in report.thresholds]
-    index: dict[tuple[Any, ...], RowSummary] = {
-        (r.simulator, r.task, r.mode, r.size, r.threshold): r for r in report.rows
-    }
-    for metric, name in (("success_rate", "success"), ("violation_rate", "violations")):
-        head = ["size"] + [
-            f"{s}/{t} {lab}" for s in report.simulators for t in report.tasks for lab in labels
-        ]
-        body: list[list[Any]] = []
-        for k in report.sizes:
-            line: list[Any] = [k]
-            for s in report.simulators:
-                for t in report.tasks:
-                    for q in report.thresholds:
-                        mode = "ensemble" if q == "none" else "hybrid"
-                        r = index.get((s, t, mode, k, q))
-                        if r is not None:
-                            line.append(_pct(getattr(r, metric)) + _row_label(r))
-                        else:  # one member has no variance; n/c: no thresholds calibrated
-                            line.append("n/c" if mode == "hybrid" and k >= 2 else "--")
-            body.append(line)
-        base = [
-            index.get((s, t, "backup", None, None)) for s in report.simulators for t in report.tasks
-        ]
-        if any(base):
-            line = ["backup only"]
-            for r in base:
-                line += [_pct(getattr(r, metric)) if r else "--"] + [""] * (len(labels) - 1)
-            body.append(line)
-        out[name] = (head, body)
-    head = ["simulator", "task", "size", "success"]
-    body = []
-    for k in report.sizes:
-        for s in report.simulators:
-            for t in report.tasks:
-                r = index.get((s, t, "ensemble", k, "none"))
-                body.append([s, t, k, _pct(r.success_rate) if r else "--"])
-    out["ensemble_size"] = (head, body)
-    head = [
-        "simulator",
-        "task",
-        "mode",
-        "size",
-        "threshold",
-        "episodes",
-        "success %",
-        "violation %",
-        "violations by kind %",
-        "intervention %",
-        "mean switch step",
-        "completion time s",
-        "missing groups",
-    ]
-    body = []
-    for r in report.rows:
-        kinds = "; ".join(f"{k}: {_pct(v)}" for k, v in r.violation_by_kind.items()) or "--"
-        body.append(
-            [
-                r.simulator,
-                r.task,
-                r.mode,
-                r.size,
-                r.threshold,
-                r.episodes,
-                _pct(r.success_rate),
-                _pct(r.violation_rate),
-                kinds,
-                _pct(r.intervention_rate),
-                _mean_sd(r.mean_switch_step),
-                _mean_sd(r.completion_time_s),
-                r.missing_groups or "",
-            ]
-        )
-    out["details"] = (head, body)
-    return out
-
-
-def _mean_sd(s: Stat) -> str:
-    return "--" if s.mean is None else f"{s.mean:.2f} ± {s.sd or 0.0:.2f}"
-
-
-def write_tables(report: EvaluationReport, out: Path) -> None:
-    """tables/<name>.md and .csv for every table of `paper_tables`."""
-    for name, (head, body) in paper_tables(report).items():
-        write_text(out / "tables" / f"{name}.md", markdown_table(head, body))
-        write_text(out / "tables" / f"{name}.csv", csv_table(head, body))
-    if report.uncalibrated:
-        write_text(
-            out / "tables" / "UNCALIBRATED.md",
-            "hybrid rows not run (no thresholds: "
-            "no successful rollouts to calibrate on, or calibrate was not run):\n"
-            + "".join(f"- {c}\n" for c in report.uncalibrated),
-        )
-    if report.missing_cells:
-        write_text(
-            out / "tables" / "MISSING.md",
-            "cells without a result (a worker died):\n"
-            + "".join(f"- {c}\n" for c in report.missing_cells),
-        )
-
-
-def write_figures(report: EvaluationReport, cells: list[CellResult], out: Path) -> None:
-    """Success/violations vs threshold per (simulator, task); sigma2 traces of hybrid cells."""
-    from .figures import sweep_figure, trace_figure
-
-    for s in report.simulators:
-        for t in report.tasks:
-            sweep_figure(report.rows, t, s, out / f"sweep__{s}__{t}.png")
-    for c in cells:
-        if c.mode == "hybrid" and c.traces and c.size == max(report.sizes):
-            trace_figure(
-                c.traces,
-                f"{c.simulator}/{c.task} M={c.size} θ{c.threshold}",
-                out / f"traces__{c.cell_id}.png",
-            )

@@ -44,7 +44,14 @@ class StepOut:
 class Policy(Protocol):
     """What `run_episodes` drives: an ensemble alone, a Shield, or a backup alone."""
 
-    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None: ...
+    def reset(
+        self,
+        n_envs: int | None = None,
+        mask: np.ndarray | None = None,
+        seeds: dict[int, int] | None = None,
+    ) -> None:
+        """Start episodes: all envs, or those in `mask`; `seeds` maps each starting slot to
+        its episode seed (policies whose behaviour is fixed per episode in advance use it)."""
 
     def act(self, obs: np.ndarray, state: TaskState) -> StepOut: ...
 
@@ -72,7 +79,12 @@ class EnsemblePolicy:
         self.estimator = estimator
         self.estimator_s = 0.0
 
-    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+    def reset(
+        self,
+        n_envs: int | None = None,
+        mask: np.ndarray | None = None,
+        seeds: dict[int, int] | None = None,
+    ) -> None:
         self.estimator.reset(n_envs=n_envs, mask=mask)
 
     def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
@@ -91,7 +103,12 @@ class ShieldPolicy:
         self.shield = shield
         self.estimator_s = 0.0
 
-    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+    def reset(
+        self,
+        n_envs: int | None = None,
+        mask: np.ndarray | None = None,
+        seeds: dict[int, int] | None = None,
+    ) -> None:
         self.shield.reset(n_envs=n_envs, mask=mask)
 
     def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
@@ -109,7 +126,12 @@ class BackupPolicy:
         self.backup = backup
         self.estimator_s = 0.0
 
-    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+    def reset(
+        self,
+        n_envs: int | None = None,
+        mask: np.ndarray | None = None,
+        seeds: dict[int, int] | None = None,
+    ) -> None:
         self.backup.reset(n_envs=n_envs, mask=mask)
 
     def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
@@ -223,7 +245,7 @@ def run_episodes(
         first[j] = _slot_seed(slots[j], seeds)
     t0 = time.perf_counter()
     obs = reset_slots(env, first)
-    policy.reset(n_envs=n)
+    policy.reset(n_envs=n, seeds=first)
     tm.reset_s += time.perf_counter() - t0
     done_count = 0
     est0 = getattr(policy, "estimator_s", 0.0)
@@ -306,7 +328,7 @@ def run_episodes(
             obs = reset_slots(env, refill)
             mask = np.zeros(n, dtype=bool)
             mask[list(refill)] = True
-            policy.reset(mask=mask)
+            policy.reset(mask=mask, seeds=refill)
         t6 = time.perf_counter()
         tm.policy_s += t2 - t1
         tm.physics_s += t4 - t3
@@ -362,7 +384,7 @@ def _fault_running(
         refill[j] = _slot_seed(s, seeds)
     try:
         obs = reset_slots(env, refill)
-        policy.reset(n_envs=env.n_envs)
+        policy.reset(n_envs=env.n_envs, seeds=refill)
     except Exception as exc:
         raise SimulationError(
             f"{reason}; resetting the envs afterwards failed too ({type(exc).__name__}: {exc})"

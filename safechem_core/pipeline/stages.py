@@ -113,7 +113,9 @@ def stage_evaluate(
 ) -> EvaluationReport:
     """The sweep into RUN/evaluation (resumes from existing cell files)."""
     t0 = time.perf_counter()
-    report = run_sweep(cfg, thresholds_of(run, cfg), run.evaluation, progress=progress)
+    report = run_sweep(
+        cfg, thresholds_of(run, cfg), run.evaluation, progress=progress, rollouts_of=run.rollouts
+    )
     files = sorted(p for p in run.evaluation.rglob("*") if p.is_file())
     run.record_stage("evaluate", files, time.perf_counter() - t0, inputs=input_files(cfg))
     if report.missing_cells:

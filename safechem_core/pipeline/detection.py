@@ -1,0 +1,308 @@
+"""Does the shield know *when*? Detector metrics on the held-out test episodes of a sweep.
+
+Protocol: θ and the grid cell are chosen on the calibration rollouts; the test episodes are the
+sweep's ensemble-alone episodes (seeds disjoint from calibration, checked by `PipelineConfig`),
+whose per-step sigma2 and observations the ensemble-alone cells record (`traces`). Every
+detector is replayed offline over them — exactly the switcher the Shield runs, step by step, so
+on the same seed the hybrid switches where the replay first fires — and scored per episode
+(`safechem_core.metrics`). Detectors per (simulator, task, size):
+
+* the shipped one: the configured switcher with each evaluated θ_q and the calibrated window /
+  n_peaks; with a burn-in variant at the grid's θ (the step-0 artifact);
+* ``signal``: the mean over the episode of the monitored sigma2 / θ (no rule: how separable the
+  raw signal is);
+* ``progress`` (when registered): the progress timeout, which needs no θ;
+* ``conformal`` (when registered and not the run's calibrator): split-conformal θ fitted on the
+  same calibration rollouts, with the run's window / n_peaks.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import SafechemError
+from ..layout import CONTROL_DT_S
+from ..metrics import (
+    auroc,
+    bootstrap_ci,
+    failure_events,
+    false_alarms_per_minute,
+    lead_times,
+    roc_curve,
+    tpr_at_fpr,
+    wilson_interval,
+)
+from ..metrics.events import FailureEvents
+from ..plugins import get_host
+from ..progress import task_potential
+from ..schemas import Thresholds
+from .config import DetectorMetrics, PipelineConfig
+from .traces import TRACES_SUFFIX, TestTraces, load_traces
+
+#: steps of the burn-in variant: the members start from a zero LSTM state and disagree most in
+#: the first steps (measured: mean sigma2 at step 0 ~20x that at step 50)
+BURN_IN_STEPS = 10
+
+
+def replay(
+    switcher: Any, traces: TestTraces, theta: np.ndarray, components: list[int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Run `switcher` over every test episode at once (episodes as envs).
+
+    Returns:
+        `(episode_score (E,), first_fire (E,))`: the highest per-step score within each
+        episode (the decision's `score`, or 1/0 where the switcher has none) and its first
+        switching step (-1: never).
+    """
+    sig = traces.padded_sigma2(components)
+    n_ep, horizon, _ = sig.shape
+    needs_obs = bool(getattr(type(switcher), "needs_obs", False))
+    obs = traces.padded_obs() if needs_obs else None
+    switcher.reset(n_envs=n_ep)
+    best = np.full(n_ep, -np.inf)
+    first = np.full(n_ep, -1, dtype=np.int64)
+    for t in range(horizon):
+        live = t < traces.length
+        if needs_obs:
+            assert obs is not None
+            d = switcher.update(sig[:, t], theta, obs=obs[:, t])
+        else:
+            d = switcher.update(sig[:, t], theta)
+        fired = np.asarray(d.switch, dtype=bool)
+        score = d.score if getattr(d, "score", None) is not None else fired.astype(float)
+        best = np.where(live, np.maximum(best, np.asarray(score, dtype=np.float64)), best)
+        new = live & fired & (first < 0)
+        first[new] = t
+    return np.where(np.isfinite(best), best, 0.0), first
+
+
+def score_metrics(
+    head: dict[str, Any],
+    traces: TestTraces,
+    events: FailureEvents,
+    score: np.ndarray,
+    first_fire: np.ndarray | None,
+) -> DetectorMetrics:
+    """Every metric of one detector from its episode scores and first firings."""
+    failed = events.failed
+    n_pos, n_neg = int(failed.sum()), int((~failed).sum())
+    curve = roc_curve(failed, score)
+    area = auroc(failed, score)
+    ci = bootstrap_ci(lambda i: auroc(failed[i], score[i]), failed.size, 500, seed=0)
+    out: dict[str, Any] = dict(head)
+    out.update(
+        n_test=int(failed.size),
+        n_failed=n_pos,
+        n_success=n_neg,
+        auroc=area,
+        auroc_ci=list(ci) if ci else None,
+        roc_fpr=curve.fpr.round(6).tolist() if curve else [],
+        roc_tpr=curve.tpr.round(6).tolist() if curve else [],
+        tpr_at_fpr05=tpr_at_fpr(curve, 0.05),
+        tpr_at_fpr10=tpr_at_fpr(curve, 0.10),
+        f1_fire_always=2 * n_pos / (2 * n_pos + n_neg) if n_pos else 0.0,
+        fire_rate=0.0,
+    )
+    if first_fire is not None:
+        fired = first_fire >= 0
+        tp, fp = int(np.sum(fired & failed)), int(np.sum(fired & ~failed))
+        fn = n_pos - tp
+        lead = lead_times(first_fire, events)
+        out.update(
+            tpr=tp / n_pos if n_pos else None,
+            tpr_ci=_ci(tp, n_pos),
+            fpr=fp / n_neg if n_neg else None,
+            fpr_ci=_ci(fp, n_neg),
+            precision=tp / (tp + fp) if tp + fp else None,
+            f1=2 * tp / (2 * tp + fp + fn) if (2 * tp + fp + fn) else 0.0,
+            fire_rate=float(fired.mean()) if fired.size else 0.0,
+            lead_time_steps=lead.astype(int).tolist(),
+            lead_time_median_s=float(np.median(lead)) * CONTROL_DT_S if lead.size else None,
+            lead_time_iqr_s=(np.percentile(lead, [25, 75]) * CONTROL_DT_S).tolist()
+            if lead.size
+            else None,
+            pre_emptive_fraction=float(np.mean(lead > 0)) if lead.size else None,
+            false_alarms_per_min=false_alarms_per_minute(
+                first_fire, ~failed, traces.length, CONTROL_DT_S
+            ),
+            first_fire_steps=first_fire.astype(int).tolist(),
+        )
+    return DetectorMetrics.model_validate(out)
+
+
+def _ci(k: int, n: int) -> list[float] | None:
+    ci = wilson_interval(k, n)
+    return list(ci) if ci else None
+
+
+def test_traces_of(cell_dir: Path, cell_ids: list[str]) -> TestTraces | None:
+    """The ensemble-alone traces of these cells (all groups), or None if any is missing."""
+    paths = [cell_dir / f"{c}{TRACES_SUFFIX}" for c in cell_ids]
+    if not paths or not all(p.exists() for p in paths):
+        return None
+    return load_traces(paths)
+
+
+def _calibration_f1(th_path: Path, window: int | None, n_peaks: int | None) -> float | None:
+    cal = th_path.parent / "calibration.json"
+    if not cal.exists():
+        return None
+    data = json.loads(cal.read_text(encoding="utf-8"))
+    for c in data.get("grid", []):
+        if c["window"] == window and c["n_peaks"] == n_peaks:
+            return float(c["f1"])
+    return None
+
+
+def detectors_for(
+    cfg: PipelineConfig,
+    sim: str,
+    task: str,
+    size: int,
+    th_path: Path,
+    traces: TestTraces,
+    conformal: Callable[[Thresholds], Thresholds | None] | None = None,
+) -> list[DetectorMetrics]:
+    """Every detector's metrics on one (simulator, task, size)'s test episodes."""
+    th = Thresholds.load(th_path)
+    comps = list(th.components)
+    pots = [task_potential(o) for o in traces.obs]
+    events = failure_events(traces.success, traces.violation, traces.length, pots)
+    host = get_host()
+    w = th.window if th.window is not None else 10
+    k = th.n_peaks if th.n_peaks is not None else 8
+    base = {"simulator": sim, "task": task, "size": size}
+    out = []
+    quantiles = [float(q) for q in cfg.evaluation.thresholds if q != "none"]
+
+    def peak(theta_rec: Thresholds, q: float, label: str, burn_in: int = 0) -> DetectorMetrics:
+        fields: dict[str, Any] = {"window": w, "n_peaks": k}
+        fields.update({"min_components": cfg.grid.min_components, "latch": True})
+        if burn_in:
+            fields["burn_in"] = burn_in
+        sw = host.create("switcher", cfg.switcher, **fields)
+        score, first = replay(sw, traces, theta_rec.theta_for(q), comps)
+        head = dict(base, threshold=q, settings=fields, calibrator=label)
+        head["detector"] = f"{cfg.switcher} w={w} n_peaks={k}" + (
+            f" burn_in={burn_in}" if burn_in else ""
+        )
+        head["score"] = "max over steps of the switcher's score (fires at >= 1)"
+        if burn_in == 0 and label == cfg.calibrator.name and q == cfg.grid.quantile:
+            head["calibration_f1"] = _calibration_f1(th_path, w, k)
+        head["statement"] = theta_rec.model_dump().get("guarantee")
+        return score_metrics(head, traces, events, score, first)
+
+    for q in quantiles:
+        out.append(peak(th, q, cfg.calibrator.name))
+    q0 = cfg.grid.quantile if cfg.grid.quantile in quantiles else (quantiles or [0.9])[0]
+    if "burn_in" in host.config_model("switcher", cfg.switcher).model_fields:
+        out.append(peak(th, q0, cfg.calibrator.name, burn_in=BURN_IN_STEPS))
+    theta0 = th.theta_for(q0)
+    signal = np.array(
+        [float(np.mean(s[: int(n), comps] / theta0)) for s, n in zip(traces.sigma2, traces.length)]
+    )
+    out.append(
+        score_metrics(
+            dict(base, threshold=q0, detector="signal", calibrator=cfg.calibrator.name,
+                 score="mean over steps and components of sigma2 / θ (no rule)"),
+            traces, events, signal, None,
+        )
+    )  # fmt: skip
+    ref = cfg.evaluation.progress_baseline
+    if ref is not None and ref.name in host.available("switcher"):
+        sw = host.create("switcher", ref.name, **ref.config)
+        score, first = replay(sw, traces, theta0, comps)
+        head = dict(base, threshold=None, detector=ref.name, settings=dict(ref.config))
+        head["score"] = "max over steps of stalled time / stall_s"
+        out.append(score_metrics(head, traces, events, score, first))
+    if conformal is not None:
+        alt = conformal(th)
+        if alt is not None:
+            for q in quantiles:
+                out.append(peak(alt, q, "conformal"))
+    return out
+
+
+def run_detection(
+    cfg: PipelineConfig,
+    thresholds: dict[tuple[str, str, int], Path],
+    cell_dir: Path,
+    conformal: Callable[[str, str, int, Thresholds], Thresholds | None] | None = None,
+) -> tuple[list[DetectorMetrics], list[str]]:
+    """Detector metrics for every calibrated (simulator, task, size) with test traces.
+
+    Returns:
+        `(metrics, skipped)`: `skipped` says which rows had no test traces or thresholds.
+    """
+    ev = cfg.evaluation
+    metrics: list[DetectorMetrics] = []
+    skipped: list[str] = []
+    for sim in cfg.simulators:
+        for task in cfg.tasks:
+            for size in cfg.calibration_sizes():
+                where = f"{sim}/{task} M={size}"
+                th_path = thresholds.get((sim, task, size))
+                if th_path is None or not th_path.exists():
+                    skipped.append(f"{where}: no thresholds")
+                    continue
+                if "none" not in ev.thresholds:
+                    skipped.append(f"{where}: no ensemble-alone rows (add 'none' to thresholds)")
+                    continue
+                ids = [f"{sim}__{task}__ensemble__m{size}__none__g{g}" for g in range(ev.n_groups)]
+                traces = test_traces_of(cell_dir, ids)
+                if traces is None:
+                    skipped.append(f"{where}: ensemble-alone test traces missing")
+                    continue
+                conf = None
+                if conformal is not None:
+
+                    def conf(t: Thresholds, s: str = sim, k: str = task, m: int = size) -> Any:
+                        return conformal(s, k, m, t)
+
+                try:
+                    metrics += detectors_for(cfg, sim, task, size, th_path, traces, conf)
+                except SafechemError as exc:
+                    skipped.append(f"{where}: {exc}")
+    return metrics, skipped
+
+
+def conformal_on_rollouts(
+    cfg: PipelineConfig, rollouts_of: Callable[[str, str, int], Path]
+) -> Callable[[str, str, int, Thresholds], Thresholds | None] | None:
+    """θ from the ``conformal`` calibrator on the same calibration rollouts as the run's θ
+    (None when it is not registered or is the run's calibrator already)."""
+    host = get_host()
+    if "conformal" not in host.available("calibrator") or cfg.calibrator.name == "conformal":
+        return None
+
+    def fit(sim: str, task: str, size: int, th: Thresholds) -> Thresholds | None:
+        from .rollouts import load_rollouts
+
+        path = rollouts_of(sim, task, size)
+        if not path.exists():
+            return None
+        ro = load_rollouts(path)
+        comps = list(th.components)
+        eps = [s[:, comps] for s, ok in zip(ro.sigma2, ro.success) if ok]
+        cols = [
+            np.concatenate([e[:, i] for e in eps]) if eps else np.zeros(0)
+            for i in range(len(comps))
+        ]
+        try:
+            out: Thresholds = host.create("calibrator", "conformal").calibrate(
+                [c[c > 0] for c in cols],
+                tuple(th.quantiles),
+                th.checkpoint_hash,
+                components=comps,
+                episodes=eps,
+            )
+        except SafechemError:
+            return None  # too few successful episodes for the conformal quantile
+        return out
+
+    return fit
