@@ -1,13 +1,18 @@
 """Does a quick-preset ensemble succeed at MuJoCo lift on its own? Train a variant, roll it out.
 
 Plain script (no asserts): trains the quick preset with overrides on a demos file (or loads a
-checkpoint), runs seeded lift rollouts of the ensemble alone (no Shield) and prints success,
-violation kinds, how many episodes got the vial lifted (object centre above 0.18 m) and how
-close it came to the goal, and the mean / peak joint variance on succeeding vs failing episodes.
+checkpoint), prints its teacher-forced joint errors on the file's held-out (mask/valid) demos
+against the copy-the-velocity baseline (`safechem_core.ensemble.diagnostics`), runs seeded lift
+rollouts of the ensemble alone (no Shield) and prints success, violations and the completion
+time (mean steps of the successful episodes) with 95 % Wilson intervals, violation kinds, how
+many episodes got the vial lifted (object centre above 0.18 m) and how close it came to the
+goal, and the mean / peak joint variance on succeeding vs failing episodes. ``--json`` appends
+one line per evaluation to a file.
 
     python bench/bench_quick_recipe.py --demos runs/x/demos/lift.hdf5 --out /tmp/q.pt \
         --set action_frame=joint_delta --set subset_fraction=0.5 --hidden-reset never
     python bench/bench_quick_recipe.py --checkpoint /tmp/q.pt --episodes 48 --seed-base 20000
+    python bench/bench_quick_recipe.py --posture runs/x/demos/lift.hdf5   # style spread only
 
 Collect the demos with ``safechem-shield demos --sim mujoco --task lift -n 450 --n-envs 16``.
 """
@@ -41,8 +46,52 @@ def train(demos: str, out: str, overrides: dict[str, Any]) -> None:
     print(f"trained in {res.seconds:.0f} s; final (train, valid) NLL per member: {nll}")
 
 
-def evaluate(ckpt: str, episodes: int, seed_base: int, hidden_reset: str, mode: str) -> None:
-    """Roll the ensemble alone out on MuJoCo lift; print the outcome summary."""
+def teacher_forced(ckpt: str, demos: str, hidden_reset: str) -> dict[str, Any]:
+    """Print the teacher-forced per-joint errors on the held-out demos; return them."""
+    import torch
+
+    from safechem_core.datasets.robomimic import read_robomimic
+    from safechem_core.ensemble.diagnostics import teacher_forced_error
+    from safechem_core.ensemble.estimator import BcRnnEnsemble
+
+    torch.set_num_threads(1)
+    ds = read_robomimic(demos, with_hash=False)
+    reset: Any = int(hidden_reset) if hidden_reset.isdigit() else hidden_reset
+    est = BcRnnEnsemble.load(ckpt, device="cpu", hidden_reset=reset)
+    err = teacher_forced_error(est, ds.split("valid"), ds.split("train"))
+    d = err.as_dict()
+    print(f"teacher-forced |error| per joint (mrad) on {err.n_demos} held-out demos "
+          f"({err.n_steps} steps): ensemble {np.round(err.ensemble * 1e3, 2).tolist()}, "
+          f"copy-velocity {np.round(err.copy_velocity * 1e3, 2).tolist()}, ratio "
+          f"{np.round(err.ratio, 2).tolist()}")  # fmt: skip
+    return d
+
+
+def posture(demos: str) -> None:
+    """Print the grasp-posture spread the object position does not explain."""
+    from safechem_core.datasets.robomimic import read_robomimic
+    from safechem_core.ensemble.diagnostics import grasp_posture_spread
+
+    ds = read_robomimic(demos, with_hash=False)
+    spread = grasp_posture_spread(ds.episodes)
+    speed = [float(np.linalg.norm(ep.obs[-1, 16:23])) for ep in ds.episodes]
+    print(f"{demos}: {len(ds.episodes)} demos, mean length "
+          f"{np.mean([ep.length for ep in ds.episodes]):.1f} steps; grasp-posture spread at a "
+          f"fixed object position (rad, per joint): {np.round(spread, 3).tolist()}; joint "
+          f"speed at the last step {np.mean(speed):.3f} rad/s (mean)")  # fmt: skip
+
+
+def _wilson(k: int, n: int) -> str:
+    from safechem_core.metrics.intervals import wilson_interval
+
+    ci = wilson_interval(k, n)
+    return f"{100 * k / max(n, 1):.1f} % [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]" if ci else "-"
+
+
+def evaluate(
+    ckpt: str, episodes: int, seed_base: int, hidden_reset: str, mode: str
+) -> dict[str, Any]:
+    """Roll the ensemble alone out on MuJoCo lift; print the outcome summary; return it."""
     import torch
 
     from safechem_core import make_env
@@ -73,12 +122,27 @@ def evaluate(ckpt: str, episodes: int, seed_base: int, hidden_reset: str, mode: 
         return f"{x.mean():.2e}" if x.size else "-"
 
     wall = time.perf_counter() - t0
+    n_viol = sum(r.violation_kind is not None for r in res)
+    steps = np.array([r.length for r in res if r.success], dtype=float)
+    mean_steps = steps.mean() if steps.size else float("nan")
+    half = 1.96 * steps.std(ddof=1) / np.sqrt(steps.size) if steps.size > 1 else 0.0
+    print(
+        f"success {_wilson(int(ok.sum()), len(res))}, violations "
+        f"{_wilson(n_viol, len(res))}, completion {mean_steps:.1f} +- {half:.1f} steps"
+    )
     print(
         f"hidden_reset={hidden_reset} action_mode={mode}: success {ok.sum()}/{len(res)} {kinds}; "
         f"lifted {lifted.sum()}; reached goal <=2 cm {(gmin <= 0.02).sum()}, <=4 cm "
         f"{(gmin <= 0.04).sum()}; mean var succ/fail {fmt(mean_var[ok])}/{fmt(mean_var[~ok])}, "
         f"peak var {fmt(peak_var[ok])}/{fmt(peak_var[~ok])}; {wall:.0f} s"
     )
+    return {
+        "n": len(res), "success": int(ok.sum()), "violations": n_viol, "kinds": kinds,
+        "completion_steps": float(steps.mean()) if steps.size else None,
+        "completion_steps_sd": float(steps.std(ddof=1)) if steps.size > 1 else None,
+        "lifted": int(lifted.sum()), "within_4cm": int((gmin <= 0.04).sum()),
+        "seed_base": seed_base, "hidden_reset": hidden_reset, "action_mode": mode,
+    }  # fmt: skip
 
 
 def main() -> None:
@@ -91,16 +155,29 @@ def main() -> None:
     p.add_argument("--seed-base", type=int, default=10_000)
     p.add_argument("--hidden-reset", default="never,seq_length", help="comma-separated")
     p.add_argument("--action-mode", default="best_mode")
+    p.add_argument("--posture", help="only print this demos file's grasp-posture spread")
+    p.add_argument("--label", default="", help="a name for this row in --json")
+    p.add_argument("--json", help="append one JSON line per evaluation to this file")
     a = p.parse_args()
+    if a.posture:
+        posture(a.posture)
+        return
     ckpt = a.checkpoint
+    overrides = {k: _value(v) for k, v in (kv.split("=", 1) for kv in a.set)}
     if ckpt is None:
         if not a.demos:
             p.error("--demos or --checkpoint is required")
-        overrides = dict(kv.split("=", 1) for kv in a.set)
-        train(a.demos, a.out, {k: _value(v) for k, v in overrides.items()})
+        train(a.demos, a.out, overrides)
         ckpt = a.out
     for reset in a.hidden_reset.split(","):
-        evaluate(ckpt, a.episodes, a.seed_base, reset, a.action_mode)
+        row: dict[str, Any] = {"label": a.label, "checkpoint": ckpt, "demos": a.demos,
+                               "overrides": overrides}  # fmt: skip
+        if a.demos:
+            row["teacher_forced"] = teacher_forced(ckpt, a.demos, reset)
+        row.update(evaluate(ckpt, a.episodes, a.seed_base, reset, a.action_mode))
+        if a.json:
+            with open(a.json, "a") as fh:
+                fh.write(json.dumps(row) + "\n")
 
 
 if __name__ == "__main__":

@@ -18,17 +18,20 @@ chunks of ``n_envs``; chunk ``c`` holds episodes ``c·n_envs ... c·n_envs + n_e
 
 Policies with ``seed_episodes(seeds, mask)`` (the demonstrator) are re-seeded with ``s_e``.
 
-``hold_steps`` (default 0) keeps recording an episode that far past its first success step,
-the demonstrator holding the object at the goal; it is kept only if the success condition
-still holds then. A policy learned from such demos sees how to stay at the goal (episodes that
-stop at the first success step never show it).
+``hold_steps`` (default `DEFAULT_HOLD_STEPS`) keeps recording an episode that far past its
+first success step, the demonstrator holding the object at the goal; it is kept only if the
+success condition still holds then. A policy learned from such demos sees how to arrive and
+stop at the goal (episodes that stop at the first success step never show it).
 The first ``n`` successful episodes in attempt order are written, whatever the worker count.
 
 What a demo stores beyond robomimic's required keys:
 
-* ``states`` `(T, 32)` per step, before the action: episode seed, env index, control step,
+* ``states`` `(T, 40)` per step, before the action: episode seed, env index, control step,
   joint_pos 7, joint_vel 7, finger_pos 2, object_pos 3, object_quat 4 (w, x, y, z),
-  object_linvel 3, object_angvel 3 (`STATE_COLUMNS`);
+  object_linvel 3, object_angvel 3, and the action the simulator executed 8
+  (`STATE_COLUMNS`): ``actions`` holds the policy's label, which for a DART-style
+  demonstrator is the clean target while the executed one carried noise (``replay_demo``
+  replays the executed column);
 * ``data.attrs["env_args"]`` (JSON): ``simulator``, ``task``, ``env_name``, ``config`` (the
   simulator config, the policy and its config, seed, n_envs) and ``replay``: per demo the
   episode seed, env index, reset seed, batch size and the drawn episode parameters.
@@ -61,9 +64,25 @@ STATE_COLUMNS: tuple[tuple[str, int], ...] = (
     ("object_quat", 4),
     ("object_linvel", 3),
     ("object_angvel", 3),
+    ("executed_action", 8),
 )
 STATE_DIM = sum(w for _, w in STATE_COLUMNS)
+#: control steps recorded past an episode's first success: the arm comes to rest (joint speed
+#: under 0.05 rad/s) 8-19 steps after it (median 12, 32 fsm-demo lift demos); long enough for
+#: rest at the goal, short enough not to teach standing still (25 steps did: the learned
+#: policy then stalled before the grasp; docs/results/policy_recipe.md)
+DEFAULT_HOLD_STEPS = 14
 _EPISODE_KEYS = ("object_start_m", "goal_m", "start_fixture_m", "goal_fixture_m", "slot_m")
+
+
+def _state_slice(name: str) -> slice:
+    """Where column block `name` of `STATE_COLUMNS` sits in a demo's ``states``."""
+    start = 0
+    for key, width in STATE_COLUMNS:
+        if key == name:
+            return slice(start, start + width)
+        start += width
+    raise KeyError(name)
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -121,14 +140,16 @@ class DemoReport:
         return self.n_demos / max(self.n_attempts, 1)
 
 
-def _state_rows(state: Any, seeds: np.ndarray, index: np.ndarray) -> np.ndarray:
+def _state_rows(
+    state: Any, seeds: np.ndarray, index: np.ndarray, executed: np.ndarray
+) -> np.ndarray:
     n = state.n_envs
     cols = [
         seeds.reshape(n, 1).astype(np.float64),
         index.reshape(n, 1).astype(np.float64),
         np.asarray(state.step, dtype=np.float64).reshape(n, 1),
         state.joint_pos, state.joint_vel, state.finger_pos, state.object_pos, state.object_quat,
-        state.object_linvel, state.object_angvel,
+        state.object_linvel, state.object_angvel, executed,
     ]  # fmt: skip
     return np.concatenate([np.asarray(c, dtype=np.float64).reshape(n, -1) for c in cols], axis=1)
 
@@ -196,12 +217,15 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
         state = first if t == 0 else env.task_state()
         out = policy.act(state, obs, alive)
         action = np.asarray(out.action, dtype=np.float64)
+        # a DART-style demonstrator executes a perturbed action and names the clean one its
+        # label (FsmDemonstrator.label_action); other policies record what they executed
+        label = np.asarray(getattr(policy, "label_action", action), dtype=np.float64)
         nxt, reward, term, trunc, info = env.step(action)
         rec["obs"].append(np.asarray(obs, dtype=np.float64))
         rec["next"].append(np.asarray(nxt, dtype=np.float64))
-        rec["act"].append(action.copy())
+        rec["act"].append(label.copy())
         rec["rew"].append(np.asarray(reward, dtype=np.float64))
-        rec["st"].append(_state_rows(state, seeds, index))
+        rec["st"].append(_state_rows(state, seeds, index, action))
         phases.append(list(out.phase))
         succ = np.asarray(info["success"], dtype=bool)
         viol = np.asarray(info["safety_violation"], dtype=bool)
@@ -271,7 +295,7 @@ def collect_episodes(
     sim_config: Mapping[str, Any] | None = None,
     max_attempts: int | None = None,
     keep_failures: bool = False,
-    hold_steps: int = 0,
+    hold_steps: int = DEFAULT_HOLD_STEPS,
     progress: bool = False,
 ) -> tuple[list[RecordedEpisode], dict[str, int]]:
     """Run chunks until `n` episodes succeeded; return them (attempt order) and counts.
@@ -368,7 +392,7 @@ def collect_demos(
     sim_config: Mapping[str, Any] | None = None,
     valid_fraction: float = 0.1,
     max_attempts: int | None = None,
-    hold_steps: int = 0,
+    hold_steps: int = DEFAULT_HOLD_STEPS,
     progress: bool = False,
 ) -> DemoReport:
     """Collect `n` successful demonstrations and write them atomically in robomimic's layout.
@@ -446,8 +470,14 @@ def replay_demo(path: str | os.PathLike[str], demo: str) -> tuple[np.ndarray, np
             seed = np.array([int(seed)], dtype=np.int64)
         obs, _ = env.reset(seed=seed)
         row = int(info["env_index"])
+        cols = _state_slice("executed_action")
+        executed = (
+            ep.states[:, cols]
+            if ep.states is not None and ep.states.shape[1] >= cols.stop
+            else ep.actions  # a file written before the executed column existed
+        )
         got = []
-        for a in ep.actions:
+        for a in executed:
             got.append(obs[row].copy())
             batch = np.repeat(a[None], env.n_envs, axis=0)
             obs, *_ = env.step(batch)

@@ -6,6 +6,8 @@ can read them without the optional dependencies.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import Field
 
 from safechem_core.schemas import StrictModel
@@ -77,12 +79,28 @@ class FsmDemoConfig(FsmConfig):
     close_steps: int = Field(8, ge=1)
     release_steps: int = Field(6, ge=1)
     speed_factor: float = Field(1.0, gt=0.0, le=2.0, description="scales speed / precise_speed")
-    speed_jitter: float = Field(0.15, ge=0.0, lt=1.0, description="relative speed spread")
-    yaw_deg: float = Field(20.0, ge=0.0, le=45.0, description="approach azimuth spread (+-)")
-    pitch_jitter_deg: float = Field(8.0, ge=0.0, le=25.0, description="approach pitch spread")
-    height_jitter_m: float = Field(0.04, ge=0.0, le=0.1, description="approach height spread")
-    grasp_jitter_m: float = Field(0.006, ge=0.0, le=0.02, description="grasp point spread")
-    standoff_jitter_m: float = Field(0.03, ge=0.0, le=0.08, description="pre-grasp spread")
-    carry_jitter_m: float = Field(0.03, ge=0.0, le=0.1, description="carry height spread")
-    noise_rad: float = Field(0.004, ge=0.0, le=0.05, description="smooth joint noise (rad)")
+    # The spreads below are narrow on purpose: each is drawn once per episode and is not in
+    # the observation, so a policy cloned from the demos cannot infer it. With the earlier
+    # spreads (yaw +-20 deg, pitch +-8 deg, stand-off +-3 cm, heights +-4 / 3 cm, a random
+    # hand flip) the grasp posture at one object position varied 0.03-0.41 rad per joint and
+    # the ensemble's members averaged incompatible postures (docs/results/policy_recipe.md).
+    speed_jitter: float = Field(0.05, ge=0.0, lt=1.0, description="relative speed spread")
+    yaw_deg: float = Field(5.0, ge=0.0, le=45.0, description="approach azimuth spread (+-)")
+    pitch_jitter_deg: float = Field(2.0, ge=0.0, le=25.0, description="approach pitch spread")
+    height_jitter_m: float = Field(0.01, ge=0.0, le=0.1, description="approach height spread")
+    grasp_jitter_m: float = Field(0.002, ge=0.0, le=0.02, description="grasp point spread")
+    standoff_jitter_m: float = Field(0.01, ge=0.0, le=0.08, description="pre-grasp spread")
+    carry_jitter_m: float = Field(0.01, ge=0.0, le=0.1, description="carry height spread")
+    hand_flip: bool = Field(
+        False,
+        description="side grasps: draw the hand's 180-degree flip about the approach axis at "
+        "random (True) or never flip (False: a binary choice the observation does not show)",
+    )
+    noise_rad: float = Field(0.006, ge=0.0, le=0.05, description="smooth joint noise (rad)")
+    noise_label: Literal["clean", "executed"] = Field(
+        "clean",
+        description="what a recorded demo stores as the action while the noise is on: "
+        "'clean' the noise-free target (DART-style recovery data: the perturbed state is "
+        "executed, the expert's correction is the label) or 'executed' the noisy command",
+    )
     noise_corr_s: float = Field(0.3, gt=0.0, description="noise correlation time (s)")

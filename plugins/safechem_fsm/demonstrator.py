@@ -2,21 +2,25 @@
 
 Per episode every env draws its own `Style` (approach azimuth and hand orientation, approach
 height and stand-off, grasp point, carry height, speed) and adds small smooth joint noise
-(an Ornstein-Uhlenbeck process, faded out in the precise phases), so a dataset of its
-episodes is diverse and multi-modal the way human demonstrations are. All of it comes from the
-demonstrator's own generators, re-seeded per episode by `reset`, so episodes are reproducible.
+(an Ornstein-Uhlenbeck process, faded out in the precise phases). The style spreads are kept
+narrow (`FsmDemoConfig`: the policy cannot observe them); the noise is DART-style by default:
+the noisy target is executed, and `label_action` holds the clean target a recorder stores as
+the demo's action, so the data shows how the expert corrects a perturbed state. All of it comes
+from the demonstrator's own generators, re-seeded per episode by `reset`, so episodes are
+reproducible.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from safechem_core.interfaces import BackupOutput, TaskState
 from safechem_core.layout import CONTROL_DT_S
 from safechem_core.tasks import TaskSpec
 
 from . import phases as ph
 from .config import FsmDemoConfig
-from .fsm import FsmController
+from .fsm import _INFER, FsmController
 from .ik import CasadiIK
 
 
@@ -47,6 +51,7 @@ class FsmDemonstrator(FsmController):
         self._u = np.zeros((n, 8))
         self.noise = np.zeros((n, 7))
         self.noise_gain = np.zeros(n)
+        self.label_action = np.zeros((n, 8))
 
     def seed_episodes(self, seeds: np.ndarray, mask: np.ndarray | None = None) -> None:
         """Re-seed the envs in `mask` from explicit per-episode seeds `(n_envs,)` int.
@@ -91,7 +96,7 @@ class FsmDemonstrator(FsmController):
         top = spec is not None and spec.grasp.kind == "top"
         st.yaw[i] = np.radians(c.yaw_deg) * u[0] * (2.0 if top else 1.0)
         st.pitch[i] = np.radians(c.side_pitch_deg + c.pitch_jitter_deg * u[1])
-        st.flip[i] = bool(u[2] > 0.0)
+        st.flip[i] = bool(c.hand_flip and u[2] > 0.0)
         st.pre_dist[i] = c.pre_dist_m + c.standoff_jitter_m * u[3]
         st.pre_height[i] = max(0.0, c.pre_height_m + c.height_jitter_m * u[4])
         # a top grasp only goes higher: lower would bring the fingertips to the rack's top
@@ -99,6 +104,24 @@ class FsmDemonstrator(FsmController):
         st.carry_dz[i] = c.carry_jitter_m * (u[6] + 1.0) / 2.0
         st.speed[i] = c.speed
         self.speed_scale[i] = c.speed_factor * (1.0 + c.speed_jitter * u[7])
+
+    def act(
+        self, state: TaskState, obs: np.ndarray, mask: np.ndarray | None = None
+    ) -> BackupOutput:
+        """The FSM's action plus the noise; `label_action` `(n_envs, 8)` is what a demo records.
+
+        With ``noise_label="clean"`` the label is the noise-free target (the executed action
+        carries the noise); with ``"executed"`` it is the action itself.
+        """
+        out = super().act(state, obs, mask)
+        label = out.action.copy()
+        if self.config.noise_label == "clean":
+            active = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, bool)
+            driven = ~(~active & (self.phase == _INFER))  # idle rows hold the measured joints
+            clean = np.clip(self.q_cmd, self._lower, self._upper)
+            label[driven, :7] = clean[driven]
+        self.label_action = label
+        return out
 
     def _output_q(self, active: np.ndarray) -> np.ndarray:
         c = self.config

@@ -40,9 +40,13 @@ class EnsembleCheckpoint:
     Attributes:
         config: the training config (architecture included).
         tensors: stacked member weights (`safechem_core.ensemble.model`) and the normalisation
-            ``obs_mean``/``obs_std`` `(D,)`, ``act_mean``/``act_std`` `(A,)`, float32, CPU.
+            ``obs_mean``/``obs_std`` `(D,)`, ``act_mean``/``act_std`` `(A,)`, float32, CPU;
+            ``act_vel_gain`` `(7,)` for ``action_frame="joint_delta_vel"``. `D` is the width
+            of the config's ``features`` (`safechem_core.ensemble.features`).
         meta: JSON-able metadata: ``obs_dim``, ``action_dim``, ``n_members``, ``dataset``
-            (``path``, ``sha256``, ``n_demos``), per-member subsets and final losses.
+            (``path``, ``sha256``, ``n_demos``), per-member subsets and final losses;
+            ``raw_obs_dim`` the observation width before the features (absent in older
+            files: then ``obs_dim``).
     """
 
     config: BcRnnTrainConfig
@@ -89,6 +93,8 @@ class EnsembleCheckpoint:
         expected = self.shape.stacked_shapes(self.n_members)
         d, a = self.shape.obs_dim, self.shape.action_dim
         expected.update({"obs_mean": (d,), "obs_std": (d,), "act_mean": (a,), "act_std": (a,)})
+        if self.config.action_frame == "joint_delta_vel":
+            expected["act_vel_gain"] = (7,)  # data.velocity_gain, fitted on the train demos
         missing = sorted(set(expected) - set(self.tensors))
         extra = sorted(set(self.tensors) - set(expected))
         if missing or extra:

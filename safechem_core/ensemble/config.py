@@ -12,10 +12,12 @@ from pydantic import Field, field_validator
 
 from ..errors import ConfigError
 from ..schemas import StrictModel, validate_model
+from .features import FeatureSet
 
 Strategy = Literal["auto", "sequential", "grouped", "processes"]
 ActionMode = Literal["best_mode", "mixture_mean"]
-ActionFrame = Literal["absolute", "joint_delta"]
+ActionFrame = Literal["absolute", "joint_delta", "joint_delta_vel"]
+LrSchedule = Literal["constant", "cosine"]
 
 
 class BcRnnTrainConfig(StrictModel):
@@ -37,6 +39,15 @@ class BcRnnTrainConfig(StrictModel):
     lr: float = Field(1e-4, gt=0.0, le=1.0, description="Adam learning rate")
     weight_decay: float = Field(0.0, ge=0.0, description="Adam L2 weight decay")
     max_grad_norm: float | None = Field(None, gt=0.0, description="gradient clipping (None: off)")
+    lr_schedule: LrSchedule = Field(
+        "constant",
+        description="'constant' (the paper's) or 'cosine': linear warm-up over lr_warmup_steps, "
+        "then a cosine decay to lr * lr_final_fraction at the member's last gradient step",
+    )
+    lr_warmup_steps: int = Field(0, ge=0, description="cosine schedule: warm-up steps")
+    lr_final_fraction: float = Field(
+        0.05, ge=0.0, le=1.0, description="cosine schedule: the final learning rate / lr"
+    )
     batch_size: int = Field(100, ge=1, description="sequences per gradient step, per member")
     epochs: int = Field(1000, ge=1, description="training epochs")
     steps_per_epoch: int | None = Field(
@@ -54,7 +65,18 @@ class BcRnnTrainConfig(StrictModel):
         description="what the members learn for the 7 joint targets: 'absolute' (the recorded "
         "targets, rad) or 'joint_delta' (target minus the observed joint position, rad; the "
         "estimator adds the joint position back, so its actions and variances stay absolute). "
-        "The gripper width is absolute in both. 'joint_delta' needs the 29-D layout observations",
+        "'joint_delta_vel': target minus (joint position + g * joint velocity), g per joint "
+        "the least-squares gain of target - joint_pos on the joint velocity over the training "
+        "demos (about kv/kp of the servos plus their lag; stored in the checkpoint): the "
+        "members learn only what copying the velocity does not already give. "
+        "The gripper width is absolute in all. The joint frames need the 29-D layout "
+        "observations",
+    )
+    features: FeatureSet = Field(
+        "raw",
+        description="the observation features the members read (safechem_core.ensemble."
+        "features): 'raw' (the observation as it is) or 'rel_rot6d_v1' (37 floats: the 6-D "
+        "rotation instead of the TCP quaternion, object - TCP and goal - object appended)",
     )
     std_floor: float = Field(
         1e-3, gt=0.0, description="floor on the obs/action standard deviation for normalising"

@@ -16,18 +16,49 @@ import numpy as np
 
 from ..datasets.robomimic import Episode
 from ..errors import DatasetError
-from ..layout import JOINT_POS, OBS_DIM
+from ..layout import JOINT_POS, JOINT_VEL, OBS_DIM
+from .features import features
 
 
-def in_action_frame(episodes: Sequence[Episode], frame: str) -> list[Episode]:
-    """The demos with the actions the members learn (`BcRnnTrainConfig.action_frame`).
+def velocity_gain(episodes: Sequence[Episode]) -> np.ndarray:
+    """`(7,)` per joint, the least-squares gain g of ``target - joint_pos ~ g * joint_vel``
+    over the demos (s): the one-line "copy the velocity" predictor of a joint_delta label.
 
-    ``"absolute"``: unchanged. ``"joint_delta"``: the 7 joint targets minus the observed joint
-    positions, ``a[:, :7] - obs[:, JOINT_POS]`` (rad); the gripper width stays absolute.
+    For a PD servo tracking a moving target the lag is ``(target - q) ~ (kv/kp) * qdot`` plus
+    an acceleration term; the FP3 servos have kv/kp = 0.1 s (fp3.toml) and the fitted gain
+    comes out 0.116-0.121 s on fsm-demo lift demos (the joints' own damping adds to kv).
     """
+    _check_layout(episodes, "joint_delta_vel")
+    delta = np.concatenate([ep.actions[:, :7] - ep.obs[:, JOINT_POS] for ep in episodes])
+    vel = np.concatenate([ep.obs[:, JOINT_VEL] for ep in episodes])
+    den = np.maximum(np.sum(vel * vel, axis=0), 1e-12)
+    gain: np.ndarray = np.sum(delta * vel, axis=0) / den
+    return gain
+
+
+def joint_reference(obs: np.ndarray, frame: str, vel_gain: np.ndarray | None) -> np.ndarray:
+    """`(..., 7)` what a frame's label is relative to: 0 (absolute), the joint positions
+    (joint_delta), or the joint positions plus `vel_gain` times the velocities
+    (joint_delta_vel); `obs` `(..., 29)`."""
+    x = np.asarray(obs, dtype=np.float64)
     if frame == "absolute":
+        return np.zeros((*x.shape[:-1], 7))
+    ref = x[..., JOINT_POS]
+    if frame == "joint_delta_vel":
+        if vel_gain is None:
+            raise ValueError("action_frame='joint_delta_vel' needs its velocity gain")
+        ref = ref + np.asarray(vel_gain) * x[..., JOINT_VEL]
+    return ref
+
+
+def with_features(episodes: Sequence[Episode], name: str) -> list[Episode]:
+    """The demos with their observations replaced by the `name` features."""
+    if name == "raw":
         return list(episodes)
-    out = []
+    return [dataclasses.replace(ep, obs=features(name, ep.obs)) for ep in episodes]
+
+
+def _check_layout(episodes: Sequence[Episode], frame: str) -> None:
     for ep in episodes:
         if ep.obs.ndim != 2 or ep.obs.shape[1] != OBS_DIM:
             raise DatasetError(
@@ -35,8 +66,25 @@ def in_action_frame(episodes: Sequence[Episode], frame: str) -> list[Episode]:
                 f"{OBS_DIM}-D layout observations (joint positions at {JOINT_POS}). Fix: read "
                 "the dataset with the default obs_keys or use action_frame='absolute'."
             )
+
+
+def in_action_frame(
+    episodes: Sequence[Episode], frame: str, vel_gain: np.ndarray | None = None
+) -> list[Episode]:
+    """The demos with the actions the members learn (`BcRnnTrainConfig.action_frame`).
+
+    ``"absolute"``: unchanged. ``"joint_delta"``: the 7 joint targets minus the observed joint
+    positions, ``a[:, :7] - obs[:, JOINT_POS]`` (rad). ``"joint_delta_vel"``: minus
+    ``obs[:, JOINT_POS] + vel_gain * obs[:, JOINT_VEL]`` as well (`velocity_gain`). The
+    gripper width stays absolute.
+    """
+    if frame == "absolute":
+        return list(episodes)
+    _check_layout(episodes, frame)
+    out = []
+    for ep in episodes:
         act = np.array(ep.actions, dtype=np.float64, copy=True)
-        act[:, :7] -= ep.obs[:, JOINT_POS]
+        act[:, :7] -= joint_reference(ep.obs, frame, vel_gain)
         out.append(dataclasses.replace(ep, actions=act))
     return out
 

@@ -5,7 +5,10 @@ GEMM per LSTM layer over the member dimension (`safechem_core.ensemble.kernels`:
 bfloat16 weights; `safechem_core.ensemble.int8`: int8 weights), one for the GMM head, then
 each member's action (the mean of its most likely component, or the mixture mean),
 de-normalised to the env's units (plus the observed joint positions for a checkpoint trained
-with ``action_frame="joint_delta"``). No Python loop over members.
+with ``action_frame="joint_delta"``, plus the velocity term too for ``"joint_delta_vel"``).
+The members read the checkpoint's declared features of the observation
+(`safechem_core.ensemble.features`), computed here exactly as in training. No Python loop
+over members.
 """
 
 from __future__ import annotations
@@ -18,11 +21,12 @@ import torch
 
 from ..errors import ConfigError
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
-from ..layout import JOINT_POS
 from ..uncertainty import ensemble_variance
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
 from .config import ActionMode, BcRnnEnsembleConfig, Precision
+from .data import joint_reference
+from .features import features
 from .gmm import best_mode_action, inference_columns, mixture_mean_action, split_means_logits
 from .int8 import Int8Stack
 from .kernels import Bfloat16Stack, Float32Stack, NetParams, NetStack
@@ -123,6 +127,10 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self._obs_std = t["obs_std"].to(dev)
         self._act_mean = t["act_mean"].to(dev)
         self._act_std = t["act_std"].to(dev)
+        gain = t.get("act_vel_gain")
+        self._vel_gain = None if gain is None else gain.double().numpy()
+        #: the observation width `predict` takes (the features are computed from it)
+        self.raw_obs_dim = int(self.meta.get("raw_obs_dim", self.shape.obs_dim))
         self.n_envs = 0
         self._steps = np.zeros(0, dtype=np.int64)  # steps since each env's last reset
 
@@ -201,9 +209,9 @@ class BcRnnEnsemble(UncertaintyEstimator):
             `(M, n_envs, 8)`; float64, de-normalised (rad, m), not clipped.
         """
         x = np.asarray(obs, dtype=np.float64)
-        if x.ndim != 2 or x.shape[1] != self.shape.obs_dim:
+        if x.ndim != 2 or x.shape[1] != self.raw_obs_dim:
             raise ValueError(
-                f"obs has shape {x.shape}, expected (n_envs, {self.shape.obs_dim}). Fix: pass "
+                f"obs has shape {x.shape}, expected (n_envs, {self.raw_obs_dim}). Fix: pass "
                 "the 29-D observations of every env stacked along axis 0."
             )
         if not np.all(np.isfinite(x)):
@@ -223,11 +231,12 @@ class BcRnnEnsemble(UncertaintyEstimator):
             due = self._steps % self.hidden_reset == 0
             if due.any():
                 self.reset(mask=due)
-        member_actions = self._step(torch.as_tensor(x, dtype=torch.float32))
+        feats = features(self.config.features, x)  # the transform the members trained on
+        member_actions = self._step(torch.as_tensor(feats, dtype=torch.float32))
         self._steps += 1
         a = member_actions.astype(np.float64)
-        if self.config.action_frame == "joint_delta":  # the members predict target - joint_pos
-            a[:, :, :7] += x[None, :, JOINT_POS]
+        if self.config.action_frame != "absolute":  # the members predict target - reference
+            a[:, :, :7] += joint_reference(x, self.config.action_frame, self._vel_gain)[None]
         return EstimatorOutput(action=a.mean(axis=0), sigma2=ensemble_variance(a), member_actions=a)
 
     @torch.inference_mode()

@@ -102,6 +102,25 @@ def _make_optim(params: Any, cfg: BcRnnTrainConfig) -> torch.optim.Optimizer:
     return torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
 
 
+def lr_factor(step: int, total: int, cfg: BcRnnTrainConfig) -> float:
+    """The learning rate of gradient step `step` (0-based) of `total`, as a fraction of lr."""
+    if cfg.lr_schedule == "constant":
+        return 1.0
+    warm = min(cfg.lr_warmup_steps, max(total - 1, 0))
+    if step < warm:
+        return (step + 1) / warm
+    span = max(total - warm - 1, 1)
+    progress = min(max(step - warm, 0) / span, 1.0)
+    low = cfg.lr_final_fraction
+    return low + (1.0 - low) * 0.5 * (1.0 + float(np.cos(np.pi * progress)))
+
+
+def _make_schedule(
+    opt: torch.optim.Optimizer, cfg: BcRnnTrainConfig, total: int
+) -> torch.optim.lr_scheduler.LambdaLR:
+    return torch.optim.lr_scheduler.LambdaLR(opt, lambda step: lr_factor(step, total, cfg))
+
+
 def _valid_loss_sequential(net: MemberNet, job: Job, chunk: int = 512) -> float | None:
     if job.valid is None or job.valid_windows is None or job.valid_windows.size == 0:
         return None
@@ -125,6 +144,7 @@ def train_sequential(
     for plan in job.plans:
         net = _init_member(job, plan.member)
         opt = _make_optim(net.parameters(), cfg)
+        sched = _make_schedule(opt, cfg, cfg.epochs * _steps_per_epoch(job, plan))
         stream = _stream(job, plan)
         log = MemberLog(plan.member)
         t0, done = time.perf_counter(), 0
@@ -139,6 +159,7 @@ def train_sequential(
                 if cfg.max_grad_norm is not None:
                     torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.max_grad_norm)
                 opt.step()
+                sched.step()
                 done += 1
                 losses.append(float(loss.detach()))
                 if progress is not None:
@@ -160,6 +181,7 @@ def train_grouped(
     streams = [_stream(job, p) for p in job.plans]
     logs = [MemberLog(p.member) for p in job.plans]
     steps = max(_steps_per_epoch(job, p) for p in job.plans)
+    sched = _make_schedule(opt, cfg, cfg.epochs * steps)
     t0, done = time.perf_counter(), 0
     for epoch in range(1, cfg.epochs + 1):
         losses: list[np.ndarray] = []
@@ -172,6 +194,7 @@ def train_grouped(
             if cfg.max_grad_norm is not None:
                 _clip_per_member(net, cfg.max_grad_norm)
             opt.step()
+            sched.step()
             done += 1
             losses.append(per_member.detach().cpu().numpy())
             if progress is not None:

@@ -29,6 +29,8 @@ from .data import (
     in_action_frame,
     member_rng,
     member_subset,
+    velocity_gain,
+    with_features,
 )
 from .model import NetShape
 from .strategies import (
@@ -147,8 +149,14 @@ def train_ensemble(
     threads_before = torch.get_num_threads()
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
-    learn_train = in_action_frame(train_eps, config.action_frame)
-    learn_valid = in_action_frame(valid_eps, config.action_frame)
+    gain = velocity_gain(train_eps) if config.action_frame == "joint_delta_vel" else None
+    # the action frame reads the 29-D joint columns, so it comes before the features
+    learn_train = with_features(
+        in_action_frame(train_eps, config.action_frame, gain), config.features
+    )
+    learn_valid = with_features(
+        in_action_frame(valid_eps, config.action_frame, gain), config.features
+    )
     norm = Normaliser.fit(learn_train, config.std_floor)
     train_data = SequenceData.build(learn_train, norm)
     valid_data = SequenceData.build(learn_valid, norm) if learn_valid else None
@@ -185,10 +193,13 @@ def train_ensemble(
         ("act_std", norm.act_std),
     ):
         tensors[name] = torch.as_tensor(value, dtype=torch.float32)
+    if gain is not None:
+        tensors["act_vel_gain"] = torch.as_tensor(gain, dtype=torch.float32)
     tensors = {k: v.detach().cpu().float().contiguous() for k, v in tensors.items()}
     seconds = time.perf_counter() - t_start
     meta = {
         "obs_dim": shape.obs_dim,
+        "raw_obs_dim": int(train_eps[0].obs.shape[1]),
         "action_dim": shape.action_dim,
         "n_members": config.n_members,
         "dataset": {

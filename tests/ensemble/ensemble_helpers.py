@@ -49,6 +49,7 @@ def random_checkpoint(
         n_layers=layers,
         n_modes=modes,
         action_frame="absolute",
+        features="raw",
     )
     meta = {"obs_dim": 29, "action_dim": 8, "n_members": n_members, "dataset": {"path": "none"}}
     return EnsembleCheckpoint(config=cfg, tensors=tensors, meta=meta), members

@@ -204,4 +204,7 @@ def test_demonstrator_is_diverse_within_its_bounds() -> None:
     h = demo.style.pre_height
     assert np.all(np.abs(h - cfg.pre_height_m) <= cfg.height_jitter_m + 1e-12)
     assert np.std(h) > cfg.height_jitter_m / 3
-    assert 0.3 < np.mean(demo.style.flip) < 0.7
+    assert not np.any(demo.style.flip)  # the default never flips: the policy cannot see it
+    flipping = FsmDemonstrator(FsmDemoConfig(seed=0, task="lift", hand_flip=True))
+    flipping.reset(n_envs=200)
+    assert 0.3 < np.mean(flipping.style.flip) < 0.7

@@ -1,0 +1,145 @@
+"""Is the ensemble better than copying the velocity? Teacher-forced errors on held-out demos.
+
+With joint-position targets tracked by stiff PD servos, a demo's label is mostly the servo's
+lag: ``target - q ~ g * qdot`` with ``g ~ kv/kp = 0.1 s`` (fp3.toml) explains 97.7-99.3 % of
+its variance per joint on fsm-demo lift demos. So a trained ensemble must be measured
+against that one-line predictor, not by its NLL: a policy that loses to it has learned
+nothing the observation did not already say. `teacher_forced_error` feeds each held-out demo's
+recorded observations to the estimator step by step (its LSTM state carried as at run time)
+and compares its mean action with the recorded target, beside the two baselines.
+
+`grasp_posture_spread` measures how much a demo set's grasp posture varies where the object
+position does not explain it (the demonstrator's hidden per-episode style).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..datasets.robomimic import Episode
+from ..layout import GRIPPER_OPEN_M, JOINT_POS, JOINT_VEL, OBJECT_POS
+from ..robot import load_description
+from .data import velocity_gain
+from .estimator import BcRnnEnsemble
+
+
+@dataclass(frozen=True)
+class TeacherForcedError:
+    """Mean absolute error per arm joint (rad) over every step of the held-out demos.
+
+    Attributes:
+        ensemble: `(7,)` of the ensemble's mean action.
+        members: `(7,)` of the members' actions, averaged over the members.
+        copy_velocity: `(7,)` of ``q + g * qdot`` with g fitted on the training demos.
+        copy_velocity_kv_kp: `(7,)` of ``q + (kv/kp) * qdot`` with the servo gains.
+        gain: `(7,)` the fitted g (s).
+        n_demos, n_steps: what was measured.
+    """
+
+    ensemble: np.ndarray
+    members: np.ndarray
+    copy_velocity: np.ndarray
+    copy_velocity_kv_kp: np.ndarray
+    gain: np.ndarray
+    n_demos: int
+    n_steps: int
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """`(7,)` ensemble error / copy-the-velocity error (below 1: the ensemble is better)."""
+        out: np.ndarray = self.ensemble / np.maximum(self.copy_velocity, 1e-12)
+        return out
+
+    def as_dict(self) -> dict[str, object]:
+        """JSON-able numbers (rad), rounded to 0.1 mrad."""
+
+        def r(x: np.ndarray) -> list[float]:
+            return [round(float(v), 5) for v in x]
+
+        return {
+            "ensemble": r(self.ensemble), "members": r(self.members),
+            "copy_velocity": r(self.copy_velocity),
+            "copy_velocity_kv_kp": r(self.copy_velocity_kv_kp), "ratio": r(self.ratio),
+            "gain_s": r(self.gain), "n_demos": self.n_demos, "n_steps": self.n_steps,
+        }  # fmt: skip
+
+
+def teacher_forced_actions(
+    estimator: BcRnnEnsemble, episodes: Sequence[Episode]
+) -> list[np.ndarray]:
+    """Per demo, the members' actions `(M, T, 8)` on its recorded observations.
+
+    All demos run as one batch of envs from a fresh state; a demo that has ended repeats its
+    last observation (those steps are dropped).
+    """
+    n = len(episodes)
+    lengths = [ep.length for ep in episodes]
+    estimator.reset(n_envs=n)
+    steps: list[np.ndarray] = []
+    for t in range(max(lengths)):
+        obs = np.stack([ep.obs[min(t, ep.length - 1)] for ep in episodes])
+        steps.append(estimator.predict(obs).member_actions)
+    stacked = np.stack(steps, axis=2)  # (M, N, T, 8)
+    return [stacked[:, i, : lengths[i]] for i in range(n)]
+
+
+def teacher_forced_error(
+    estimator: BcRnnEnsemble,
+    held_out: Sequence[Episode],
+    train: Sequence[Episode],
+) -> TeacherForcedError:
+    """The estimator's teacher-forced joint errors on `held_out` beside the baselines (the
+    velocity gain is fitted on `train`, the demos the ensemble learned from)."""
+    gain = velocity_gain(train)
+    d = load_description()
+    kv_kp = np.asarray(d.kv) / np.asarray(d.kp)
+    acts = teacher_forced_actions(estimator, held_out)
+    err_mean, err_members, err_copy, err_kvkp = [], [], [], []
+    for ep, a in zip(held_out, acts):
+        label = ep.actions[:, :7]
+        q, qd = ep.obs[:, JOINT_POS], ep.obs[:, JOINT_VEL]
+        err_mean.append(np.abs(a.mean(axis=0)[:, :7] - label))
+        err_members.append(np.abs(a[:, :, :7] - label[None]).mean(axis=0))
+        err_copy.append(np.abs(q + gain * qd - label))
+        err_kvkp.append(np.abs(q + kv_kp * qd - label))
+
+    def mean(parts: list[np.ndarray]) -> np.ndarray:
+        out: np.ndarray = np.concatenate(parts).mean(axis=0)
+        return out
+
+    return TeacherForcedError(
+        ensemble=mean(err_mean),
+        members=mean(err_members),
+        copy_velocity=mean(err_copy),
+        copy_velocity_kv_kp=mean(err_kvkp),
+        gain=gain,
+        n_demos=len(held_out),
+        n_steps=int(sum(ep.length for ep in held_out)),
+    )
+
+
+def grasp_posture_spread(episodes: Sequence[Episode], closing_m: float = 0.07) -> np.ndarray:
+    """`(7,)` per joint, the spread (std, rad) of the grasp posture that the object position
+    does not explain.
+
+    The grasp posture is the joint position at each demo's first step whose gripper command
+    is below `closing_m` (the hand starts to close); its linear regression on the object
+    position at that step (with intercept) leaves residuals whose std is what a fixed object
+    position would still see. Demos that never close the hand are skipped.
+    """
+    postures, positions = [], []
+    for ep in episodes:
+        closing = np.flatnonzero(ep.actions[:, 7] < min(closing_m, GRIPPER_OPEN_M))
+        if closing.size:
+            postures.append(ep.obs[closing[0], JOINT_POS])
+            positions.append(ep.obs[closing[0], OBJECT_POS])
+    if len(postures) < 5:
+        raise ValueError(f"only {len(postures)} demos close the hand: too few for a spread")
+    y = np.asarray(postures)
+    x = np.column_stack([np.asarray(positions), np.ones(len(positions))])
+    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
+    out: np.ndarray = (y - x @ coef).std(axis=0, ddof=x.shape[1])
+    return out

@@ -1,0 +1,88 @@
+"""The estimator's observation features: a declared, versioned transform of the 29-D layout.
+
+The 29-D observation (`safechem_core.layout`) stays the contract between simulators and
+estimators; what a member network reads is ``features(obs)``, named by
+`BcRnnTrainConfig.features` and stored with the checkpoint's config, so training
+(`safechem_core.ensemble.train`) and run time (`safechem_core.ensemble.estimator`) apply the
+same function. numpy only.
+
+``"raw"``: the observation as it is (any width: datasets read with other ``obs_keys`` too).
+
+``"rel_rot6d_v1"`` (37 floats, from a 29-D observation):
+
+========  =====  ===========================================================================
+columns   width  what
+========  =====  ===========================================================================
+0:3       3      TCP position (m)
+3:9       6      TCP orientation: the first two columns of its rotation matrix (continuous
+                 in the rotation and the same for q and -q, unlike the quaternion, whose
+                 w >= 0 canonicalisation flips its sign where w crosses 0)
+9:11      2      finger positions (m)
+11:18     7      joint positions (rad)
+18:25     7      joint velocities (rad/s)
+25:28     3      object position (m)
+28:31     3      goal position (m)
+31:34     3      object - TCP (m): where the grasp is, wherever the object stands
+34:37     3      goal - object (m): how far the object still has to go
+========  =====  ===========================================================================
+
+A new transform gets a new name (``..._v2``); a name's meaning never changes, so a checkpoint
+trained on it keeps working.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..layout import GOAL_POS, GRIPPER, JOINT_POS, JOINT_VEL, OBJECT_POS, OBS_DIM, TCP_POS, TCP_QUAT
+
+FeatureSet = Literal["raw", "rel_rot6d_v1"]
+FEATURE_DIMS: dict[str, int] = {"rel_rot6d_v1": 37}
+
+
+def rotation_6d(quat: np.ndarray) -> np.ndarray:
+    """`(..., 4)` quaternions (w, x, y, z), any norm -> `(..., 6)`: the rotation matrix's first
+    column then its second (Zhou et al. 2019's continuous representation)."""
+    q = np.asarray(quat, dtype=np.float64)
+    q = q / np.maximum(np.linalg.norm(q, axis=-1, keepdims=True), 1e-12)
+    w, x, y, z = (q[..., k] for k in range(4))
+    col0 = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], -1)
+    col1 = np.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], -1)
+    return np.concatenate([col0, col1], axis=-1)
+
+
+def feature_dim(name: str, obs_dim: int) -> int:
+    """The width of `name`'s features for observations `obs_dim` wide."""
+    if name == "raw":
+        return obs_dim
+    _check(name, obs_dim)
+    return FEATURE_DIMS[name]
+
+
+def features(name: str, obs: np.ndarray) -> np.ndarray:
+    """`obs` `(..., D)` -> `(..., feature_dim(name, D))` float64."""
+    x = np.asarray(obs, dtype=np.float64)
+    if name == "raw":
+        return x
+    _check(name, x.shape[-1])
+    tcp, obj, goal = x[..., TCP_POS], x[..., OBJECT_POS], x[..., GOAL_POS]
+    parts = [tcp, rotation_6d(x[..., TCP_QUAT]), x[..., GRIPPER], x[..., JOINT_POS],
+             x[..., JOINT_VEL], obj, goal, obj - tcp, goal - obj]  # fmt: skip
+    return np.concatenate(parts, axis=-1)
+
+
+def _check(name: str, obs_dim: int) -> None:
+    if name not in FEATURE_DIMS:
+        raise ConfigError(
+            f"features={name!r} is not a known feature transform. Fix: use 'raw' or one of "
+            f"{sorted(FEATURE_DIMS)}."
+        )
+    if obs_dim != OBS_DIM:
+        raise ConfigError(
+            f"features={name!r} reads the {OBS_DIM}-D layout observation but the observations "
+            f"are {obs_dim} wide. Fix: read the dataset with the default obs_keys or use "
+            "features='raw'."
+        )

@@ -1,0 +1,116 @@
+"""The feature transform, the joint_delta_vel frame and the cosine schedule (no simulator)."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
+
+from safechem_core.datasets import Episode  # noqa: E402
+from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
+from safechem_core.ensemble.checkpoint import EnsembleCheckpoint, load_checkpoint  # noqa: E402
+from safechem_core.ensemble.data import in_action_frame, velocity_gain  # noqa: E402
+from safechem_core.ensemble.features import feature_dim, features, rotation_6d  # noqa: E402
+from safechem_core.ensemble.strategies import lr_factor  # noqa: E402
+from safechem_core.errors import ConfigError  # noqa: E402
+from safechem_core.robot.rotations import matrix_from_quat  # noqa: E402
+
+
+def _unit_quats(n: int, seed: int = 0) -> np.ndarray:
+    q = np.random.default_rng(seed).normal(size=(n, 4))
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def test_rotation_6d_is_the_matrix_first_two_columns_and_sign_free() -> None:
+    quats = _unit_quats(20)
+    got = rotation_6d(quats)
+    for q, r6 in zip(quats, got):
+        r = np.asarray(matrix_from_quat(q))  # the SDK's own rotation code as the reference
+        np.testing.assert_allclose(r6, np.r_[r[:, 0], r[:, 1]], atol=1e-12)
+    np.testing.assert_allclose(rotation_6d(-quats), got, atol=1e-12)  # q and -q: one rotation
+
+
+def test_rel_features_layout() -> None:
+    obs = np.random.default_rng(1).normal(size=(5, 29))
+    f = features("rel_rot6d_v1", obs)
+    assert f.shape == (5, 37) == (5, feature_dim("rel_rot6d_v1", 29))
+    np.testing.assert_array_equal(f[:, 0:3], obs[:, 0:3])
+    np.testing.assert_allclose(f[:, 3:9], rotation_6d(obs[:, 3:7]))
+    np.testing.assert_array_equal(f[:, 9:31], obs[:, 7:29])  # gripper .. goal, in order
+    np.testing.assert_allclose(f[:, 31:34], obs[:, 23:26] - obs[:, 0:3])
+    np.testing.assert_allclose(f[:, 34:37], obs[:, 26:29] - obs[:, 23:26])
+    assert features("raw", obs) is not None and features("raw", obs).shape == (5, 29)
+    with pytest.raises(ConfigError, match="29-D"):
+        features("rel_rot6d_v1", obs[:, :12])
+
+
+def _lagging_episode(seed: int, gain: np.ndarray, length: int = 30) -> Episode:
+    rng = np.random.default_rng(seed)
+    obs = rng.normal(size=(length, 29))
+    act = rng.normal(size=(length, 8)) * 0.01
+    act[:, :7] += obs[:, 9:16] + gain * obs[:, 16:23]
+    return Episode(name=f"demo_{seed}", obs=obs, actions=act)
+
+
+def test_velocity_gain_recovers_the_lag_and_the_frame_removes_it() -> None:
+    gain = np.linspace(0.08, 0.14, 7)
+    eps = [_lagging_episode(s, gain) for s in range(6)]
+    fitted = velocity_gain(eps)
+    np.testing.assert_allclose(fitted, gain, atol=0.005)
+    out = in_action_frame(eps, "joint_delta_vel", fitted)
+    for ep, new in zip(eps, out):
+        for t in (0, 7, 29):  # element by element against the definition
+            for j in range(7):
+                want = ep.actions[t, j] - ep.obs[t, 9 + j] - fitted[j] * ep.obs[t, 16 + j]
+                assert new.actions[t, j] == pytest.approx(want)
+            assert new.actions[t, 7] == ep.actions[t, 7]
+
+
+def test_estimator_adds_position_and_velocity_term_back() -> None:
+    ckpt, _ = random_checkpoint(n_members=3)
+    gain = np.linspace(0.1, 0.13, 7)
+    cfg = ckpt.config.model_copy(update={"action_frame": "joint_delta_vel"})
+    tensors = dict(ckpt.tensors, act_vel_gain=torch.as_tensor(gain, dtype=torch.float32))
+    vel = EnsembleCheckpoint(config=cfg, tensors=tensors, meta=ckpt.meta)
+    a, b = BcRnnEnsemble(ckpt, "h", device="cpu"), BcRnnEnsemble(vel, "h", device="cpu")
+    obs = np.random.default_rng(2).normal(size=(4, 29))
+    oa, ob = a.predict(obs), b.predict(obs)
+    ref = obs[:, 9:16] + gain.astype(np.float32) * obs[:, 16:23]
+    np.testing.assert_allclose(ob.action[:, :7] - oa.action[:, :7], ref, rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(ob.sigma2, oa.sigma2, rtol=1e-9, atol=1e-12)
+
+
+def test_training_with_features_and_velocity_frame_round_trips(tmp_path: Path) -> None:
+    path, eps = write_synthetic(tmp_path / "d.hdf5", n_demos=12, length=10, n_valid=2)
+    cfg = train_config("quick", hidden_dim=8, n_modes=2, n_members=2, epochs=2,
+                       steps_per_epoch=3, batch_size=4, seq_length=4, num_threads=1,
+                       action_frame="joint_delta_vel", features="rel_rot6d_v1",
+                       lr_schedule="cosine", lr_warmup_steps=1, max_grad_norm=1.0)  # fmt: skip
+    res = train_ensemble(path, cfg, tmp_path / "d.pt")
+    ckpt, _ = load_checkpoint(res.checkpoint)
+    assert ckpt.config.features == "rel_rot6d_v1" and ckpt.shape.obs_dim == 37
+    assert ckpt.meta["raw_obs_dim"] == 29 and ckpt.tensors["act_vel_gain"].shape == (7,)
+    np.testing.assert_allclose(
+        ckpt.tensors["act_vel_gain"].numpy(), velocity_gain(eps[:10]), rtol=1e-5
+    )
+    est = BcRnnEnsemble.load(res.checkpoint, device="cpu")
+    out = est.predict(eps[0].obs[:3])  # the 29-D observation in, the features inside
+    assert out.action.shape == (3, 8) and np.all(np.isfinite(out.action))
+    with pytest.raises(ValueError, match="expected"):
+        est.predict(np.zeros((3, 37)))
+
+
+def test_cosine_schedule_warms_up_and_decays_to_the_floor() -> None:
+    cfg = train_config("quick", lr_schedule="cosine", lr_warmup_steps=10, lr_final_fraction=0.1)
+    total = 110
+    f = [lr_factor(s, total, cfg) for s in range(total)]
+    assert f[0] == pytest.approx(0.1) and f[9] == pytest.approx(1.0)
+    assert f[-1] == pytest.approx(0.1) and all(a >= b for a, b in itertools.pairwise(f[9:]))
+    flat = train_config("quick", lr_schedule="constant")
+    assert {lr_factor(s, total, flat) for s in range(total)} == {1.0}
