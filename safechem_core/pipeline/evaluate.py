@@ -90,9 +90,7 @@ def random_specs(
         r["mode"] = "random"
         r["test_traces"] = False
         r["schedule"] = (
-            {str(k): v for k, v in matched_schedule(hybrid).items()}
-            if hybrid is not None
-            else None
+            {str(k): v for k, v in matched_schedule(hybrid).items()} if hybrid is not None else None
         )
         r["cell_id"] = spec["cell_id"].replace("__hybrid__", "__random__")
         r["config_hash"] = config_hash(

@@ -126,3 +126,32 @@ def trace_figure(traces: list[dict[str, Any]], title: str, path: str | os.PathLi
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     return _save(fig, path)
+
+
+def training_curves_figure(
+    logs_dir: str | os.PathLike[str], path: str | os.PathLike[str]
+) -> Path | None:
+    """Train and validation NLL per member against gradient steps, from `member_*.csv` logs."""
+    import csv
+
+    files = sorted(Path(logs_dir).glob("member_*.csv"))
+    if not files:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for i, f in enumerate(files):
+        with open(f, encoding="utf-8", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        steps = [float(r.get("steps") or r.get("epoch") or 0) for r in rows]
+        for col, style in (("train_nll", "-"), ("valid_nll", "--")):
+            vals = [float(r[col]) if r.get(col) not in (None, "") else np.nan for r in rows]
+            if any(np.isfinite(vals)):
+                ax.plot(steps, vals, style, lw=0.9, color=f"C{i % 10}",
+                        label=f"{f.stem} {col.split('_')[0]}")  # fmt: skip
+    ax.set_xlabel("gradient steps", fontsize=8)
+    ax.set_ylabel("NLL (solid: train, dashed: validation)", fontsize=8)
+    ax.set_title(f"training curves: {Path(logs_dir).name}", fontsize=9)
+    ax.legend(fontsize=5, ncol=2)
+    ax.tick_params(labelsize=7)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -7,6 +7,7 @@ import base64
 import html
 import json
 from pathlib import Path
+from typing import Any
 
 from ..atomic import write_text
 from .run_dir import RunDir
@@ -15,7 +16,10 @@ _CSS = """body{font-family:sans-serif;max-width:1200px;margin:2em auto;color:#22
 table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:13px}
 td,th{border:1px solid #bbb;padding:3px 7px;text-align:right}th{background:#eee}
 img{max-width:100%;border:1px solid #ddd;margin:.3em 0}h2{border-bottom:2px solid #446}
-.warn{background:#fdd;padding:.5em;border:1px solid #c66}code{background:#f4f4f4}"""
+.warn{background:#fdd;padding:.5em;border:1px solid #c66}code{background:#f4f4f4}
+.summary{border:2px solid #446;padding:.2em 1em;margin:1em 0;background:#f7f7fb}
+.summary li{margin:.2em 0;list-style:none}.bad{color:#a00;font-weight:bold}.good{color:#264}
+.headline{font-size:1.1em}"""
 
 
 def _md_table_to_html(text: str) -> str:
@@ -50,6 +54,55 @@ def _section(title: str, parts: list[str]) -> str:
     return f"<h2>{html.escape(title)}</h2>\n" + "\n".join(parts) if parts else ""
 
 
+def _summary_box(rep: dict[str, Any]) -> str:
+    """The headline and every check, failed ones first, each marked."""
+    items = []
+    for w in sorted(rep.get("warnings", []), key=lambda w: bool(w["ok"])):
+        mark = '<span class="good">✓</span>' if w["ok"] else '<span class="bad">✗ WARNING</span>'
+        where = f" <code>{html.escape(w['where'])}</code>" if w.get("where") else ""
+        items.append(
+            f"<li>{mark} [{html.escape(w['code'])}]{where} {html.escape(w['message'])}</li>"
+        )
+    head = html.escape(rep.get("headline", ""))
+    return (
+        '<div class="summary"><h2>Summary: what could undermine this result</h2>'
+        f'<p class="headline">{head}</p><ul>' + "".join(items) + "</ul></div>"
+    )
+
+
+def _detection(ev: Path) -> list[str]:
+    parts = []
+    for name, title in (
+        ("detection", "Detector metrics: every detector on the ensemble-alone test episodes"),
+        ("triggers", "The shield against the random trigger matched to its interventions"),
+    ):
+        table = ev / "tables" / f"{name}.md"
+        if table.exists():
+            parts.append(f"<h3>{html.escape(title)}</h3>")
+            parts.append(_md_table_to_html(table.read_text(encoding="utf-8")))
+    parts.append(
+        "<p>Test episodes: the sweep's ensemble-alone episodes (seeds disjoint from the "
+        "calibration rollouts); θ and the grid cell were chosen on calibration. Positive = the "
+        "episode failed; failure event = the violation, or for a timeout its last step with "
+        "task progress; lead time = event - first firing.</p>"
+    )
+    figs = sorted((ev / "figures").glob("*.png"))
+    for prefix in ("roc__", "timing__", "failing__"):
+        parts += [_img(p) for p in figs if p.name.startswith(prefix)]
+    return parts
+
+
+def _training(root: Path) -> list[str]:
+    from .figures import training_curves_figure
+
+    parts = []
+    for logs in sorted((root / "checkpoints").glob("*.logs")):
+        fig = training_curves_figure(logs, root / "figures" / f"training__{logs.stem}.png")
+        if fig is not None:
+            parts.append(_img(fig))
+    return parts
+
+
 def build_report(run: RunDir) -> Path:
     """Write RUN/report.html from whatever stages the run has finished."""
     root = run.root
@@ -75,6 +128,7 @@ def build_report(run: RunDir) -> Path:
                 + html.escape(", ".join(rep["uncalibrated"][:20]))
                 + "</p>"
             )
+        body.append(_summary_box(rep))
     names = {
         "success": "Task success rate (%) by ensemble size and threshold",
         "violations": "Safety-violation rate (%) by ensemble size and threshold",
@@ -87,8 +141,11 @@ def build_report(run: RunDir) -> Path:
         for name, title in names.items()
         if (ev / "tables" / f"{name}.md").exists()
     ]
-    parts += [_img(p) for p in sorted((ev / "figures").glob("*.png"))]
+    figs = sorted((ev / "figures").glob("*.png"))
+    parts += [_img(p) for p in figs if p.name.startswith(("sweep__", "traces__"))]
     body.append(_section("Evaluation", parts))
+    body.append(_section("Does the shield know when? (held-out test episodes)", _detection(ev)))
+    body.append(_section("Training", _training(root)))
     parts = []
     for cal in sorted((root / "calibration").glob("*/*/m*")):
         label = "/".join(cal.relative_to(root / "calibration").parts)

@@ -1,0 +1,145 @@
+"""Does the shield know when? The detector metrics, the matched random trigger, the warnings."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from sklearn.metrics import roc_auc_score
+
+from safechem_core.pipeline.config import PipelineConfig
+from safechem_core.pipeline.evaluate import run_sweep
+from safechem_core.pipeline.run_dir import RunDir
+from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thresholds_of
+from safechem_core.schemas import Thresholds
+
+
+def _plain_first_fire(sig: np.ndarray, theta: np.ndarray, w: int, k: int, m: int) -> tuple:
+    """The paper's rule, written out: D[i,t] = #{j in [t-w, t]: s[j,i] >= θ_i} >= k; switch
+    when at least m components are flagged. Returns (first switching step, episode score)."""
+    first, score = -1, 0.0
+    for t in range(sig.shape[0]):
+        counts = [sum(sig[j, i] >= theta[i] for j in range(max(0, t - w), t + 1)) for i in
+                  range(sig.shape[1])]  # fmt: skip
+        kth = sorted(counts, reverse=True)[m - 1]
+        score = max(score, kth / k)
+        if first < 0 and kth >= k:
+            first = t
+    return first, score
+
+
+@pytest.fixture
+def swept(calibrated, tmp_path):
+    run, cfg = calibrated
+    report = run_sweep(cfg, thresholds_of(run, cfg), tmp_path / "ev", figures=False)
+    return run, cfg, report, tmp_path / "ev"
+
+
+def test_metrics_equal_a_plain_recomputation_from_the_raw_arrays(swept) -> None:
+    run, cfg, report, ev = swept
+    th = Thresholds.load(run.thresholds("toy", "toy", 4))
+    shipped = [
+        m for m in report.detection
+        if m.threshold == 0.9 and m.detector.startswith("peak-window") and "burn_in" not in m.settings
+        and m.calibrator == "kde"
+    ]  # fmt: skip
+    assert len(shipped) == 1
+    m = shipped[0]
+    firsts, scores, failed = [], [], []
+    for g in range(cfg.evaluation.n_groups):
+        with np.load(ev / "cells" / f"toy__toy__ensemble__m4__none__g{g}.traces.npz") as z:
+            off, sig, ok = z["offsets"], z["sigma2"], z["success"]
+        for e in range(off.size - 1):
+            f, s = _plain_first_fire(
+                sig[off[e] : off[e + 1]][:, th.components], th.theta_for(0.9), th.window,
+                th.n_peaks, cfg.grid.min_components,
+            )  # fmt: skip
+            firsts.append(f)
+            scores.append(s)
+            failed.append(not ok[e])
+    assert m.first_fire_steps == firsts
+    y, fired = np.array(failed), np.array(firsts) >= 0
+    assert m.n_test == y.size and m.n_failed == int(y.sum())
+    assert m.auroc == pytest.approx(roc_auc_score(y, scores))
+    assert m.tpr == pytest.approx(fired[y].mean()) and m.fpr == pytest.approx(fired[~y].mean())
+    tp, fp, fn = (fired & y).sum(), (fired & ~y).sum(), (~fired & y).sum()
+    assert m.f1 == pytest.approx(2 * tp / (2 * tp + fp + fn))
+    assert m.f1_fire_always == pytest.approx(2 * y.sum() / (2 * y.sum() + (~y).sum()))
+
+
+def test_the_hybrid_switches_where_the_offline_replay_first_fires(swept) -> None:
+    # on the same seed the ensemble alone and the shield act alike until the switch, so the
+    # replay over the ensemble-alone episode must fire exactly where the shield switched
+    _, cfg, report, ev = swept
+    m = next(x for x in report.detection if x.threshold == 0.9 and x.detector.startswith("peak"))
+    seeds = []
+    for g in range(cfg.evaluation.n_groups):
+        seeds += json.loads(
+            (ev / "cells" / f"toy__toy__ensemble__m4__none__g{g}.json").read_text()
+        )["seeds"]
+    hybrid = {}
+    for g in range(cfg.evaluation.n_groups):
+        cell = json.loads((ev / "cells" / f"toy__toy__hybrid__m4__q0.90__g{g}.json").read_text())
+        hybrid.update(dict(zip(cell["seeds"], cell["switch_step"])))
+    assert [hybrid[s] for s in seeds] == m.first_fire_steps
+
+
+def test_random_trigger_matches_the_shields_interventions(tmp_path, host, small_config) -> None:
+    cfg = small_config().model_copy(deep=True)
+    cfg.evaluation.episodes_per_group = 30
+    run = RunDir(tmp_path / "run")
+    run.write_config(cfg)
+    stage_rollouts(run, cfg)
+    stage_calibrate(run, cfg)
+    report = run_sweep(cfg, thresholds_of(run, cfg), tmp_path / "ev", figures=False)
+    assert report.triggers, "every hybrid row has its matched random trigger"
+    for c in report.triggers:
+        n = c.n_episodes
+        sd = np.sqrt(max(c.shield_intervention * (1 - c.shield_intervention), 1 / n) / n)
+        assert abs(c.random_intervention - c.shield_intervention) <= 3 * sd
+        # the random trigger cannot know which episodes fail: on the toy it must do worse
+        assert c.verdict == "better" and c.success_diff > 0
+    rows = {(r.mode, r.threshold) for r in report.rows}
+    assert ("random", 0.9) in rows and ("random", 0.99) in rows
+    assert report.headline.startswith("The shield beats the random trigger")
+
+
+def _run(tmp_path, risk: float, name: str) -> list:
+    cfg = PipelineConfig.model_validate(
+        {
+            "estimator": {"name": "toy-risky", "config": {"risk": risk}},
+            "rollouts": {"n_episodes": 50, "n_envs": 10},
+            "nominal": {"min_success": 2},
+            "grid": {"windows": [10], "n_peaks": [2, 4, 8]},
+            "evaluation": {"sizes": [4], "thresholds": ["none", 0.9], "n_groups": 1,
+                           "episodes_per_group": 30, "n_envs": 10, "n_traces": 0},
+        }
+    )  # fmt: skip
+    run = RunDir(tmp_path / name)
+    run.write_config(cfg)
+    stage_rollouts(run, cfg)
+    stage_calibrate(run, cfg)
+    return run_sweep(cfg, thresholds_of(run, cfg), run.evaluation, figures=False).warnings
+
+
+def test_the_summary_warns_on_a_run_like_the_old_demo_and_not_on_a_healthy_one(
+    tmp_path, host
+) -> None:
+    # the old README demo: a handful of the 50 calibration rollouts succeed
+    bad = {w.code: w for w in _run(tmp_path, 0.94, "bad") if not w.ok}
+    assert "calibration-successes" in bad
+    assert "θ fitted on" in bad["calibration-successes"].message
+    healthy = _run(tmp_path, 0.3, "ok")
+    failed = [w for w in healthy if not w.ok]
+    assert not failed, [w.message for w in failed]
+    assert {"calibration-successes", "false-alarms", "auroc", "fire-always"} <= {
+        w.code for w in healthy
+    }
+
+
+def test_calibration_and_test_seeds_must_be_disjoint() -> None:
+    with pytest.raises(ValueError, match="held out"):
+        PipelineConfig.model_validate(
+            {"rollouts": {"seed": 1_000_010}, "evaluation": {"seed": 1_000_000}}
+        )
