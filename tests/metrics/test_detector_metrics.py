@@ -54,7 +54,7 @@ def test_tpr_at_fpr_takes_the_best_point_within_the_budget() -> None:
     curve = roc_curve(y, s)
     # plain loop: every threshold, the TPR where the FPR stays within 5 % / 10 %
     best = {0.05: 0.0, 0.10: 0.0}
-    for thr in sorted(set(s)) + [np.inf]:
+    for thr in [*sorted(set(s)), np.inf]:
         fired = s >= thr
         tpr, fpr = fired[y].mean(), fired[~y].mean()
         for lim in best:

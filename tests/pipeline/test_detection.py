@@ -41,8 +41,8 @@ def test_metrics_equal_a_plain_recomputation_from_the_raw_arrays(swept) -> None:
     th = Thresholds.load(run.thresholds("toy", "toy", 4))
     shipped = [
         m for m in report.detection
-        if m.threshold == 0.9 and m.detector.startswith("peak-window") and "burn_in" not in m.settings
-        and m.calibrator == "kde"
+        if m.threshold == 0.9 and m.detector.startswith("peak-window")
+        and "burn_in" not in m.settings and m.calibrator == "kde"
     ]  # fmt: skip
     assert len(shipped) == 1
     m = shipped[0]
