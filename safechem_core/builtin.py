@@ -8,7 +8,15 @@ from pydantic import Field
 
 from .ensemble.config import BcRnnEnsembleConfig  # torch-free
 from .hookspecs import RegisterFn, hookimpl
-from .schemas import CalibratorConfig, SimulatorConfig, StrictModel, SwitcherConfig
+from .schemas import (
+    CalibratorConfig,
+    CombinedSwitcherConfig,
+    ConformalCalibratorConfig,
+    ProgressSwitcherConfig,
+    SimulatorConfig,
+    StrictModel,
+    SwitcherConfig,
+)
 
 
 class ToyEstimatorConfig(StrictModel):
@@ -37,11 +45,39 @@ def safechem_register(register: RegisterFn) -> None:
         description="Gaussian KDE (Scott's bandwidth) quantile thresholds per component",
     )
     register(
+        kind="calibrator",
+        name="conformal",
+        factory="safechem_core.calibration:ConformalCalibrator",
+        config=ConformalCalibratorConfig,
+        description="split-conformal thresholds on successful episodes, with a false-alarm bound",
+    )
+    register(
         kind="switcher",
         name="peak-window",
         factory="safechem_core.switching:PeakWindowSwitcher.from_config",
         config=SwitcherConfig,
         description="sliding-window peak detector; switch when >= min_components are flagged",
+    )
+    register(
+        kind="switcher",
+        name="progress",
+        factory="safechem_core.switching:ProgressSwitcher",
+        config=ProgressSwitcherConfig,
+        description="progress timeout: switch when the task potential stalls for stall_s",
+    )
+    register(
+        kind="switcher",
+        name="any-of",
+        factory="safechem_core.switching:AnyOfSwitcher",
+        config=CombinedSwitcherConfig,
+        description="switch when any of the listed switchers votes to (union of alarms)",
+    )
+    register(
+        kind="switcher",
+        name="all-of",
+        factory="safechem_core.switching:AllOfSwitcher",
+        config=CombinedSwitcherConfig,
+        description="switch when all of the listed switchers vote to at the same step",
     )
     register(
         kind="estimator",

@@ -56,3 +56,45 @@ def last_progress_step(potential: np.ndarray, min_progress_m: float) -> int:
     """The last step of `potential` `(T,)` that made progress (0 when only the first did)."""
     steps = np.flatnonzero(progress_steps(potential, min_progress_m))
     return int(steps[-1]) if steps.size else 0
+
+
+class ProgressRatchet:
+    """`progress_steps` online, batched over envs: the steps since each env's last progress.
+
+    `push(potential (n_envs,))` advances every env by one step and returns `(n_envs,)` int:
+    0 at a step that made progress (an env's first step after `clear` always does), else the
+    steps since its last progress step. The same rules as `progress_steps` (tested equal).
+    """
+
+    def __init__(self, n_envs: int, min_progress_m: float) -> None:
+        if min_progress_m < 0:
+            raise ConfigError(f"min_progress_m={min_progress_m} must be >= 0")
+        self.min_progress_m = float(min_progress_m)
+        self._record = np.full(int(n_envs), np.nan)
+        self._since = np.zeros(int(n_envs), dtype=np.int64)
+        self._fresh = np.ones(int(n_envs), dtype=bool)
+
+    @property
+    def n_envs(self) -> int:
+        return int(self._record.size)
+
+    def clear(self, mask: np.ndarray | None = None) -> None:
+        """Start every env afresh, or the envs where `mask` `(n_envs,)` is True."""
+        m = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self._record[m] = np.nan
+        self._since[m] = 0
+        self._fresh[m] = True
+
+    def push(self, potential: np.ndarray) -> np.ndarray:
+        """One step's `(n_envs,)` potential (m) -> `(n_envs,)` steps since the last progress."""
+        p = np.asarray(potential, dtype=np.float64)
+        rec = self._record
+        # NaN compares False, so a NaN potential never makes progress; a NaN record (the
+        # first step's potential was NaN) is replaced by the first finite one
+        better = (p <= rec - self.min_progress_m) | (np.isnan(rec) & np.isfinite(p))
+        made = self._fresh | better
+        self._record = np.where(made, p, rec)
+        self._since = np.where(made, 0, self._since + 1)
+        self._fresh[:] = False
+        out: np.ndarray = self._since.copy()
+        return out

@@ -15,6 +15,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .errors import CheckpointError, ConfigError
+from .progress import DEFAULT_MIN_PROGRESS_M
 
 Kind = Literal["simulator", "estimator", "calibrator", "switcher", "backup"]
 KINDS: tuple[str, ...] = ("simulator", "estimator", "calibrator", "switcher", "backup")
@@ -68,6 +69,45 @@ class SwitcherConfig(StrictModel):
         return self
 
 
+class ProgressSwitcherConfig(StrictModel):
+    """The ``progress`` switcher's settings: hand over when the task stops making progress."""
+
+    stall_s: float = Field(
+        3.0, gt=0.0, description="seconds without progress that trigger the switch (50 Hz steps)"
+    )
+    min_progress_m: float = Field(
+        DEFAULT_MIN_PROGRESS_M,
+        gt=0.0,
+        description="a step makes progress when the task potential drops this much (m) below "
+        "its record (> 0: with 0 a robot standing still would count as progressing)",
+    )
+    latch: bool = Field(True, description="stay switched until reset (the conservative default)")
+
+
+class SwitcherRef(StrictModel):
+    """One registered switcher and its config (a child of a combining switcher)."""
+
+    name: str = Field(description="the registered switcher's name, e.g. 'peak-window'")
+    config: dict[str, Any] = Field(
+        default_factory=dict, description="its config fields (validated by its own model)"
+    )
+
+
+def _default_children() -> list[SwitcherRef]:
+    return [SwitcherRef(name="peak-window"), SwitcherRef(name="progress")]
+
+
+class CombinedSwitcherConfig(StrictModel):
+    """The ``any-of`` / ``all-of`` switchers' settings: the children and the latch."""
+
+    switchers: list[SwitcherRef] = Field(
+        default_factory=_default_children,
+        min_length=1,
+        description="the registered switchers combined (default: peak-window and progress)",
+    )
+    latch: bool = Field(True, description="stay switched until reset (the conservative default)")
+
+
 class CalibratorConfig(StrictModel):
     """The KDE calibrator's settings."""
 
@@ -75,6 +115,34 @@ class CalibratorConfig(StrictModel):
         "exact", description="'exact' root-finds the KDE CDF; 'binned' uses linear binning + FFT"
     )
     n_bins: int = Field(4096, ge=64, le=1 << 22, description="grid size for method='binned'")
+
+
+class ConformalCalibratorConfig(StrictModel):
+    """The ``conformal`` calibrator's settings (split conformal on successful episodes)."""
+
+    fit_fraction: float = Field(
+        0.5,
+        gt=0.0,
+        lt=1.0,
+        description="share of the episodes that set the per-component scales; the rest score",
+    )
+    min_components: int = Field(
+        3, ge=1, description="the switcher's min_components the false-alarm bound is stated for"
+    )
+    window: int | None = Field(
+        10,
+        ge=0,
+        description="the bound holds for peak-window switchers with window <= this (steps); "
+        "None: for any window (whole-episode maxima, more conservative)",
+    )
+    burn_in: int = Field(0, ge=0, description="steps at each episode's start left out")
+    scale_quantile: float = Field(
+        0.99,
+        gt=0.0,
+        le=1.0,
+        description="s_i is this quantile of component i's positive sigma2 in the fitting part",
+    )
+    seed: int = Field(0, ge=0, description="seeds the split of the episodes")
 
 
 class FalseAlarmBound(StrictModel):

@@ -1,8 +1,9 @@
-"""KDE threshold calibration (paper Eqs. 3-6): the `kde` calibrator and its numerical core."""
+"""Threshold calibration: the `kde` calibrator (paper Eqs. 3-6) and the `conformal` one."""
 
 from __future__ import annotations
 
 from .calibrator import KdeCalibrator
+from .conformal import ConformalCalibrator
 from .kde import (
     DEFAULT_QUANTILES,
     METHODS,
@@ -18,6 +19,7 @@ from .kde import (
 __all__ = [
     "DEFAULT_QUANTILES",
     "METHODS",
+    "ConformalCalibrator",
     "KdeCalibrator",
     "KdeFit",
     "as_components",

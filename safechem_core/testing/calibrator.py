@@ -1,4 +1,12 @@
-"""`check_calibrator`: the contract every `ThresholdCalibrator` plugin must meet."""
+"""`check_calibrator`: the contract every `ThresholdCalibrator` plugin must meet.
+
+Every call is made the way the pipeline makes it: ``calibrate(samples, quantiles,
+checkpoint_hash, components=..., episodes=...)``. A calibrator that pools the steps
+(``needs_episodes = False``, e.g. ``kde``) is checked on ragged samples: theta near each
+component's q-quantile, invariant to sample order and zero padding. One with
+``needs_episodes = True`` (e.g. ``conformal``) is checked on whole episodes instead, and a
+`false_alarm` statement in its record is checked on fresh episodes from the same generator.
+"""
 
 from __future__ import annotations
 
@@ -26,8 +34,21 @@ def _samples() -> list[np.ndarray]:
     ]
 
 
-def _calibrate(cal: Any, samples: Any) -> Thresholds:
-    out = cal.calibrate(samples, QUANTILES, checkpoint_hash=HASH)
+def _calibrate(cal: Any, samples: Any, episodes: list[np.ndarray] | None = None) -> Thresholds:
+    n_comp = len(samples) if isinstance(samples, list) else int(np.shape(samples)[-1])
+    try:
+        out = cal.calibrate(
+            samples, QUANTILES, HASH, components=list(range(n_comp)), episodes=episodes
+        )
+    except TypeError as exc:
+        if "unexpected keyword" not in str(exc):
+            raise
+        fail(
+            cal,
+            f"calibrate() does not take the components= and episodes= keywords ({exc})",
+            "declare calibrate(samples, quantiles, checkpoint_hash, *, components=None, "
+            "episodes=None) as ThresholdCalibrator does; the pipeline passes both",
+        )
     if not isinstance(out, Thresholds):
         fail(
             cal,
@@ -79,8 +100,10 @@ def _check_record(cal: Any, rec: Thresholds, samples: list[np.ndarray]) -> None:
         fail(
             cal,
             f"bandwidths {rec.bandwidths} are not all finite and > 0",
-            "report the kernel bandwidth used per component",
+            "report the kernel bandwidth used per component (or None without a kernel)",
         )
+    if cal.needs_episodes:
+        return  # n_samples counts what the method used, which the kit cannot know
     expected = [int(np.count_nonzero(s > 0)) for s in samples]
     if list(rec.n_samples) != expected:
         fail(
@@ -218,6 +241,17 @@ def check_calibrator(make: Callable[[], Any], *, rtol: float = 1e-6) -> None:
     """
     cal = make()
     _check_is_calibrator(cal)
+    if not isinstance(cal.needs_episodes, bool):
+        fail(
+            cal,
+            f"needs_episodes is {cal.needs_episodes!r}, not a bool",
+            "declare needs_episodes = True only when calibrate() needs episodes=",
+        )
+    if cal.needs_episodes:
+        from .calibrator_episodes import check_episode_calibrator
+
+        check_episode_calibrator(cal, make, rtol)
+        return
     samples = _samples()
     rec = _calibrate(cal, samples)
     _check_record(cal, rec, samples)

@@ -1,8 +1,12 @@
 """`check_switcher`: the contract every `Switcher` plugin must meet.
 
 Checks that need a setting (the window length, n_peaks, latching) run only when the switcher
-exposes it as an attribute (`window`, `n_peaks`, `min_components`, `latch`), as
-`PeakWindowSwitcher` does.
+exposes it as an attribute (`window`, `n_peaks`, `min_components`, `latch`, `burn_in`), as
+`PeakWindowSwitcher` does. A switcher with `needs_obs` gets an observation every step: one
+whose task potential drops 1 cm per step where the input is "good" (low variance), and one
+that stands still where it is "bad" (high variance), so that a progress-based switcher, a
+variance-based one and any combination of them face the same verdicts. When a decision has a
+`score`, the switch before latching must be exactly ``score >= 1``.
 """
 
 from __future__ import annotations
@@ -14,9 +18,12 @@ import numpy as np
 
 from ..errors import ConformanceError
 from ..interfaces import SwitchDecision, Switcher
+from ..layout import GOAL_POS, OBJECT_POS, OBS_DIM, TCP_POS
 from ._checks import expect_array, fail
 
 THETA_BASE: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0, 0.25, 3.0, 1.5)
+#: the potential of the "good" observation drops this much per step (m)
+PROGRESS_PER_STEP_M = 0.01
 
 
 def _setting(sw: Any, name: str) -> Any:
@@ -24,14 +31,53 @@ def _setting(sw: Any, name: str) -> Any:
     return value if isinstance(value, bool | int | np.integer) else None
 
 
-def _horizon(sw: Any) -> int:
-    """Steps long enough for a sustained signal to trigger a switch."""
+def _needed_steps(sw: Any) -> int | None:
+    """Steps a sustained bad input needs to switch, from the settings the switcher exposes."""
+    parts: list[int] = []
     window = _setting(sw, "window")
-    return int(window) + 1 if window is not None else 100
+    if window is not None:
+        parts.append(int(window) + 1 + int(_setting(sw, "burn_in") or 0))
+    stall = _setting(sw, "stall_steps")
+    if stall is not None:
+        parts.append(int(stall) + 1)
+    children = getattr(sw, "switchers", None)
+    if isinstance(children, list | tuple):
+        parts += [n for n in (_needed_steps(c) for c in children) if n is not None]
+    return max(parts) if parts else None
 
 
-def _update(sw: Any, sigma2: np.ndarray, theta: np.ndarray) -> SwitchDecision:
-    d = sw.update(sigma2, theta)
+def _obs_for(good: np.ndarray) -> np.ndarray:
+    """`(T, n_envs)` bool -> `(T, n_envs, 29)` observations: progress where True, none else.
+
+    TCP at the object, the object `d` from the goal: the potential is `d`, and it drops by
+    PROGRESS_PER_STEP_M at every good step.
+    """
+    n_steps, n_envs = good.shape
+    drops = np.cumsum(good, axis=0) * PROGRESS_PER_STEP_M
+    d = PROGRESS_PER_STEP_M * (n_steps + 10) - drops
+    obs = np.zeros((n_steps, n_envs, OBS_DIM))
+    obs[:, :, 3] = 1.0  # identity quaternion
+    obs[:, :, OBJECT_POS.start] = d
+    obs[:, :, TCP_POS.start] = d
+    obs[:, :, GOAL_POS] = 0.0
+    return obs
+
+
+def _obs_like(seq: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """Observations matching a variance sequence: progress at steps whose variance is low."""
+    good = np.all(seq < theta, axis=2)
+    return _obs_for(good)
+
+
+def _update(
+    sw: Any, sigma2: np.ndarray, theta: np.ndarray, obs: np.ndarray | None = None
+) -> SwitchDecision:
+    if sw.needs_obs:
+        d = sw.update(
+            sigma2, theta, obs=obs if obs is not None else _obs_like(sigma2[None], theta)[0]
+        )
+    else:
+        d = sw.update(sigma2, theta)
     n, a = sigma2.shape
     if not isinstance(d, SwitchDecision):
         fail(
@@ -44,12 +90,21 @@ def _update(sw: Any, sigma2: np.ndarray, theta: np.ndarray) -> SwitchDecision:
     expect_array(sw, d.switch, "switch", (n,), dtype_kind="b")
     if np.any(d.counts < 0):
         fail(sw, "counts has negative entries", "counts are numbers of threshold crossings")
+    if d.score is not None:
+        expect_array(sw, d.score, "score", (n,), dtype_kind="f")
+        if np.any(np.isnan(d.score)):
+            fail(sw, "score contains NaN", "keep the score comparable with 1.0 at every step")
     return d
 
 
-def _run(sw: Any, seq: np.ndarray, theta: np.ndarray) -> list[SwitchDecision]:
+def _run(
+    sw: Any, seq: np.ndarray, theta: np.ndarray, obs: np.ndarray | None = None
+) -> list[SwitchDecision]:
+    """Reset for `seq`'s envs and feed it (with `obs`, default `_obs_like(seq)`) step by step."""
     sw.reset(n_envs=seq.shape[1])
-    return [_update(sw, s, theta) for s in seq]
+    if obs is None and sw.needs_obs:
+        obs = _obs_like(seq, theta)
+    return [_update(sw, s, theta, None if obs is None else obs[t]) for t, s in enumerate(seq)]
 
 
 def _random_sequence(n_steps: int, n_envs: int, theta: np.ndarray, seed: int) -> np.ndarray:
@@ -59,9 +114,20 @@ def _random_sequence(n_steps: int, n_envs: int, theta: np.ndarray, seed: int) ->
     return np.where(high, 3.0, 0.2) * theta
 
 
+def _random_obs(n_steps: int, n_envs: int, seed: int) -> np.ndarray:
+    """`(n_steps, n_envs, 29)` observations that make progress at a random 30 % of the steps."""
+    return _obs_for(np.random.default_rng(seed).random((n_steps, n_envs)) < 0.3)
+
+
 def _check_is_switcher(sw: Any) -> None:
     if not isinstance(sw, Switcher):
         fail(sw, "is not a Switcher", "subclass safechem_core.interfaces.Switcher")
+    if not isinstance(sw.needs_obs, bool):
+        fail(
+            sw,
+            f"needs_obs is {sw.needs_obs!r}, not a bool",
+            "declare needs_obs = True only when update() takes obs=",
+        )
 
 
 def _check_update_before_reset(sw: Any, theta: np.ndarray) -> None:
@@ -93,17 +159,17 @@ def _check_quiet(sw: Any, theta: np.ndarray, n_envs: int) -> None:
             )
 
 
-def _check_sustained_high(sw: Any, theta: np.ndarray, n_envs: int) -> None:
-    n = _horizon(sw)
+def _check_sustained_high(sw: Any, theta: np.ndarray, n_envs: int, n: int) -> None:
     high = np.ascontiguousarray(np.broadcast_to(10.0 * theta, (n, n_envs, theta.size)))
     out = _run(sw, high, theta)
     if not out[-1].switch.all():
         fail(
             sw,
-            f"{n} steps of variance 10x theta in every component did not switch",
+            f"{n} steps of variance 10x theta in every component (and, with needs_obs, no "
+            "task progress) did not switch",
             "flag components whose window is full of crossings and switch when enough are",
         )
-    if not out[-1].flagged.all():
+    if not sw.needs_obs and not out[-1].flagged.all():
         fail(
             sw,
             f"after {n} steps of variance 10x theta not every component is flagged",
@@ -126,23 +192,26 @@ def _check_window_length(sw: Any, theta: np.ndarray) -> None:
     if window is None:
         return
     a = theta.size
-    seq = np.full((int(window) + 3, 1, a), 0.1) * theta
-    seq[0] = 10.0 * theta
+    burn_in = int(_setting(sw, "burn_in") or 0)
+    seq = np.full((burn_in + int(window) + 3, 1, a), 0.1) * theta
+    seq[: burn_in + 1] = 10.0 * theta  # crossings inside the burn-in must not count
     counts = [int(d.counts[0, 0]) for d in _run(sw, seq, theta)]
-    want = [1] * (int(window) + 1) + [0, 0]
+    inside = f" (after {burn_in} in the burn-in)" if burn_in else ""
+    want = [0] * burn_in + [1] * (int(window) + 1) + [0, 0]
     if counts != want:
         fail(
             sw,
-            f"one crossing at step 0 gave counts {counts} (window={window})",
-            f"the window [t - window, t] holds window + 1 = {window + 1} steps; expected {want}",
+            f"one crossing at step {burn_in}{inside} gave counts {counts} (window={window}, "
+            f"burn_in={burn_in})",
+            f"the window [t - window, t] holds window + 1 = {window + 1} steps and the first "
+            f"burn_in steps count as below threshold; expected {want}",
         )
 
 
-def _check_latch(sw: Any, theta: np.ndarray) -> None:
+def _check_latch(sw: Any, theta: np.ndarray, n: int) -> None:
     latch = _setting(sw, "latch")
     if latch is None:
         return
-    n = _horizon(sw)
     a = theta.size
     seq = np.concatenate([np.full((n, 1, a), 10.0), np.full((2 * n + 2, 1, a), 0.1)]) * theta
     out = [bool(d.switch[0]) for d in _run(sw, seq, theta)]
@@ -164,7 +233,7 @@ def _check_latch(sw: Any, theta: np.ndarray) -> None:
 
 def _check_flags_follow_settings(sw: Any, theta: np.ndarray, n_envs: int) -> None:
     seq = _random_sequence(60, n_envs, theta, seed=11)
-    out = _run(sw, seq, theta)
+    out = _run(sw, seq, theta, _random_obs(60, n_envs, seed=12) if sw.needs_obs else None)
     n_peaks, min_comp = _setting(sw, "n_peaks"), _setting(sw, "min_components")
     window, latch = _setting(sw, "window"), _setting(sw, "latch")
     latched = np.zeros(n_envs, dtype=bool)
@@ -196,13 +265,15 @@ def _check_flags_follow_settings(sw: Any, theta: np.ndarray, n_envs: int) -> Non
 
 def _check_determinism(sw: Any, make: Callable[[], Any], theta: np.ndarray, n_envs: int) -> None:
     seq = _random_sequence(40, n_envs, theta, seed=3)
-    runs = [_run(sw, seq, theta), _run(sw, seq, theta), _run(make(), seq, theta)]
+    obs = _random_obs(40, n_envs, seed=4) if sw.needs_obs else None
+    runs = [_run(sw, seq, theta, obs), _run(sw, seq, theta, obs), _run(make(), seq, theta, obs)]
     for other, who in ((runs[1], "after reset() the same instance"), (runs[2], "a fresh one")):
         for t, (a, b) in enumerate(zip(runs[0], other)):
             same = (
                 np.array_equal(a.flagged, b.flagged)
                 and np.array_equal(a.counts, b.counts)
                 and np.array_equal(a.switch, b.switch)
+                and _same_score(a.score, b.score)
             )
             if not same:
                 fail(
@@ -218,24 +289,29 @@ def _check_per_env_reset(sw: Any, make: Callable[[], Any], theta: np.ndarray) ->
     rng = np.random.default_rng(8)
     resets = rng.random((n_steps, n_envs)) < 0.08
     resets[0] = False
+    obs = _random_obs(n_steps, n_envs, seed=9) if sw.needs_obs else None
     sw.reset(n_envs=n_envs)
     batch = []
     for t in range(n_steps):
         if resets[t].any():
             sw.reset(mask=resets[t].copy())
-        batch.append(_update(sw, seq[t], theta))
+        batch.append(_update(sw, seq[t], theta, None if obs is None else obs[t]))
     for e in range(n_envs):
         alone = make()
         alone.reset(n_envs=1)
         for t in range(n_steps):
             if resets[t, e]:
                 alone.reset(n_envs=1)
-            d = _update(alone, seq[t, e : e + 1], theta)
+            d = _update(alone, seq[t, e : e + 1], theta, None if obs is None else obs[t, e : e + 1])
             b = batch[t]
             same = (
                 np.array_equal(d.counts[0], b.counts[e])
                 and np.array_equal(d.flagged[0], b.flagged[e])
                 and d.switch[0] == b.switch[e]
+                and _same_score(
+                    None if d.score is None else d.score[:1],
+                    None if b.score is None else b.score[e : e + 1],
+                )
             )
             if not same:
                 fail(
@@ -246,8 +322,7 @@ def _check_per_env_reset(sw: Any, make: Callable[[], Any], theta: np.ndarray) ->
                 )
 
 
-def _check_nan_conservative(sw: Any, theta: np.ndarray) -> None:
-    n = _horizon(sw)
+def _check_nan_conservative(sw: Any, theta: np.ndarray, n: int) -> None:
     seq = np.full((n, 1, theta.size), np.nan)
     try:
         out = _run(sw, seq, theta)
@@ -277,7 +352,10 @@ def _check_bad_shapes(sw: Any, theta: np.ndarray) -> None:
     for what, (s, th) in cases.items():
         sw.reset(n_envs=2)
         try:
-            sw.update(s, th)
+            if sw.needs_obs:
+                sw.update(s, th, obs=np.zeros((np.shape(s)[0] if np.ndim(s) == 2 else 2, OBS_DIM)))
+            else:
+                sw.update(s, th)
         except Exception as exc:
             if not str(exc):
                 fail(sw, f"{what} raised an error with no message", "say which shape is wrong")
@@ -289,13 +367,89 @@ def _check_bad_shapes(sw: Any, theta: np.ndarray) -> None:
             )
 
 
-def check_switcher(make: Callable[[], Any], *, n_components: int = 4, n_envs: int = 3) -> None:
+def _same_score(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return bool(np.array_equal(a, b))
+
+
+def _check_obs_required(sw: Any, theta: np.ndarray) -> None:
+    if not sw.needs_obs:
+        return
+    a = theta.size
+    cases = {
+        "obs=None": None,
+        "an observation of 28 floats": np.zeros((2, OBS_DIM - 1)),
+        "observations for 3 envs after reset(n_envs=2)": np.zeros((3, OBS_DIM)),
+    }
+    for what, obs in cases.items():
+        sw.reset(n_envs=2)
+        try:
+            sw.update(np.zeros((2, a)), theta, obs=obs)
+        except Exception as exc:
+            if not str(exc):
+                fail(sw, f"{what} raised an error with no message", "say what obs must be")
+        else:
+            fail(
+                sw,
+                f"needs_obs is True but {what} was accepted",
+                "validate obs as (n_envs, 29) and refuse a missing one",
+            )
+
+
+def _check_score(sw: Any, theta: np.ndarray, n_envs: int, n: int) -> None:
+    """Where a score is given, the un-latched vote is exactly score >= 1."""
+    a = theta.size
+    bad = np.full((n, n_envs, a), 10.0) * theta
+    good = np.full((2 * n + 2, n_envs, a), 0.1) * theta
+    rand = _random_sequence(60, n_envs, theta, seed=21)
+    seq = np.concatenate([good[:5], bad, good, rand])
+    obs = None
+    if sw.needs_obs:
+        obs = np.concatenate(
+            [_obs_like(np.concatenate([good[:5], bad, good]), theta), _random_obs(60, n_envs, 22)]
+        )
+    out = _run(sw, seq, theta, obs)
+    if all(d.score is None for d in out):
+        return
+    if any(d.score is None for d in out):
+        fail(sw, "score is None at some steps only", "give a score at every step or at none")
+    latch = _setting(sw, "latch")
+    latched = np.zeros(n_envs, dtype=bool)
+    for t, d in enumerate(out):
+        assert d.score is not None
+        vote = d.score >= 1.0
+        latched |= vote
+        if latch is None:
+            wrong = vote & ~d.switch
+        else:
+            wrong = d.switch != (latched if latch else vote)
+        if wrong.any():
+            fail(
+                sw,
+                f"at step {t} score={d.score.tolist()} but switch={d.switch.tolist()} "
+                f"(latch={latch})",
+                "normalise the score so that the switch fires (before latching) exactly when "
+                "score >= 1",
+            )
+
+
+def check_switcher(
+    make: Callable[[], Any],
+    *,
+    n_components: int = 4,
+    n_envs: int = 3,
+    horizon: int | None = None,
+) -> None:
     """Run every switcher check on switchers built by `make()`.
 
     Args:
         make: zero-argument factory returning a fresh switcher.
         n_components: A, the monitored components fed to it (>= its min_components).
         n_envs: batch size of the batched checks.
+        horizon: steps of sustained bad input (variance 10x theta, no task progress) after
+            which the switcher must have switched; default from the settings it exposes
+            (`window` + 1 + `burn_in`, `stall_steps` + 1, its `switchers`' needs), else 100.
 
     Raises:
         ConformanceError: the first broken rule, with what to fix.
@@ -303,13 +457,16 @@ def check_switcher(make: Callable[[], Any], *, n_components: int = 4, n_envs: in
     theta = np.resize(np.asarray(THETA_BASE), n_components)
     sw = make()
     _check_is_switcher(sw)
+    n = horizon if horizon is not None else (_needed_steps(sw) or 100)
     _check_update_before_reset(sw, theta)
     _check_quiet(sw, theta, n_envs)
-    _check_sustained_high(sw, theta, n_envs)
+    _check_sustained_high(sw, theta, n_envs, n)
+    _check_score(sw, theta, n_envs, n)
     _check_determinism(sw, make, theta, n_envs)
     _check_window_length(sw, theta)
-    _check_latch(sw, theta)
+    _check_latch(sw, theta, n)
     _check_flags_follow_settings(sw, theta, n_envs)
     _check_per_env_reset(sw, make, theta)
-    _check_nan_conservative(sw, theta)
+    _check_nan_conservative(sw, theta, n)
+    _check_obs_required(sw, theta)
     _check_bad_shapes(sw, theta)

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import safechem_core
-from safechem_core.calibration import KdeCalibrator, as_components
+from safechem_core.calibration import ConformalCalibrator, KdeCalibrator, as_components
 from safechem_core.errors import ConformanceError
-from safechem_core.schemas import Thresholds
+from safechem_core.schemas import ConformalCalibratorConfig, Thresholds
 from safechem_core.testing import check_calibrator
 
 QS = (0.9, 0.95, 0.99)
@@ -21,13 +21,26 @@ def test_registered_calibrator_passes(method: str) -> None:
     check_calibrator(lambda: safechem_core.create("calibrator", "kde", method=method))
 
 
+@pytest.mark.parametrize(
+    "config",
+    [
+        {},
+        {"window": None},
+        {"window": 0, "min_components": 1},
+        {"fit_fraction": 0.25, "burn_in": 5, "scale_quantile": 1.0, "seed": 3},
+    ],
+)
+def test_conformal_calibrator_passes(config: dict[str, Any]) -> None:
+    check_calibrator(lambda: safechem_core.create("calibrator", "conformal", **config))
+
+
 class NotACalibrator:
     def calibrate(self, samples: Any, quantiles: Any = (), checkpoint_hash: Any = None) -> Any:
         return KdeCalibrator().calibrate(samples, quantiles, checkpoint_hash)
 
 
 class ReturnsDict(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
         return super().calibrate(samples, quantiles, checkpoint_hash).model_dump()
 
 
@@ -37,7 +50,7 @@ class Tweak(KdeCalibrator):
     def alter(self, rec: Thresholds, samples: Any) -> dict[str, Any]:
         return {}
 
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
         rec = super().calibrate(samples, quantiles, checkpoint_hash)
         return rec.model_copy(update=self.alter(rec, samples))
 
@@ -64,7 +77,7 @@ class WrongQuantile(Tweak):
 
 
 class OrderDependent(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
         cols = as_components(samples)
         rec = super().calibrate([c[:-1] for c in cols], quantiles, checkpoint_hash)
         return rec.model_copy(update={"n_samples": [int(np.sum(c > 0)) for c in cols]})
@@ -86,22 +99,65 @@ class Stateful(Tweak):
 
 
 class NoArrays(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
         if isinstance(samples, np.ndarray):
             raise TypeError("lists only")
         return super().calibrate(samples, quantiles, checkpoint_hash)
 
 
 class AcceptsNegative(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, components=None):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
         cols = as_components(samples)
         rec = super().calibrate([np.abs(c) for c in cols], quantiles, checkpoint_hash)
         return rec
 
 
+class OldSignature(KdeCalibrator):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None):  # type: ignore[override]
+        return super().calibrate(samples, quantiles, checkpoint_hash)
+
+
+class StepScoreClaimsWindow(ConformalCalibrator):
+    """Scores single steps (window 0) but states the bound for windows up to 10."""
+
+    def __init__(self) -> None:
+        super().__init__(ConformalCalibratorConfig(window=0))
+
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+        rec = super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+        assert rec.false_alarm is not None
+        return rec.model_copy(
+            update={"false_alarm": rec.false_alarm.model_copy(update={"window": 10})}
+        )
+
+
+class UnseededSplit(ConformalCalibrator):
+    calls = 0
+
+    def __init__(self) -> None:
+        UnseededSplit.calls += 1
+        super().__init__(ConformalCalibratorConfig(seed=UnseededSplit.calls))
+
+
+class FallsBackWithoutEpisodes(ConformalCalibrator):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+        if kw.get("episodes") is None:
+            return KdeCalibrator().calibrate(samples, quantiles, checkpoint_hash)
+        return super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+
+
+class NeedsEpisodesNotBool(KdeCalibrator):
+    needs_episodes = "yes"  # type: ignore[assignment]
+
+
 @pytest.mark.parametrize(
     ("double", "match"),
     [
+        (OldSignature, "calibrate\\(\\) does not take the components= and episodes= keywords"),
+        (StepScoreClaimsWindow, r"at q=0\.9 a peak-window switcher .* fired on 0\.\d+ of 1000"),
+        (UnseededSplit, "a fresh instance on the same episodes gave different thresholds"),
+        (FallsBackWithoutEpisodes, "episodes=None was accepted"),
+        (NeedsEpisodesNotBool, "needs_episodes is 'yes', not a bool"),
         (NotACalibrator, "NotACalibrator: is not a ThresholdCalibrator"),
         (ReturnsDict, "returned dict, not a Thresholds record"),
         (DropsHash, "checkpoint_hash='conformance-check-hash' was passed"),
