@@ -64,7 +64,8 @@ def timing_figure(
     for a in (a1, a2):
         a.set_ylabel("episodes", fontsize=8)
         a.tick_params(labelsize=7)
-        a.legend(fontsize=5)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(fontsize=5)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     return _save(fig, path)

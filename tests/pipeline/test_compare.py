@@ -42,7 +42,11 @@ def test_compare_uses_the_source_thresholds_everywhere(calibrated) -> None:
     rep = run_compare(run, cfg, "toy", ["toy-twin"])
     assert rep.simulators == ["toy", "toy-twin"] and rep.complete
     hybrid = [r for r in rep.rows if r.mode == "hybrid"]
-    assert len(hybrid) == 2 and len(rep.rows) == 5
+    # ensemble M=1, 4; hybrid and its matched random trigger at θ0.9, 0.99; progress; backup
+    modes = sorted(r.mode for r in rep.rows)
+    assert len(hybrid) == 2 and modes == sorted(
+        ["ensemble"] * 2 + ["hybrid"] * 2 + ["random"] * 2 + ["progress", "backup"]
+    )
     for r in rep.rows:
         assert set(r.by_simulator) == {"toy", "toy-twin"}
         assert r.success_diff == 0.0 and r.violation_diff == 0.0

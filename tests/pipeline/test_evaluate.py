@@ -136,7 +136,7 @@ def test_sizes_without_thresholds_are_reported_not_dropped(tmp_path, host, small
     assert calibrate_cli(str(run.root), "unused", said.append) == 3  # not a silent success
     assert "could not be calibrated" in said[-1]
     rep = stage_evaluate(run, cfg)
-    assert rep.uncalibrated == ["toy/toy M=4 θ0.9", "toy/toy M=4 θ0.99"]
+    assert rep.uncalibrated == ["toy/toy M=4 θ0.9", "toy/toy M=4 θ0.99", "toy/toy M=4 progress"]
     assert not any(r.mode == "hybrid" for r in rep.rows)
     success = (run.evaluation / "tables" / "success.md").read_text()
     assert "n/c" in success
