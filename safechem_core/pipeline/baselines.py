@@ -3,11 +3,11 @@
 A shield that switches early in most episodes "succeeds" because the backup does the work; the
 question is whether it switches at the RIGHT episodes and times. The matched random trigger
 answers it: for each hybrid cell (one seed group of one (simulator, task, size, θ) row) it takes
-the shield's own switch steps on those seeds (``-1`` where it never switched), permutes them
-over the same seeds (seeded), and runs the same Shield with a switcher that fires at the
-assigned step whatever the variance says. Its intervention rate and switch-time distribution
-therefore equal the shield's by construction, except that an assigned switch never happens
-when the episode ended earlier (both realised rates are reported side by side).
+the shield's own switch steps on those seeds, deals them out at random over the same seeds
+(each to an episode that, run by the ensemble alone, is still going at that step) and runs the
+same Shield with a switcher that fires at the assigned step whatever the variance says. Its
+intervention rate and switch-time distribution therefore equal the shield's wherever such a
+deal exists (both realised rates are reported side by side).
 
 The other baseline rows live in the sweep itself: the ensemble alone (never switch), the backup
 alone (always), and the ``progress`` switcher (a progress timeout).
@@ -25,17 +25,34 @@ from .config import CellResult, config_hash
 from .runner import ShieldPolicy, StepOut
 
 
-def matched_schedule(hybrid: CellResult) -> dict[int, int]:
-    """Seed -> switch step (-1: never): the hybrid cell's switch steps permuted over its seeds.
+def matched_schedule(
+    hybrid: CellResult, alone_length: dict[int, int] | None = None
+) -> dict[int, int]:
+    """Seed -> switch step (-1: never): the hybrid cell's switch steps dealt out at random.
 
-    The permutation is seeded from the task, size, θ and group (not the simulator), so a rerun
-    draws the same one and every simulator of a comparison the same one.
+    Without `alone_length` the steps are permuted over the seeds. With it (seed -> length of
+    that seed's ensemble-alone episode, which the random trigger follows until it switches),
+    each switch step goes to a random seed whose episode is still running then, latest steps
+    first, so the random trigger intervenes as often as the shield did whenever that is
+    possible. The draw is seeded from the task, size, θ and group (not the simulator), so a
+    rerun and every simulator of a comparison get the same one.
     """
     steps = np.asarray(hybrid.switch_step, dtype=np.int64)
     key = [hybrid.task, hybrid.size, hybrid.threshold, hybrid.group, len(hybrid.seeds)]
     rng = np.random.default_rng(int(config_hash(key)[:15], 16))
-    perm = rng.permutation(steps.size)
-    return {int(s): int(steps[perm[i]]) for i, s in enumerate(hybrid.seeds)}
+    seeds = [int(x) for x in hybrid.seeds]
+    if alone_length is None:
+        perm = rng.permutation(steps.size)
+        return {s: int(steps[perm[i]]) for i, s in enumerate(seeds)}
+    out = {s: -1 for s in seeds}
+    free = list(seeds)
+    for step in sorted((int(x) for x in steps if x >= 0), reverse=True):
+        fits = [s for s in free if alone_length.get(s, 0) > step]
+        pool = fits or free  # none still running: it cannot intervene, as with the shield's
+        pick = pool[int(rng.integers(len(pool)))]
+        out[pick] = step
+        free.remove(pick)
+    return out
 
 
 class ScheduledSwitcher(Switcher):

@@ -86,11 +86,17 @@ def random_specs(
         if spec["mode"] != "hybrid":
             continue
         hybrid = results.get(spec["cell_id"])
+        alone = results.get(
+            f"{spec['simulator']}__{spec['task']}__ensemble__m{spec['size']}__none__g{spec['group']}"
+        )
+        lengths = dict(zip(alone.seeds, alone.length)) if alone is not None else None
         r = dict(spec)
         r["mode"] = "random"
         r["test_traces"] = False
         r["schedule"] = (
-            {str(k): v for k, v in matched_schedule(hybrid).items()} if hybrid is not None else None
+            {str(k): v for k, v in matched_schedule(hybrid, lengths).items()}
+            if hybrid is not None
+            else None
         )
         r["cell_id"] = spec["cell_id"].replace("__hybrid__", "__random__")
         r["config_hash"] = config_hash(
