@@ -159,7 +159,7 @@ class ConformalCalibrator(ThresholdCalibrator):
                 f"{n} successful episode(s); split conformal needs some to fit the scales "
                 "and some to score. Fix: calibrate on more successful episodes."
             )
-        n_fit = min(n - 1, max(1, round(self.config.fit_fraction * n)))
+        n_fit = _n_fit(n, self.config.fit_fraction)
         order = np.random.default_rng(self.config.seed).permutation(n)
         return [eps[i] for i in order[:n_fit]], [eps[i] for i in order[n_fit:]]
 
@@ -232,6 +232,11 @@ def _scales(
     return scales, counts
 
 
+def _n_fit(n: int, fit_fraction: float) -> int:
+    """Episodes in the fitting part: fit_fraction * n rounded half up, 1 .. n - 1."""
+    return min(n - 1, max(1, int(fit_fraction * n + 0.5)))
+
+
 def _conformal_quantile(scores: np.ndarray, q: float, n_total: int, fit_fraction: float) -> float:
     """The ceil((n + 1) q)-th smallest score; raises when that rank exceeds n (tau = inf)."""
     n = scores.size
@@ -240,7 +245,7 @@ def _conformal_quantile(scores: np.ndarray, q: float, n_total: int, fit_fraction
     if rank > n:
         need = math.ceil(Fraction(repr(q)) / (1 - Fraction(repr(q))))
         total = need + 1
-        while total - min(total - 1, max(1, round(fit_fraction * total))) < need:
+        while total - _n_fit(total, fit_fraction) < need:
             total += 1
         raise CalibrationError(
             f"q={q}: split conformal needs at least {need} scored episodes (n >= q / (1 - q)) "
