@@ -41,6 +41,10 @@ class CombinedSwitcher(Switcher):
 
     #: "any" or "all"
     mode: ClassVar[str] = "any"
+    #: True on the class, so that a host reading ``type(sw).needs_obs`` passes obs (which is
+    #: harmless: children that do not need it never see it); each instance says exactly
+    #: whether one of its children needs it
+    needs_obs = True
 
     def __init__(self, config: CombinedSwitcherConfig | None = None) -> None:
         from ..plugins import get_host  # the host imports the builtins, which import us

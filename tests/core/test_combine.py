@@ -84,6 +84,10 @@ def test_children_are_un_latched_votes_not_latched_switches() -> None:
     d2 = sw.update(np.array([[2.0, 2.0]]), theta)
     assert d2.switch[0] and d2.score is not None and d2.score[0] == 1.0
     assert not sw.needs_obs  # no child reads the observation
+    assert type(sw).needs_obs  # a host reading the class passes obs, which is harmless
+    d3 = sw.decide(np.array([[2.0, 2.0]]), theta, obs=np.zeros((1, 29)))
+    d4 = sw.update(np.array([[2.0, 2.0]]), theta, obs=np.zeros((1, 29)))
+    assert d3.switch[0] and d4.switch[0]
 
 
 @settings(max_examples=60, deadline=None)
