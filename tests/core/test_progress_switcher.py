@@ -161,3 +161,57 @@ def test_the_shield_passes_obs_to_a_switcher_that_needs_it() -> None:
     assert steps[-1].tolist() == [10, 10]  # stall_s = 0.2 s is 10 steps at 50 Hz
     assert task_potential(obs).shape == (2,)
     assert not any(info.fault)
+
+
+class Recorder(ProgressSwitcher):
+    """Records the observation the Shield passes; optionally raises."""
+
+    def __init__(self, explode: bool = False) -> None:
+        super().__init__(ProgressSwitcherConfig(stall_s=10.0))
+        self.explode = explode
+        self.seen: list[np.ndarray] = []
+
+    def update(self, sigma2, theta, obs=None):  # type: ignore[no-untyped-def]
+        self.seen.append(np.array(obs))
+        if self.explode:
+            raise RuntimeError("boom")
+        return super().update(sigma2, theta, obs=obs)
+
+
+def _quiet_thresholds() -> Thresholds:
+    return Thresholds(
+        quantiles=[0.95], components=list(range(7)), theta=[[1.0] * 7], n_samples=[1] * 7
+    )
+
+
+def test_the_shield_gives_obs_only_to_switchers_that_need_it() -> None:
+    env = ToyTaskEnv(n_envs=2, seed=1)
+    rec = Recorder()
+    shield = Shield(ToyEstimator(3), rec, ToyBackup(), _quiet_thresholds())
+    obs, _ = env.reset(seed=1)
+    shield.reset(2)
+    sent = []
+    for _ in range(3):
+        sent.append(obs.copy())
+        action, info = shield.step(obs, env.task_state())
+        obs, *_ = env.step(action)
+    assert len(rec.seen) == 3
+    for got, want in zip(rec.seen, sent):
+        np.testing.assert_array_equal(got, want)
+    # a switcher without needs_obs has update(sigma2, theta): passing obs would raise
+    plain = safechem_core.create("switcher", "peak-window")
+    shield = Shield(ToyEstimator(3), plain, ToyBackup(), _quiet_thresholds())
+    obs, _ = env.reset(seed=1)
+    shield.reset(2)
+    _, info = shield.step(obs, env.task_state())
+    assert not any(info.fault) and not info.switched.any()
+
+
+def test_a_raising_obs_switcher_hands_over_to_the_backup() -> None:
+    env = ToyTaskEnv(n_envs=2, seed=2)
+    shield = Shield(ToyEstimator(3), Recorder(explode=True), ToyBackup(), _quiet_thresholds())
+    obs, _ = env.reset(seed=2)
+    shield.reset(2)
+    _, info = shield.step(obs, env.task_state())
+    assert info.switched.all() and info.source == ["backup", "backup"]
+    assert all(f is not None and "switcher raised RuntimeError: boom" in f for f in info.fault)
