@@ -220,12 +220,55 @@ def detectors_for(
         head = dict(base, threshold=None, detector=ref.name, settings=dict(ref.config))
         head["score"] = "max over steps of stalled time / stall_s"
         out.append(score_metrics(head, traces, events, score, first))
+        shipped = next((m for m in out if m.threshold == q0), None)
+        out.append(_any_of(cfg, shipped, out[-1], traces, events, theta0, comps, q0))
     if conformal is not None:
         alt = conformal(th)
         if alt is not None:
             for q in quantiles:
                 out.append(peak(alt, q, "conformal"))
     return out
+
+
+def _any_of(
+    cfg: PipelineConfig,
+    shipped: DetectorMetrics | None,
+    progress: DetectorMetrics,
+    traces: TestTraces,
+    events: FailureEvents,
+    theta: np.ndarray,
+    comps: list[int],
+    q: float,
+) -> DetectorMetrics:
+    """The shipped switcher OR the progress timeout, with how their false alarms compose."""
+    host = get_host()
+    peak = next(
+        (
+            m
+            for m in [shipped]
+            if m is not None and m.threshold == q and m.detector.startswith(cfg.switcher)
+        ),
+        None,
+    )
+    children = [
+        {"name": cfg.switcher, "config": dict(peak.settings) if peak else {}},
+        {"name": progress.detector, "config": dict(progress.settings)},
+    ]
+    sw = host.create("switcher", "any-of", switchers=children)
+    score, first = replay(sw, traces, theta, comps)
+    head = dict(
+        simulator=progress.simulator, task=progress.task, size=progress.size, threshold=q,
+        detector=f"any-of({cfg.switcher}, {progress.detector})", calibrator=cfg.calibrator.name,
+        settings={"switchers": children}, score="max of the children's scores",
+    )  # fmt: skip
+    rates = [m.fpr for m in (peak, progress) if m is not None and m.fpr is not None]
+    if len(rates) == 2:
+        bound = type(sw).false_alarm_bound(rates)
+        head["statement"] = (
+            f"any-of fires when either child does: its false-alarm rate is at most the union "
+            f"bound min(1, {rates[0]:.3f} + {rates[1]:.3f}) = {bound:.3f} (children on test)"
+        )
+    return score_metrics(head, traces, events, score, first)
 
 
 def run_detection(

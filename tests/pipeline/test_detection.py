@@ -143,3 +143,18 @@ def test_calibration_and_test_seeds_must_be_disjoint() -> None:
         PipelineConfig.model_validate(
             {"rollouts": {"seed": 1_000_010}, "evaluation": {"seed": 1_000_000}}
         )
+
+
+def test_the_combined_detector_states_how_false_alarms_compose(swept) -> None:
+    _, _, report, _ = swept
+    combo = [m for m in report.detection if m.detector.startswith("any-of(")]
+    progress = next(m for m in report.detection if m.detector == "progress")
+    peak = next(m for m in report.detection if m.threshold == 0.9 and m.detector.startswith("peak"))
+    assert len(combo) == 1 and combo[0].statement and "union bound" in combo[0].statement
+    # it fires wherever either child fires (the same episodes, replayed together)
+    either = [
+        -1 if a < 0 and b < 0 else min(x for x in (a, b) if x >= 0)
+        for a, b in zip(peak.first_fire_steps, progress.first_fire_steps)
+    ]
+    assert combo[0].first_fire_steps == either
+    assert combo[0].fpr <= min(1.0, peak.fpr + progress.fpr) + 1e-12
