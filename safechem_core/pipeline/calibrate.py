@@ -224,8 +224,13 @@ def calibrate_rollouts(
     )
     episodes, traces, demos = _nominal_from_demos(cfg, ro, root) if from_demos else (ro, [], None)
     samples = _samples(traces, comps) if from_demos else success_samples(ro, comps)
+    nominal_eps = (
+        [t[:, comps] for t in traces]
+        if from_demos
+        else [s[:, comps] for s, ok in zip(ro.sigma2, ro.success) if ok]
+    )
     thresholds: Thresholds = calibrator.calibrate(
-        samples, tuple(cfg.quantiles), ro.checkpoint_hash, components=comps
+        samples, tuple(cfg.quantiles), ro.checkpoint_hash, components=comps, episodes=nominal_eps
     )
     theta = thresholds.theta_for(cfg.grid.quantile)
     cells = grid_search(

@@ -62,12 +62,16 @@ def make_backup(cfg: PipelineConfig, simulator: str, task: str) -> BackupControl
 
 
 def make_switcher(cfg: PipelineConfig, window: int, n_peaks: int) -> Any:
-    """The configured switcher with the calibrated window and n_peaks."""
-    return get_host().create(
-        "switcher",
-        cfg.switcher,
-        window=window,
-        n_peaks=n_peaks,
-        min_components=cfg.grid.min_components,
-        latch=cfg.latch,
+    """The configured switcher with the calibrated window and n_peaks, where it has them
+    (a switcher without such settings, e.g. ``progress``, gets only those it declares)."""
+    host = get_host()
+    fields = host.config_model("switcher", cfg.switcher).model_fields
+    settings = {
+        "window": window,
+        "n_peaks": n_peaks,
+        "min_components": cfg.grid.min_components,
+        "latch": cfg.latch,
+    }
+    return host.create(
+        "switcher", cfg.switcher, **{k: v for k, v in settings.items() if k in fields}
     )

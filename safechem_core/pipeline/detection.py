@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import SafechemError
+from ..interfaces import Switcher
 from ..layout import CONTROL_DT_S
 from ..metrics import (
     auroc,
@@ -50,7 +51,7 @@ BURN_IN_STEPS = 10
 
 
 def replay(
-    switcher: Any, traces: TestTraces, theta: np.ndarray, components: list[int]
+    switcher: Switcher, traces: TestTraces, theta: np.ndarray, components: list[int]
 ) -> tuple[np.ndarray, np.ndarray]:
     """Run `switcher` over every test episode at once (episodes as envs).
 
@@ -61,24 +62,41 @@ def replay(
     """
     sig = traces.padded_sigma2(components)
     n_ep, horizon, _ = sig.shape
-    needs_obs = bool(getattr(type(switcher), "needs_obs", False))
-    obs = traces.padded_obs() if needs_obs else None
+    obs = traces.padded_obs() if switcher.needs_obs else None
     switcher.reset(n_envs=n_ep)
     best = np.full(n_ep, -np.inf)
     first = np.full(n_ep, -1, dtype=np.int64)
     for t in range(horizon):
         live = t < traces.length
-        if needs_obs:
-            assert obs is not None
-            d = switcher.update(sig[:, t], theta, obs=obs[:, t])
-        else:
-            d = switcher.update(sig[:, t], theta)
+        d = switcher.decide(sig[:, t], theta, obs=obs[:, t] if obs is not None else None)
         fired = np.asarray(d.switch, dtype=bool)
-        score = d.score if getattr(d, "score", None) is not None else fired.astype(float)
+        score = d.score if d.score is not None else fired.astype(float)
         best = np.where(live, np.maximum(best, np.asarray(score, dtype=np.float64)), best)
         new = live & fired & (first < 0)
         first[new] = t
     return np.where(np.isfinite(best), best, 0.0), first
+
+
+def _bound_statement(th: Thresholds, window: int, burn_in: int, min_components: int) -> str | None:
+    """The calibrator's false-alarm statement, and whether this cell is inside its scope."""
+    fa = th.false_alarm
+    if fa is None:
+        return None
+    inside = (
+        (fa.window is None or window <= fa.window)
+        and burn_in >= fa.burn_in
+        and min_components == fa.min_components
+    )
+    scope = (
+        "this cell is inside its scope"
+        if inside
+        else (
+            f"this cell (window {window}, burn_in {burn_in}, min_components {min_components}) is "
+            f"OUTSIDE its scope (window <= {fa.window}, burn_in >= {fa.burn_in}, min_components "
+            f"{fa.min_components}), so it does not apply"
+        )
+    )
+    return f"{fa.statement} ({scope})"
 
 
 def score_metrics(
@@ -185,6 +203,8 @@ def detectors_for(
         fields.update({"min_components": cfg.grid.min_components, "latch": True})
         if burn_in:
             fields["burn_in"] = burn_in
+        known = host.config_model("switcher", cfg.switcher).model_fields
+        fields = {key: v for key, v in fields.items() if key in known}
         sw = host.create("switcher", cfg.switcher, **fields)
         score, first = replay(sw, traces, theta_rec.theta_for(q), comps)
         head = dict(base, threshold=q, settings=fields, calibrator=label)
@@ -194,7 +214,7 @@ def detectors_for(
         head["score"] = "max over steps of the switcher's score (fires at >= 1)"
         if burn_in == 0 and label == cfg.calibrator.name and q == cfg.grid.quantile:
             head["calibration_f1"] = _calibration_f1(th_path, w, k)
-        head["statement"] = theta_rec.model_dump().get("guarantee")
+        head["statement"] = _bound_statement(theta_rec, w, burn_in, cfg.grid.min_components)
         return score_metrics(head, traces, events, score, first)
 
     for q in quantiles:

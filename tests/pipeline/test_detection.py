@@ -158,3 +158,30 @@ def test_the_combined_detector_states_how_false_alarms_compose(swept) -> None:
     ]
     assert combo[0].first_fire_steps == either
     assert combo[0].fpr <= min(1.0, peak.fpr + progress.fpr) + 1e-12
+
+
+def test_conformal_thresholds_and_the_progress_switcher_run_through_the_pipeline(
+    tmp_path, host
+) -> None:
+    cfg = PipelineConfig.model_validate(
+        {
+            "calibrator": {"name": "conformal", "config": {}},
+            "switcher": "progress",
+            "quantiles": [0.9],
+            "grid": {"windows": [10], "n_peaks": [2, 4], "quantile": 0.9},
+            "rollouts": {"n_episodes": 60, "n_envs": 10},
+            "evaluation": {"sizes": [4], "thresholds": ["none", 0.9], "n_groups": 1,
+                           "episodes_per_group": 10, "n_envs": 10, "n_traces": 0},
+        }
+    )  # fmt: skip
+    run = RunDir(tmp_path / "run")
+    run.write_config(cfg)
+    stage_rollouts(run, cfg)
+    (rep,) = stage_calibrate(run, cfg)
+    th = Thresholds.load(run.thresholds("toy", "toy", 4))
+    assert th.calibrator == "conformal" and th.false_alarm is not None
+    report = run_sweep(cfg, thresholds_of(run, cfg), run.evaluation, figures=False)
+    assert report.complete, report.missing_cells
+    assert any(r.mode == "hybrid" for r in report.rows)
+    assert not [w for w in report.warnings if w.code == "no-detector-metrics"]
+    assert any(m.detector.startswith("progress") for m in report.detection)
