@@ -177,7 +177,7 @@ def test_conformal_thresholds_and_the_progress_switcher_run_through_the_pipeline
     run = RunDir(tmp_path / "run")
     run.write_config(cfg)
     stage_rollouts(run, cfg)
-    (rep,) = stage_calibrate(run, cfg)
+    assert len(stage_calibrate(run, cfg)) == 1
     th = Thresholds.load(run.thresholds("toy", "toy", 4))
     assert th.calibrator == "conformal" and th.false_alarm is not None
     report = run_sweep(cfg, thresholds_of(run, cfg), run.evaluation, figures=False)
