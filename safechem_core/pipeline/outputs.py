@@ -55,6 +55,7 @@ def paper_tables(report: EvaluationReport) -> dict[str, tuple[list[str], list[li
             for r in base:
                 line += [_pct(getattr(r, metric)) if r else "--"] + [""] * (len(labels) - 1)
             body.append(line)
+        body += _baseline_lines(report, index, metric)
         out[name] = (head, body)
     head = ["simulator", "task", "size", "success"]
     body = []
@@ -101,6 +102,27 @@ def paper_tables(report: EvaluationReport) -> dict[str, tuple[list[str], list[li
         )
     out["details"] = (head, body)
     return out
+
+
+def _baseline_lines(
+    report: EvaluationReport, index: dict[tuple[Any, ...], RowSummary], metric: str
+) -> list[list[Any]]:
+    """The matched random trigger under each θ column and the progress timeout, per size."""
+    lines: list[list[Any]] = []
+    for k in report.sizes:
+        rnd: list[Any] = [f"random trigger M={k}"]
+        prog: list[Any] = [f"progress timeout M={k}"]
+        for s in report.simulators:
+            for t in report.tasks:
+                for i, q in enumerate(report.thresholds):
+                    r = index.get((s, t, "random", k, q)) if q != "none" else None
+                    rnd.append(_pct(getattr(r, metric)) if r else "")
+                    p = index.get((s, t, "progress", k, None)) if i == 0 else None
+                    prog.append(_pct(getattr(p, metric)) if p else "")
+        for line in (rnd, prog):
+            if any(c for c in line[1:]):
+                lines.append(line)
+    return lines
 
 
 def _mean_sd(s: Stat) -> str:
