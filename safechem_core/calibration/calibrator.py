@@ -70,6 +70,13 @@ class KdeCalibrator(ThresholdCalibrator):
             )
         fit = kde_fit(cols, qs, self.config.method, n_bins=self.config.n_bins, labels=comps)
         theta = fit.theta
+        if not np.all(np.isfinite(theta)):
+            r, i = np.argwhere(~np.isfinite(theta))[0]
+            raise CalibrationError(
+                f"component {comps[i]}: theta at q={qs[r]} is {theta[r, i]} (the samples' "
+                "spread overflows the KDE). Fix: check the samples for extreme values, or "
+                "calibrate on variances of a sane scale."
+            )
         if np.any(theta < 0.0):
             r, i = np.argwhere(theta < 0.0)[0]
             raise CalibrationError(
