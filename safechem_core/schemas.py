@@ -8,11 +8,20 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from .errors import CheckpointError, ConfigError
 from .progress import DEFAULT_MIN_PROGRESS_M
@@ -170,13 +179,74 @@ class FalseAlarmBound(StrictModel):
     statement: str = Field(description="the statement in words")
 
 
+_log = logging.getLogger("safechem.thresholds")
+
+#: no sigma2 of actions inside the envelope can reach this (rad^2: a 60 rad spread between
+#: members); a theta above it only ever disables the shield, so it is refused
+THETA_MAX = 1e3
+#: theta more than this factor above the largest (or below the smallest) positive calibration
+#: sample was not made from those samples (a hand edit, a unit slip)
+THETA_RANGE_FACTOR = 1e3
+
+
+class EstimatorIdentity(StrictModel):
+    """What thresholds are bound to: the estimator exactly as it produced the variances.
+
+    Each field changes sigma2, so thresholds calibrated for one identity are meaningless for
+    another; `Thresholds.check_checkpoint` names the fields that differ. `key()` is the string
+    form older files stored in ``checkpoint_hash`` (content hash plus suffixes), so those files
+    still bind.
+    """
+
+    content_hash: str = Field(min_length=1, description="the checkpoint file's content hash")
+    members: int = Field(ge=1, description="members used (the first k)")
+    n_members_total: int = Field(ge=1, description="members the checkpoint holds")
+    precision: str = Field("float32", description="inference precision of the weights")
+    action_mode: str = Field("best_mode", description="how a member's action is read")
+    hidden_reset: int | None = Field(
+        description="steps between recurrent-state resets (None: never)"
+    )
+    seq_length: int | None = Field(
+        None, description="the training sequence length (the default hidden_reset)"
+    )
+    features: str | None = Field(None, description="the observation features the members read")
+
+    @model_validator(mode="after")
+    def _members_fit(self) -> EstimatorIdentity:
+        if self.members > self.n_members_total:
+            raise ValueError(
+                f"members={self.members} exceeds n_members_total={self.n_members_total}"
+            )
+        return self
+
+    def key(self) -> str:
+        """The legacy ``checkpoint_hash`` string: content hash + ``+members=k`` etc."""
+        suffix = "" if self.members == self.n_members_total else f"+members={self.members}"
+        suffix += "+mixture_mean" if self.action_mode == "mixture_mean" else ""
+        suffix += "" if self.precision == "float32" else f"+{self.precision}"
+        if self.hidden_reset != self.seq_length:
+            suffix += f"+hidden_reset={self.hidden_reset or 'never'}"
+        return self.content_hash + suffix
+
+    def differences(self, other: EstimatorIdentity) -> list[str]:
+        """``"field: mine vs other"`` for every field that differs."""
+        return [
+            f"{name}: {getattr(self, name)!r} vs {getattr(other, name)!r}"
+            for name in type(self).model_fields
+            if getattr(self, name) != getattr(other, name)
+        ]
+
+
 class Thresholds(StrictModel):
     """Calibrated thresholds theta[q, i] for the monitored action components.
 
-    Bound to the estimator checkpoint it was calibrated on (`checkpoint_hash`); the Shield
-    refuses a mismatch. `calibrator` names the calibrator that made it; `bandwidths` is the
-    KDE's (None for a calibrator without one); `false_alarm`, where present, is the
-    finite-sample statement the thresholds support.
+    Bound to the estimator it was calibrated on (`estimator`, the structured identity, and
+    `checkpoint_hash`, its string key); the Shield refuses a mismatch, and a bound estimator
+    refuses unbound thresholds unless `allow_unbound` was called (logged). `calibrator` names
+    the calibrator that made it; `bandwidths` is the KDE's (None for a calibrator without
+    one); `false_alarm`, where present, is the finite-sample statement the thresholds support;
+    `sample_range`, where present, is the range of the positive calibration samples, and a
+    theta orders of magnitude outside it is refused.
     """
 
     schema_version: Literal[1] = 1
@@ -202,6 +272,15 @@ class Thresholds(StrictModel):
     false_alarm: FalseAlarmBound | None = Field(
         None, description="the false-alarm statement the thresholds support, if any"
     )
+    estimator: EstimatorIdentity | None = Field(
+        None, description="the structured identity of the estimator (None: older files)"
+    )
+    sample_range: list[list[float]] | None = Field(
+        None,
+        description="per component [min, max] of the positive calibration samples (None: "
+        "not recorded); theta must lie within a factor THETA_RANGE_FACTOR of it",
+    )
+    _unbound_reason: str | None = PrivateAttr(None)
 
     @field_validator("quantiles")
     @classmethod
@@ -234,7 +313,48 @@ class Thresholds(StrictModel):
         for row in self.theta:
             if not all(np.isfinite(row)) or any(t < 0 for t in row):
                 raise ValueError(f"theta values must be finite and >= 0; got {row}")
+        self._check_theta_range()
+        if self.estimator is not None:
+            key = self.estimator.key()
+            if self.checkpoint_hash is None:
+                self.__dict__["checkpoint_hash"] = key  # no re-validation loop
+            elif self.checkpoint_hash != key:
+                raise ValueError(
+                    f"checkpoint_hash {self.checkpoint_hash!r} disagrees with the estimator "
+                    f"identity (key {key!r}). Fix: drop checkpoint_hash or recalibrate."
+                )
         return self
+
+    def _check_theta_range(self) -> None:
+        """Refuse theta that cannot have come from the calibration samples (why: theta = 1e300
+        is a valid float and silently disables the shield)."""
+        ranges = self.sample_range
+        if ranges is not None and len(ranges) != len(self.components):
+            raise ValueError(
+                f"sample_range must have {len(self.components)} [min, max] pairs (one per "
+                f"component); got {len(ranges)}"
+            )
+        for r, q in enumerate(self.quantiles):
+            for i, comp in enumerate(self.components):
+                t = self.theta[r][i]
+                where = f"theta[{r}][{i}] (q={q}, component {comp}) = {t:g}"
+                if t > THETA_MAX:
+                    raise ValueError(
+                        f"{where} is above {THETA_MAX:g}, a variance no action inside the "
+                        "envelope can reach: the shield would never switch. Fix: recalibrate "
+                        "(safechem-shield calibrate) instead of editing theta."
+                    )
+                if ranges is None:
+                    continue
+                lo, hi = ranges[i]
+                if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo <= hi):
+                    raise ValueError(f"sample_range[{i}] = {ranges[i]} must be 0 <= min <= max")
+                if t > hi * THETA_RANGE_FACTOR or (lo > 0 and t < lo / THETA_RANGE_FACTOR):
+                    raise ValueError(
+                        f"{where} lies orders of magnitude outside its calibration samples "
+                        f"[{lo:g}, {hi:g}] (allowed: a factor {THETA_RANGE_FACTOR:g}). Fix: "
+                        "recalibrate on rollouts of this estimator instead of editing theta."
+                    )
 
     def theta_for(self, q: float) -> np.ndarray:
         """`(A,)` thresholds for quantile `q` (which must be one of `quantiles`)."""
@@ -246,16 +366,79 @@ class Thresholds(StrictModel):
             "Fix: pick one of those or recalibrate with it."
         )
 
-    def check_checkpoint(self, checkpoint_hash: str | None) -> None:
-        """Raise `CheckpointError` unless these thresholds belong to `checkpoint_hash`."""
-        if self.checkpoint_hash is None or checkpoint_hash is None:
-            return
-        if self.checkpoint_hash != checkpoint_hash:
+    @property
+    def bound(self) -> bool:
+        """Whether the record names the estimator it was calibrated for."""
+        return self.checkpoint_hash is not None
+
+    def allow_unbound(self, reason: str) -> Thresholds:
+        """A copy that a bound estimator accepts although it names no estimator.
+
+        The explicit override for thresholds calibrated outside the pipeline; every use is
+        logged (logger ``safechem.thresholds``, WARNING) with `reason`.
+        """
+        if not reason or not reason.strip():
+            raise ConfigError(
+                "allow_unbound(reason=''): say why these unbound thresholds fit the estimator "
+                "(it is logged). Fix: pass a reason, or recalibrate on its rollouts."
+            )
+        out = self.model_copy()
+        out._unbound_reason = reason.strip()
+        return out
+
+    def check_checkpoint(
+        self,
+        estimator: str | EstimatorIdentity | None,
+        *,
+        allow_unbound: str | None = None,
+    ) -> None:
+        """Raise `CheckpointError` unless these thresholds belong to `estimator`.
+
+        Args:
+            estimator: the estimator's `EstimatorIdentity`, or its string key
+                (``checkpoint_hash``), or None for an estimator that names no checkpoint.
+            allow_unbound: a reason to accept unbound thresholds (logged); the same as
+                `allow_unbound()` on the record.
+        """
+        if isinstance(estimator, EstimatorIdentity):
+            ident: EstimatorIdentity | None = estimator
+            key: str | None = estimator.key()
+        else:
+            ident, key = None, estimator or None
+        if key is None:
+            return  # an estimator without identity (toy doubles, a user's own policy)
+        if not self.bound:
+            reason = allow_unbound or self._unbound_reason
+            if reason:
+                _log.warning(
+                    "unbound thresholds accepted for estimator %s (override: %s)", key, reason
+                )
+                return
             raise CheckpointError(
-                f"thresholds were calibrated for checkpoint {self.checkpoint_hash[:16]}... but "
-                f"the estimator was loaded from {checkpoint_hash[:16]}...; thresholds from "
-                "another ensemble would be meaningless. Fix: recalibrate on rollouts of this "
-                "checkpoint (safechem-shield calibrate)."
+                f"these thresholds name no estimator (checkpoint_hash: null) but the estimator "
+                f"is {key[:24]}...; they may come from another ensemble, which would make the "
+                "shield meaningless. Fix: recalibrate on rollouts of this estimator "
+                "(safechem-shield calibrate ROLLOUTS.hdf5 records it), pass "
+                "--checkpoint-hash to calibrate, or accept them explicitly with "
+                "Thresholds.allow_unbound(reason) (logged)."
+            )
+        if ident is not None and self.estimator is not None:
+            diff = self.estimator.differences(ident)
+            if diff:
+                raise CheckpointError(
+                    "thresholds were calibrated for another estimator ("
+                    + "; ".join(f"{d} (thresholds vs estimator)" for d in diff)
+                    + "); its variances differ, so theta would be meaningless. Fix: "
+                    "recalibrate on rollouts of this estimator or load it as calibrated."
+                )
+            return
+        if self.checkpoint_hash != key:
+            mine = self.checkpoint_hash or ""
+            raise CheckpointError(
+                f"thresholds were calibrated for estimator {mine!r} but this estimator is "
+                f"{key!r} (the suffixes name members, action mode, precision, hidden reset); "
+                "thresholds from another ensemble would be meaningless. Fix: recalibrate on "
+                "rollouts of this checkpoint (safechem-shield calibrate)."
             )
 
     @classmethod

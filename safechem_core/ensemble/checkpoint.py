@@ -112,6 +112,26 @@ class EnsembleCheckpoint:
                     f"{self.config.n_modes} modes, {self.n_members} members) needs {shape}. "
                     "Fix: the file mixes two ensembles; retrain or restore it."
                 )
+        for name in expected:
+            _check_values(path, name, self.tensors[name])
+
+
+def _check_values(path: Path, name: str, tensor: torch.Tensor) -> None:
+    """Refuse a tensor that is not float32 or holds NaN / inf (why: training on bad data
+    diverges silently, and NaN weights make every action NaN, the backup's job for good)."""
+    if tensor.dtype != torch.float32:
+        raise CheckpointError(
+            f"{path}: tensor {name!r} has dtype {tensor.dtype}, expected torch.float32. Fix: "
+            "use a checkpoint written by `safechem-shield train` (cast it with .float())."
+        )
+    bad = ~torch.isfinite(tensor)
+    if bool(bad.any()):
+        where = tuple(int(i) for i in torch.nonzero(bad)[0])
+        raise CheckpointError(
+            f"{path}: tensor {name!r} holds {int(bad.sum())} NaN/inf values (first at index "
+            f"{where}: {float(tensor[where])}). Fix: retrain; check the dataset for NaN/inf and "
+            "the learning rate for divergence."
+        )
 
 
 def _config_json(config: BcRnnTrainConfig) -> str:

@@ -21,6 +21,7 @@ import torch
 
 from ..errors import ConfigError
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
+from ..schemas import EstimatorIdentity
 from ..uncertainty import ensemble_variance
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
@@ -57,11 +58,12 @@ class BcRnnEnsemble(UncertaintyEstimator):
             ensemble.int8`). See bench/bench_ensemble.py.
 
     Attributes:
-        checkpoint_hash: the content hash, suffixed with ``+members=k`` when fewer than all
-            members are used, ``+mixture_mean`` in that mode, ``+bfloat16`` or ``+int8`` in
-            those precisions and ``+hidden_reset=...`` when it is not the default
-            (thresholds calibrated for one such variant must not be used with another: their
-            variances differ).
+        identity: the `EstimatorIdentity` thresholds bind to (content hash, members used,
+            precision, action mode, hidden reset, features): thresholds calibrated for one
+            variant must not be used with another, their variances differ.
+        checkpoint_hash: ``identity.key()``, the string form (content hash suffixed with
+            ``+members=k``, ``+mixture_mean``, ``+bfloat16`` / ``+int8``, ``+hidden_reset=``
+            where not the default), which older thresholds files store.
     """
 
     def __init__(
@@ -104,13 +106,18 @@ class BcRnnEnsemble(UncertaintyEstimator):
             self.hidden_reset = None
         else:
             self.hidden_reset = int(hidden_reset)
-        suffix = "" if k == total else f"+members={k}"
-        suffix += "+mixture_mean" if action_mode == "mixture_mean" else ""
-        suffix += "" if precision == "float32" else f"+{precision}"
-        if self.hidden_reset != checkpoint.config.seq_length:
-            suffix += f"+hidden_reset={self.hidden_reset or 'never'}"
         self.content_hash = content_hash
-        self.checkpoint_hash = content_hash + suffix
+        self.identity = EstimatorIdentity(
+            content_hash=content_hash,
+            members=k,
+            n_members_total=total,
+            precision=precision,
+            action_mode=action_mode,
+            hidden_reset=self.hidden_reset,
+            seq_length=checkpoint.config.seq_length,
+            features=str(checkpoint.config.features),
+        )
+        self.checkpoint_hash = self.identity.key()
         t = checkpoint.tensors
         dev = self.device
         layers = range(self.shape.n_layers)
