@@ -51,7 +51,7 @@ def teacher_forced(ckpt: str, demos: str, hidden_reset: str) -> dict[str, Any]:
     import torch
 
     from safechem_core.datasets.robomimic import read_robomimic
-    from safechem_core.ensemble.diagnostics import teacher_forced_error
+    from safechem_core.ensemble.diagnostics import teacher_forced_error, velocity_gain_learned
     from safechem_core.ensemble.estimator import BcRnnEnsemble
 
     torch.set_num_threads(1)
@@ -60,10 +60,13 @@ def teacher_forced(ckpt: str, demos: str, hidden_reset: str) -> dict[str, Any]:
     est = BcRnnEnsemble.load(ckpt, device="cpu", hidden_reset=reset)
     err = teacher_forced_error(est, ds.split("valid"), ds.split("train"))
     d = err.as_dict()
+    d["velocity_gain_learned_s"] = velocity_gain_learned(est, ds.split("valid")[:12]).tolist()
     print(f"teacher-forced |error| per joint (mrad) on {err.n_demos} held-out demos "
           f"({err.n_steps} steps): ensemble {np.round(err.ensemble * 1e3, 2).tolist()}, "
           f"copy-velocity {np.round(err.copy_velocity * 1e3, 2).tolist()}, ratio "
-          f"{np.round(err.ratio, 2).tolist()}")  # fmt: skip
+          f"{np.round(err.ratio, 2).tolist()}; learned velocity gain (s) "
+          f"{np.round(d['velocity_gain_learned_s'], 3).tolist()} (fitted on the demos "
+          f"{np.round(err.gain, 3).tolist()}, kv/kp 0.1)")  # fmt: skip
     return d
 
 

@@ -45,6 +45,14 @@ class BcRnnTrainConfig(StrictModel):
         "then a cosine decay to lr * lr_final_fraction at the member's last gradient step",
     )
     lr_warmup_steps: int = Field(0, ge=0, description="cosine schedule: warm-up steps")
+    vel_input_noise: float = Field(
+        0.0,
+        ge=0.0,
+        description="std of Gaussian noise added to the joint-velocity inputs of every training "
+        "batch (normalised units; 0: off). It shrinks the members' reliance on the velocity "
+        "(regression dilution): the demos' label follows the servo lag g * qdot, and a policy "
+        "that copies it feeds its own velocity back into its command",
+    )
     lr_final_fraction: float = Field(
         0.05, ge=0.0, le=1.0, description="cosine schedule: the final learning rate / lr"
     )

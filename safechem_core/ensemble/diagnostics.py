@@ -121,6 +121,33 @@ def teacher_forced_error(
     )
 
 
+def velocity_gain_learned(
+    estimator: BcRnnEnsemble, episodes: Sequence[Episode], delta: float = 0.05
+) -> np.ndarray:
+    """`(7,)` per joint, how much the ensemble's target moves per unit of joint velocity
+    (s): the mean of ``(a_j(qdot + delta e_j) - a_j(qdot)) / delta`` over every step of
+    `episodes`, with joint j's velocity input offset by `delta` (rad/s) throughout.
+
+    The closed loop's velocity feedback: the servo's torque is ``kp (target - q) - kv qdot``,
+    so a policy whose target rises by more than kv/kp per unit of velocity (0.1 s on the
+    FP3) drives the joint with negative damping; the demos' least-squares gain is 0.116-0.122 s.
+    """
+    copies: list[Episode] = list(episodes)
+    for j in range(7):
+        for ep in episodes:
+            obs = ep.obs.copy()
+            obs[:, JOINT_VEL.start + j] += delta
+            copies.append(Episode(name=f"{ep.name}+v{j}", obs=obs, actions=ep.actions))
+    acts = teacher_forced_actions(estimator, copies)
+    n = len(episodes)
+    base = np.concatenate([a.mean(axis=0) for a in acts[:n]])
+    out = np.zeros(7)
+    for j in range(7):
+        moved = np.concatenate([a.mean(axis=0) for a in acts[(j + 1) * n : (j + 2) * n]])
+        out[j] = float(np.mean(moved[:, j] - base[:, j]) / delta)
+    return out
+
+
 def grasp_posture_spread(episodes: Sequence[Episode], closing_m: float = 0.07) -> np.ndarray:
     """`(7,)` per joint, the spread (std, rad) of the grasp posture that the object position
     does not explain.

@@ -26,6 +26,11 @@ columns   width  what
 34:37     3      goal - object (m): how far the object still has to go
 ========  =====  ===========================================================================
 
+``"rel_rot6d_novel_v1"`` (30 floats): the same without the joint velocities (columns 18:25
+above), so the members cannot copy the servo's lag from the velocity (the "copycat" shortcut:
+``target - q ~ g * qdot`` holds in the demos, and a policy that follows it feeds the velocity
+back into its own command).
+
 A new transform gets a new name (``..._v2``); a name's meaning never changes, so a checkpoint
 trained on it keeps working.
 """
@@ -39,8 +44,8 @@ import numpy as np
 from ..errors import ConfigError
 from ..layout import GOAL_POS, GRIPPER, JOINT_POS, JOINT_VEL, OBJECT_POS, OBS_DIM, TCP_POS, TCP_QUAT
 
-FeatureSet = Literal["raw", "rel_rot6d_v1"]
-FEATURE_DIMS: dict[str, int] = {"rel_rot6d_v1": 37}
+FeatureSet = Literal["raw", "rel_rot6d_v1", "rel_rot6d_novel_v1"]
+FEATURE_DIMS: dict[str, int] = {"rel_rot6d_v1": 37, "rel_rot6d_novel_v1": 30}
 
 
 def rotation_6d(quat: np.ndarray) -> np.ndarray:
@@ -69,9 +74,18 @@ def features(name: str, obs: np.ndarray) -> np.ndarray:
         return x
     _check(name, x.shape[-1])
     tcp, obj, goal = x[..., TCP_POS], x[..., OBJECT_POS], x[..., GOAL_POS]
-    parts = [tcp, rotation_6d(x[..., TCP_QUAT]), x[..., GRIPPER], x[..., JOINT_POS],
-             x[..., JOINT_VEL], obj, goal, obj - tcp, goal - obj]  # fmt: skip
+    vel = [] if name == "rel_rot6d_novel_v1" else [x[..., JOINT_VEL]]
+    parts = [tcp, rotation_6d(x[..., TCP_QUAT]), x[..., GRIPPER], x[..., JOINT_POS], *vel,
+             obj, goal, obj - tcp, goal - obj]  # fmt: skip
     return np.concatenate(parts, axis=-1)
+
+
+def velocity_columns(name: str, obs_dim: int) -> slice | None:
+    """Where the joint velocities sit in `name`'s features (None: they are not there)."""
+    if name == "raw":
+        return JOINT_VEL if obs_dim == OBS_DIM else None
+    _check(name, obs_dim)
+    return None if name == "rel_rot6d_novel_v1" else slice(18, 25)
 
 
 def _check(name: str, obs_dim: int) -> None:

@@ -60,6 +60,7 @@ class Job:
     valid_windows: np.ndarray | None
     plans: list[MemberPlan]
     device: str
+    vel_columns: slice | None = None  # joint velocities in the features (vel_input_noise)
 
 
 def _masked_nll(raw: torch.Tensor, act: torch.Tensor, mask: torch.Tensor, job: Job) -> torch.Tensor:
@@ -79,6 +80,17 @@ def _batch(data: SequenceData, windows: np.ndarray, job: Job) -> tuple[torch.Ten
         torch.from_numpy(act).to(dev),
         torch.from_numpy(mask).to(dev),
     )
+
+
+def _train_batch(data: SequenceData, windows: np.ndarray, job: Job) -> tuple[torch.Tensor, ...]:
+    """A training batch, with `vel_input_noise` on the joint-velocity inputs (torch's generator,
+    seeded per member by `_init_member`)."""
+    obs, act, mask = _batch(data, windows, job)
+    cols = job.vel_columns
+    if job.config.vel_input_noise > 0.0 and cols is not None:
+        obs = obs.clone()
+        obs[..., cols] += job.config.vel_input_noise * torch.randn_like(obs[..., cols])
+    return obs, act, mask
 
 
 def _steps_per_epoch(job: Job, plan: MemberPlan) -> int:
@@ -151,7 +163,7 @@ def train_sequential(
         for epoch in range(1, cfg.epochs + 1):
             losses = []
             for _ in range(_steps_per_epoch(job, plan)):
-                obs, act, mask = _batch(job.train, stream.next(), job)
+                obs, act, mask = _train_batch(job.train, stream.next(), job)
                 raw, _ = net(obs)
                 loss = _masked_nll(raw, act, mask, job)
                 opt.zero_grad(set_to_none=True)
@@ -186,7 +198,7 @@ def train_grouped(
     for epoch in range(1, cfg.epochs + 1):
         losses: list[np.ndarray] = []
         for _ in range(steps):
-            batches = [_batch(job.train, s.next(), job) for s in streams]
+            batches = [_train_batch(job.train, s.next(), job) for s in streams]
             obs, act, mask = (torch.stack(parts) for parts in zip(*batches))
             per_member = _masked_nll(net(obs), act, mask, job)  # (M,)
             opt.zero_grad(set_to_none=True)
@@ -306,7 +318,10 @@ def train_processes(
 
 
 def _sub_job(job: Job, plans: list[MemberPlan]) -> Job:
-    return Job(job.config, job.shape, job.train, job.valid, job.valid_windows, plans, "cpu")
+    return Job(
+        job.config, job.shape, job.train, job.valid, job.valid_windows, plans, "cpu",
+        job.vel_columns,
+    )  # fmt: skip
 
 
 def _drain(queue: Any, progress: Progress | None, timeout: float) -> None:

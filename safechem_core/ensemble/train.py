@@ -32,6 +32,7 @@ from .data import (
     velocity_gain,
     with_features,
 )
+from .features import velocity_columns
 from .model import NetShape
 from .strategies import (
     Job,
@@ -173,7 +174,8 @@ def train_ensemble(
         n_layers=config.n_layers,
         n_modes=config.n_modes,
     )
-    job = Job(config, shape, train_data, valid_data, valid_windows, plans, str(device))
+    vel_cols = velocity_columns(config.features, int(train_eps[0].obs.shape[1]))
+    job = Job(config, shape, train_data, valid_data, valid_windows, plans, str(device), vel_cols)
     callback, bar = _progress(progress, config, plans, job)
     try:
         if strategy == "sequential":
