@@ -8,6 +8,7 @@ from pydantic import Field
 
 from .ensemble.config import BcRnnEnsembleConfig  # torch-free
 from .hookspecs import RegisterFn, hookimpl
+from .policies.config import PolicyEnsembleConfig, SampledPolicyConfig  # torch-free
 from .schemas import (
     CalibratorConfig,
     CombinedSwitcherConfig,
@@ -86,6 +87,20 @@ def safechem_register(register: RegisterFn) -> None:
         config=BcRnnEnsembleConfig,
         description="ensemble of robomimic BC-RNN-GMM policies, batched over members and envs",
         hint="pip install 'safechem-shield[torch]'",
+    )
+    register(
+        kind="estimator",
+        name="policy-ensemble",
+        factory="safechem_core.policies:PolicyEnsemble.from_config",
+        config=PolicyEnsembleConfig,
+        description="your M policies (callables, torch modules, LeRobot-shaped) as an ensemble",
+    )
+    register(
+        kind="estimator",
+        name="sampled-policy",
+        factory="safechem_core.policies:SampledPolicy.from_config",
+        config=SampledPolicyConfig,
+        description="your one stochastic policy sampled K times per step, per-env streams",
     )
     # reference doubles: the whole Shield loop without a physics engine
     toy = "reference double without physics (safechem_core.testing)"

@@ -23,6 +23,8 @@ EXPORTED_MODELS: list[str] = [
     "safechem_core.schemas:ShieldConfig",
     "safechem_core.ensemble.config:BcRnnTrainConfig",
     "safechem_core.ensemble.config:BcRnnEnsembleConfig",
+    "safechem_core.policies.config:PolicyEnsembleConfig",
+    "safechem_core.policies.config:SampledPolicyConfig",
     "safechem_core.bridge.config:BridgeConfig",
     "safechem_core.bridge.config:BridgeCounters",
     "safechem_pybullet.config:PybulletConfig",
