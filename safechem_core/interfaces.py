@@ -254,6 +254,9 @@ class Switcher(abc.ABC):
     #: True: `update` takes the step's observation as ``obs=`` (an instance attribute, so
     #: that a combining switcher can say whether any of its children needs it)
     needs_obs: bool = False
+    #: config fields the pipeline's calibration grid may search for this switcher (e.g.
+    #: peak-window: ``("window", "n_peaks")``); empty: it runs with its config as given
+    grid_settings: ClassVar[tuple[str, ...]] = ()
 
     def decide(
         self, sigma2: np.ndarray, theta: np.ndarray, obs: np.ndarray | None = None
@@ -282,6 +285,10 @@ class BackupController(abc.ABC):
     from the state, so it can take over mid-task: `reset(mask=m)` makes the envs in `m`
     re-infer their phase at the next `act`. It reports its phase every step.
     """
+
+    #: the robot it commands (``"fp3"``, ``"toy"`` or a robot description TOML path): the
+    #: Shield's envelope enforces that robot's limits unless its config names another
+    robot: str = "fp3"
 
     @abc.abstractmethod
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:

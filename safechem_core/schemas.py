@@ -24,6 +24,7 @@ from pydantic import (
 )
 
 from .errors import CheckpointError, ConfigError
+from .layout import CONTROL_DT_S
 from .progress import DEFAULT_MIN_PROGRESS_M
 
 Kind = Literal["simulator", "estimator", "calibrator", "switcher", "backup"]
@@ -468,6 +469,75 @@ class Registration(StrictModel):
     error: str | None = None
 
 
+#: the FR3 joint acceleration limit, rad/s^2, every joint (Franka's "Robot and interface
+#: specifications", FR3 joint-space limits table); the FP3 description carries no acceleration
+FR3_JOINT_ACC_LIMIT_RAD_S2 = 10.0
+
+
+class EnvelopeConfig(StrictModel):
+    """The envelope's settings: the last gate before a command leaves the Shield (spec/ENVELOPE.md).
+
+    The limits themselves are the robot's (its description); these fields only say which robot
+    and how much margin. The defaults were checked against the in-tree FSM backup in MuJoCo and
+    PyBullet (docs/envelope.md): it commands at most 0.65 x the velocity limits, 20 rad/s^2 and
+    0.07 s of servo lead.
+    """
+
+    robot: str | None = Field(
+        None,
+        description="'fp3' (the shipped description), 'toy' (the reference doubles' kinematic "
+        "toy) or a path to a robot description TOML; None: the robot the backup declares "
+        "(BackupController.robot, 'fp3' unless it says otherwise)",
+    )
+    position_margin_rad: float | None = Field(
+        None,
+        ge=0.0,
+        le=0.2,
+        description="commands stay this far inside the joint limits (rad); None: the "
+        "description's joint_limit_margin (0.03 rad on the FP3)",
+    )
+    velocity_scale: float = Field(
+        1.0,
+        gt=0.0,
+        le=1.0,
+        description="fraction of the joint velocity limits a command may move per control "
+        "period (from the previous command)",
+    )
+    tracking_lag_s: float = Field(
+        0.1,
+        ge=0.0,
+        le=1.0,
+        description="how far a position target may lead the measured joints, in seconds at "
+        "the velocity limit, on top of one period (the FP3 servo's kv / kp = 0.1 s lag)",
+    )
+    acceleration_limit_rad_s2: float = Field(
+        FR3_JOINT_ACC_LIMIT_RAD_S2,
+        gt=0.0,
+        description="joint acceleration limit (rad/s^2), FR3 datasheet value",
+    )
+    acceleration_scale: float = Field(
+        3.0,
+        gt=0.0,
+        le=20.0,
+        description="multiple of the acceleration limit the command sequence may show (the "
+        "servo smooths the target; the FSM backup's min-jerk commands reach 2x the limit)",
+    )
+    sensor_tolerance_rad: float = Field(
+        0.05,
+        ge=0.0,
+        le=0.5,
+        description="a measured joint may lie this far outside the joint limits (rad), and a "
+        "measured gripper width this far outside 0..0.08 m (m), before it is implausible",
+    )
+    sensor_velocity_slack: float = Field(
+        1.0,
+        ge=0.0,
+        le=10.0,
+        description="a measured joint may move (1 + slack) x its velocity limit per period "
+        "before the reading is implausible",
+    )
+
+
 class ShieldConfig(StrictModel):
     """Runtime settings of the `Shield`."""
 
@@ -476,9 +546,27 @@ class ShieldConfig(StrictModel):
         None, description="monitored action components (default: the thresholds' components)"
     )
     step_budget_s: float | None = Field(
-        None, gt=0.0, description="estimator time budget per step; an overrun hands over"
+        CONTROL_DT_S,
+        gt=0.0,
+        description="estimator time budget per step (s; default one 20 ms control period); "
+        "an overrun hands over. None: no watchdog (never on a robot)",
+    )
+    backup_budget_s: float | None = Field(
+        CONTROL_DT_S,
+        gt=0.0,
+        description="backup time budget per step (s; default one control period); an overrun "
+        "holds. None: no watchdog (never on a robot)",
+    )
+    first_call_budget_s: float = Field(
+        1.0,
+        gt=0.0,
+        description="budget of each component's first call after reset(n_envs) (s): lazy "
+        "initialisation (allocations, kernel selection) happens there",
     )
     disabled: bool = Field(False, description="never switch (the ensemble-alone baseline)")
+    envelope: EnvelopeConfig = Field(
+        default_factory=EnvelopeConfig, description="the envelope every command passes"
+    )
 
 
 def load_model(model: type[StrictModel], path: str | Path) -> Any:

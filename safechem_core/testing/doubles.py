@@ -270,6 +270,7 @@ class ToyBackup(BackupController):
     """
 
     reach_m = (0.3, 0.9)  # x range the toy arm can serve
+    robot = "toy"  # the Shield's envelope enforces the toy robot's limits, not the FP3's
 
     def __init__(self) -> None:
         self._n = 0
