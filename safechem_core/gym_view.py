@@ -5,7 +5,9 @@
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
 
 The wrapped `TaskEnv` is built by `safechem_core.make_env` with ``n_envs=1``; `gymnasium` is
-imported only when this is first used.
+imported only when this is first used. Registered ids (``gym.make("safechem/Lift-v0",
+sim="mujoco")``), the batched env as a vector env and the `ShieldWrapper` live in
+`safechem_core.gym`.
 """
 
 from __future__ import annotations
@@ -90,6 +92,11 @@ def _env_class() -> type:
                 bool(truncated[0]),
                 _single(info),
             )
+
+        def task_state(self) -> Any:
+            """The privileged `TaskState` (n_envs = 1) after the last reset / step: what
+            `safechem_core.gym.ShieldWrapper` hands the Shield's backup."""
+            return self.task_env.task_state()
 
         def render(self) -> np.ndarray | None:
             if self.render_mode is None:

@@ -83,9 +83,7 @@ def test_chunked_numpy_policies_pass_the_kit() -> None:
 
     for execution in (TEMPORAL, RECEDING):
         cfg = PolicyEnsembleConfig(action_chunk=execution)
-        check_estimator(
-            lambda cfg=cfg: PolicyEnsemble([chunker(g) for g in (0.9, 1.0, 1.2)], cfg)
-        )
+        check_estimator(lambda cfg=cfg: PolicyEnsemble([chunker(g) for g in (0.9, 1.0, 1.2)], cfg))
 
 
 def test_registered_estimators_build_from_a_factory() -> None:
