@@ -436,8 +436,8 @@ class Thresholds(StrictModel):
         if self.checkpoint_hash != key:
             mine = self.checkpoint_hash or ""
             raise CheckpointError(
-                f"thresholds were calibrated for estimator {mine!r} but this estimator is "
-                f"{key!r} (the suffixes name members, action mode, precision, hidden reset); "
+                f"thresholds were calibrated for checkpoint {mine} but this estimator is "
+                f"{key} (the suffixes name members, action mode, precision, hidden reset); "
                 "thresholds from another ensemble would be meaningless. Fix: recalibrate on "
                 "rollouts of this checkpoint (safechem-shield calibrate)."
             )

@@ -1,4 +1,11 @@
-"""Read saved per-step variances + outcomes (.npz or HDF5) for calibration (spec/CALIBRATION.md)."""
+"""The one reader and writer of rollout files' calibration content (spec/CALIBRATION.md §3).
+
+Reads saved per-step variances + outcomes (.npz or HDF5) for calibration; the pipeline's
+rollouts (`safechem_core.pipeline.rollouts`) are written and read through the same HDF5
+functions here, so the estimator identity lives in one place: the file's root attributes
+``checkpoint_hash`` (the string key) and ``estimator_identity`` (the `EstimatorIdentity` as
+JSON). Files written before that kept the hash on the ``data`` group; the reader falls back to it.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +17,11 @@ from typing import Any
 import numpy as np
 
 from ..errors import DatasetError
+from ..schemas import EstimatorIdentity
+
+#: root attributes (and npz keys) that bind the file to the estimator that made it
+HASH_ATTR = "checkpoint_hash"
+IDENTITY_ATTR = "estimator_identity"
 
 _NPZ_MAGIC = b"PK\x03\x04"
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
@@ -25,6 +37,7 @@ class RolloutVariances:
         n_episodes: episodes in the file. n_success: successful ones.
         checkpoint_hash: the estimator checkpoint the rollouts came from, if the file says.
         path: the file.
+        estimator: the structured identity of that estimator, if the file records it.
     """
 
     sigma2: np.ndarray
@@ -32,6 +45,16 @@ class RolloutVariances:
     n_success: int
     checkpoint_hash: str | None
     path: Path
+    estimator: EstimatorIdentity | None = None
+
+    def sample_range(self, components: Sequence[int]) -> list[list[float]]:
+        """Per component ``[min, max]`` of the positive samples (what `Thresholds` checks
+        theta against); ``[0, 0]`` for a component without any."""
+        out = []
+        for col in self.columns(components):
+            pos = col[col > 0.0]
+            out.append([float(pos.min()), float(pos.max())] if pos.size else [0.0, 0.0])
+        return out
 
     @property
     def n_components(self) -> int:
@@ -112,13 +135,40 @@ def _float_array(p: Path, raw: Any, key: str) -> np.ndarray:
     return a.astype(np.float64, copy=False)
 
 
-def _finish(p: Path, rows: np.ndarray, n_ep: int, n_ok: int, h: str | None) -> RolloutVariances:
+def _identity(p: Path, raw: Any, key: str | None) -> EstimatorIdentity | None:
+    """The stored identity (JSON), checked against the stored hash."""
+    text = _hash_value(raw)
+    if text is None:
+        return None
+    try:
+        ident = EstimatorIdentity.model_validate_json(text)
+    except ValueError as exc:
+        raise DatasetError(
+            f"{p}: attribute {IDENTITY_ATTR!r} is not a valid estimator identity ({exc}). "
+            "Fix: rerecord the rollouts (safechem-shield rollouts) or delete the attribute."
+        ) from None
+    if key is not None and ident.key() != key:
+        raise DatasetError(
+            f"{p}: {HASH_ATTR} {key!r} disagrees with {IDENTITY_ATTR} (key {ident.key()!r}); "
+            "the file was edited. Fix: rerecord the rollouts."
+        )
+    return ident
+
+
+def _finish(
+    p: Path,
+    rows: np.ndarray,
+    n_ep: int,
+    n_ok: int,
+    h: str | None,
+    ident: EstimatorIdentity | None = None,
+) -> RolloutVariances:
     if n_ok == 0:
         raise DatasetError(
             f"{p}: no successful episodes (0 of {n_ep}); calibration uses the variances of "
             "successful rollouts only. Fix: record more rollouts, or check the success labels."
         )
-    return RolloutVariances(rows, n_ep, n_ok, h, p)
+    return RolloutVariances(rows, n_ep, n_ok, h or (ident.key() if ident else None), p, ident)
 
 
 def _load_npz(p: Path) -> RolloutVariances:
@@ -141,13 +191,14 @@ def _load_npz(p: Path) -> RolloutVariances:
             sigma2 = _float_array(p, data["sigma2"], "sigma2")
             success_raw = data["success"]
             episode = data["episode"] if "episode" in data.files else None
-            ck = _hash_value(data["checkpoint_hash"]) if "checkpoint_hash" in data.files else None
+            ck = _hash_value(data[HASH_ATTR]) if HASH_ATTR in data.files else None
+            ident = _identity(p, data[IDENTITY_ATTR], ck) if IDENTITY_ATTR in data.files else None
         except ValueError as exc:  # object arrays need pickle, which we refuse
             raise DatasetError(f"{p}: unreadable array ({exc}). Fix: save plain arrays.") from None
     if sigma2.ndim == 3:
         success = _success_array(p, success_raw, sigma2.shape[0], "success")
         rows = sigma2[success].reshape(-1, sigma2.shape[2])
-        return _finish(p, rows, sigma2.shape[0], int(success.sum()), ck)
+        return _finish(p, rows, sigma2.shape[0], int(success.sum()), ck, ident)
     if sigma2.ndim == 2:
         if episode is None:
             raise DatasetError(
@@ -168,16 +219,55 @@ def _load_npz(p: Path) -> RolloutVariances:
                 f"{success.size} entries. Fix: index episodes 0..E-1 and store success (E,)."
             )
         rows = sigma2[success[ep]] if ep.size else sigma2[:0]
-        return _finish(p, rows, success.size, int(success.sum()), ck)
+        return _finish(p, rows, success.size, int(success.sum()), ck, ident)
     raise DatasetError(
         f"{p}: sigma2 has shape {sigma2.shape}; expected (E, H, A) padded or (N, A) flat. "
         "Fix: see spec/CALIBRATION.md."
     )
 
 
-def _load_hdf5(p: Path) -> RolloutVariances:
+@dataclass(frozen=True)
+class HdfEpisode:
+    """One episode group of a rollouts HDF5 file: its name, sigma2 `(T, A)`, outcome and
+    the group's other attributes (the pipeline's ``length``, ``seed``, ``violation_kind``)."""
+
+    name: str
+    sigma2: np.ndarray
+    success: bool
+    attrs: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class HdfRollouts:
+    """A rollouts HDF5 file read: episodes in index order, the identity, the data attrs."""
+
+    path: Path
+    episodes: list[HdfEpisode]
+    checkpoint_hash: str | None
+    estimator: EstimatorIdentity | None
+    data_attrs: dict[str, Any]
+
+
+def _episode_order(name: str) -> tuple[int, int | str]:
+    # demo_10 after demo_9 (index order, as written), other names alphabetically after
+    head, _, tail = name.rpartition("_")
+    return (0, int(tail)) if head and tail.isdigit() else (1, name)
+
+
+def _plain(value: Any) -> Any:
+    value = value.item() if hasattr(value, "item") else value
+    return value.decode("utf-8") if isinstance(value, bytes) else value
+
+
+def read_rollouts_hdf5(path: str | Path) -> HdfRollouts:
+    """Read every episode group ``data/<episode>`` (sigma2 + attr success) and the identity.
+
+    Raises:
+        DatasetError: the file, the group and the fix, for any missing or mis-shaped part.
+    """
     import h5py  # a core dependency, but only this reader needs it
 
+    p = Path(path)
     try:
         fh = h5py.File(p, "r")
     except Exception as exc:
@@ -190,40 +280,66 @@ def _load_hdf5(p: Path) -> RolloutVariances:
                 f"{p}: missing group 'data' (found {sorted(fh.keys())}). Fix: store each "
                 "episode as data/<episode>/sigma2 (T, A) with attr success."
             )
-        ck = _hash_value(fh.attrs["checkpoint_hash"]) if "checkpoint_hash" in fh.attrs else None
-        rows: list[np.ndarray] = []
-        n_ep = n_ok = 0
-        width: int | None = None
-        for name in sorted(fh["data"].keys()):
-            grp = fh["data"][name]
-            where = f"data/{name}"
-            if not isinstance(grp, h5py.Group) or "sigma2" not in grp:
-                raise DatasetError(
-                    f"{p}: {where} has no dataset 'sigma2'. Fix: write sigma2 (T, A) there."
-                )
-            if "success" not in grp.attrs:
-                raise DatasetError(
-                    f"{p}: {where} has no attribute 'success'. Fix: set "
-                    f"f['{where}'].attrs['success'] = True/False."
-                )
-            ok = bool(
-                _success_array(
-                    p, np.atleast_1d(grp.attrs["success"]), 1, f"{where}.attrs['success']"
-                )[0]
+        data = fh["data"]
+        # the root holds the identity (spec); older pipeline files kept the hash on `data`
+        ck = _hash_value(fh.attrs[HASH_ATTR]) if HASH_ATTR in fh.attrs else None
+        if ck is None and HASH_ATTR in data.attrs:
+            ck = _hash_value(data.attrs[HASH_ATTR])
+        ident = _identity(p, fh.attrs[IDENTITY_ATTR], ck) if IDENTITY_ATTR in fh.attrs else None
+        episodes = [
+            _read_episode(p, data[name], f"data/{name}", name)
+            for name in sorted(data.keys(), key=_episode_order)
+        ]
+        data_attrs = {k: _plain(v) for k, v in data.attrs.items()}
+    return HdfRollouts(p, episodes, ck or (ident.key() if ident else None), ident, data_attrs)
+
+
+def _read_episode(p: Path, grp: Any, where: str, name: str) -> HdfEpisode:
+    import h5py
+
+    if not isinstance(grp, h5py.Group) or "sigma2" not in grp:
+        raise DatasetError(f"{p}: {where} has no dataset 'sigma2'. Fix: write sigma2 (T, A) there.")
+    if "success" not in grp.attrs:
+        raise DatasetError(
+            f"{p}: {where} has no attribute 'success'. Fix: set "
+            f"f['{where}'].attrs['success'] = True/False."
+        )
+    ok = bool(
+        _success_array(p, np.atleast_1d(grp.attrs["success"]), 1, f"{where}.attrs['success']")[0]
+    )
+    s = _float_array(p, grp["sigma2"][()], f"{where}/sigma2")
+    attrs = {k: _plain(v) for k, v in grp.attrs.items()}
+    return HdfEpisode(name, s, ok, attrs)
+
+
+def write_rollouts_identity(
+    fh: Any, checkpoint_hash: str | None, estimator: EstimatorIdentity | None
+) -> None:
+    """Bind an open rollouts HDF5 file to its estimator (root attributes, spec §3)."""
+    key = estimator.key() if estimator is not None else checkpoint_hash
+    if estimator is not None and checkpoint_hash and checkpoint_hash != key:
+        raise DatasetError(
+            f"checkpoint_hash {checkpoint_hash!r} disagrees with the estimator identity's key "
+            f"{key!r}. Fix: pass the estimator's own identity."
+        )
+    fh.attrs[HASH_ATTR] = key or ""
+    if estimator is not None:
+        fh.attrs[IDENTITY_ATTR] = estimator.model_dump_json()
+
+
+def _load_hdf5(p: Path) -> RolloutVariances:
+    ro = read_rollouts_hdf5(p)
+    if not ro.episodes:
+        raise DatasetError(f"{p}: group 'data' holds no episodes. Fix: record rollouts.")
+    width = ro.episodes[0].sigma2.shape[1] if ro.episodes[0].sigma2.ndim == 2 else None
+    for ep in ro.episodes:
+        s = ep.sigma2
+        if s.ndim != 2 or s.shape[1] != width:
+            want = f"(T, {width})" if width is not None else "(T, A)"
+            raise DatasetError(
+                f"{p}: data/{ep.name}/sigma2 has shape {s.shape}, expected {want}. Fix: every "
+                "episode must have the same components."
             )
-            s = _float_array(p, grp["sigma2"][()], f"{where}/sigma2")
-            if s.ndim != 2 or (width is not None and s.shape[1] != width):
-                want = f"(T, {width})" if width is not None else "(T, A)"
-                raise DatasetError(
-                    f"{p}: {where}/sigma2 has shape {s.shape}, expected {want}. Fix: every "
-                    "episode must have the same components."
-                )
-            width = s.shape[1]
-            n_ep += 1
-            if ok:
-                n_ok += 1
-                rows.append(s)
-        if width is None:
-            raise DatasetError(f"{p}: group 'data' holds no episodes. Fix: record rollouts.")
-    stacked = np.concatenate(rows) if rows else np.zeros((0, width))
-    return _finish(p, stacked, n_ep, n_ok, ck)
+    rows = [ep.sigma2 for ep in ro.episodes if ep.success]
+    stacked = np.concatenate(rows) if rows else np.zeros((0, width or 0))
+    return _finish(p, stacked, len(ro.episodes), len(rows), ro.checkpoint_hash, ro.estimator)

@@ -63,19 +63,37 @@ def _float_list(text: str, option: str) -> list[float]:
     return values
 
 
+def _run_grid(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from ..atomic import check_output_file
+    from ..pipeline.run_dir import RunDir
+    from ..pipeline.stages import calibrate_cli
+
+    target = Path(args.rollouts)
+    if target.is_dir():
+        with RunDir(target).session(create=False):
+            return calibrate_cli(args.rollouts, args.out, print)
+    out = Path(args.out)
+    out_dir = out.parent if out.suffix == ".json" else out
+    for name in ("thresholds.json", "calibration.json", "grid.md", "grid.csv"):
+        check_output_file(out_dir / name, inputs=[target])
+    return calibrate_cli(args.rollouts, args.out, print)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.grid:
-        from ..pipeline.stages import calibrate_cli
-
-        return calibrate_cli(args.rollouts, args.out, print)
+        return _run_grid(args)
+    from ..atomic import check_output_file
     from ..calibration import KdeCalibrator
     from ..calibration.rollouts import load_rollout_variances
-    from ..schemas import CalibratorConfig, validate_model
+    from ..schemas import CalibratorConfig, Thresholds, validate_model
 
     quantiles = _float_list(args.quantiles, "--quantiles")
     cfg = validate_model(
         CalibratorConfig, {"method": args.method, "n_bins": args.n_bins}, source="calibrate"
     )
+    check_output_file(args.out, inputs=[args.rollouts])  # before the work, never the input
     data = load_rollout_variances(args.rollouts)
     if args.components is None:
         components = list(MONITORED_COMPONENTS[: data.n_components])
@@ -103,6 +121,21 @@ def run(args: argparse.Namespace) -> int:
         raise CalibrationError(
             f"{data.path}: {exc} ({data.n_success} successful of {data.n_episodes} episodes)"
         ) from None
+    # the structured identity and the samples' range travel with theta (validated again)
+    rec = validate_model(
+        Thresholds,
+        {
+            **rec.model_dump(mode="json"),
+            "estimator": data.estimator.model_dump(mode="json") if data.estimator else None,
+            "sample_range": data.sample_range(components),
+        },
+        source=f"thresholds from {data.path}",
+    )
+    if ck is None:
+        print(
+            "warning: the rollouts name no estimator and --checkpoint-hash was not given; a "
+            "bound estimator will refuse these thresholds (Thresholds.allow_unbound overrides)"
+        )
     rec.save(args.out)
     print(
         f"calibrated {len(components)} components on {data.n_success} successful of "

@@ -26,11 +26,14 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..pipeline.cli_args import config_from_args
     from ..pipeline.compare import run_compare
+    from ..pipeline.rollouts import check_counts
     from ..pipeline.run_dir import RunDir
 
     rd = RunDir(args.run_dir)
     cfg = config_from_args(args, rd.config())
+    check_counts(cfg)
     sims = [s.strip() for s in args.sims.split(",") if s.strip()]
-    report = run_compare(rd, cfg, args.source, sims)
+    with rd.session(create=False):
+        report = run_compare(rd, cfg, args.source, sims)
     print((rd.compare / "comparison.md").read_text(encoding="utf-8"))
     return 0 if report.complete else 3

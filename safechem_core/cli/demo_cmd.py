@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 from typing import Any, get_args
 
+from ..datasets import MAX_DEMOS
 from ..ensemble.config import Precision
+from ..errors import ConfigError
 
 
 def add_parser(sub: Any) -> None:
@@ -59,7 +61,13 @@ def run(args: argparse.Namespace) -> int:
         summary_table,
         toy_config,
     )
+    from ..pipeline.rollouts import check_counts
 
+    if args.demos > MAX_DEMOS:
+        raise ConfigError(
+            f"--demos {args.demos} exceeds the bound {MAX_DEMOS} (the demos are held in "
+            f"memory until written). Fix: pass --demos {MAX_DEMOS} or less."
+        )
     rd = demo_dir(args.out)
     sizes = DemoSizes(
         demos=args.demos, members=args.members, epochs=args.epochs, preset=args.preset
@@ -88,6 +96,8 @@ def run(args: argparse.Namespace) -> int:
         workers=args.workers,
     )
     cfg = config_from_args(ns, base)
-    report = run_demo(rd, cfg, progress=not args.no_progress, before=before)
-    print(summary_table(rd))
+    check_counts(cfg)
+    with rd.session():  # checked and locked before the demos and the training start
+        report = run_demo(rd, cfg, progress=not args.no_progress, before=before)
+        print(summary_table(rd))
     return 0 if report.complete else 3

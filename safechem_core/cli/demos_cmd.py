@@ -38,8 +38,17 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..atomic import check_output_file
+    from ..datasets import MAX_DEMOS
     from ..demos import collect_demos
     from ..errors import ConfigError
+
+    if args.n > MAX_DEMOS:
+        raise ConfigError(
+            f"-n {args.n} exceeds the bound {MAX_DEMOS} (the demos are held in memory until "
+            f"written). Fix: pass -n {MAX_DEMOS} or less, or collect several files."
+        )
+    check_output_file(args.out)  # a device, a directory or a read-only place fails now
 
     try:
         policy_config = json.loads(args.policy_config)

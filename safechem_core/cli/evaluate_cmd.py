@@ -27,15 +27,18 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..pipeline.cli_args import Bar, config_from_args
     from ..pipeline.evaluate import cell_specs
+    from ..pipeline.rollouts import check_counts
     from ..pipeline.run_dir import RunDir
     from ..pipeline.stages import stage_evaluate, thresholds_of
 
     rd = RunDir(args.run_dir)
     cfg = config_from_args(args, rd.config())
-    rd.write_config(cfg)
-    bar = Bar(len(cell_specs(cfg, thresholds_of(rd, cfg))), "evaluate", not args.no_progress)
-    report = stage_evaluate(rd, cfg, print, bar)
-    bar.close()
+    check_counts(cfg)
+    with rd.session(create=False):
+        rd.write_config(cfg)
+        bar = Bar(len(cell_specs(cfg, thresholds_of(rd, cfg))), "evaluate", not args.no_progress)
+        report = stage_evaluate(rd, cfg, print, bar)
+        bar.close()
     print((rd.evaluation / "tables" / "success.md").read_text(encoding="utf-8"))
     print((rd.evaluation / "tables" / "violations.md").read_text(encoding="utf-8"))
     return 0 if report.complete else 3

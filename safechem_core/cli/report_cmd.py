@@ -18,5 +18,6 @@ def run(args: argparse.Namespace) -> int:
 
     rd = RunDir(args.run_dir)
     rd.config()  # a clear error when this is not a run directory
-    print(f"wrote {build_report(rd)}")
+    with rd.session(create=False):
+        print(f"wrote {build_report(rd)}")
     return 0

@@ -27,15 +27,18 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..pipeline.cli_args import Bar, config_from_args
+    from ..pipeline.rollouts import check_counts
     from ..pipeline.run_dir import RunDir
     from ..pipeline.stages import stage_rollouts
 
     rd = RunDir(Path(args.out))
     base = rd.config() if rd.config_path.exists() and not args.config else None
     cfg = config_from_args(args, base)
-    rd.write_config(cfg)
-    n = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
-    bar = Bar(n * cfg.rollouts.shards, "rollouts", not args.no_progress)
-    stage_rollouts(rd, cfg, print, bar)
-    bar.close()
+    check_counts(cfg)
+    with rd.session():  # the lock, and the output checked before any episode runs
+        rd.write_config(cfg)
+        n = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
+        bar = Bar(n * cfg.rollouts.shards, "rollouts", not args.no_progress)
+        stage_rollouts(rd, cfg, print, bar)
+        bar.close()
     return 0

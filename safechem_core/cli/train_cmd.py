@@ -105,8 +105,17 @@ def build_config(args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     config = build_config(args)
+    from ..atomic import check_output_file, check_writable_dir
     from ..errors import require
 
+    # before any training: never the dataset, a regular file, a writable place (logs too)
+    out = check_output_file(args.out, inputs=[args.dataset])
+    check_writable_dir(out.parent / f"{out.stem}.logs", option="--out (its logs directory)")
+    if not Path(args.dataset).is_file():
+        raise ConfigError(
+            f"--dataset {str(args.dataset)!r} is not a file. Fix: pass a robomimic-layout "
+            ".hdf5 file (safechem-shield demos writes one)."
+        )
     require("torch", "torch")
     from ..ensemble.train import train_ensemble
 

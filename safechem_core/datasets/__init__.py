@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from .obs_keys import SourceColumns, parse_source, resolve_obs_keys
 from .robomimic import (
+    MAX_DEMOS,
     Episode,
     RobomimicDataset,
     check_robomimic,
@@ -13,6 +14,7 @@ from .robomimic import (
 )
 
 __all__ = [
+    "MAX_DEMOS",
     "Episode",
     "RobomimicDataset",
     "SourceColumns",

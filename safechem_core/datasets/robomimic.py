@@ -36,6 +36,10 @@ from .obs_keys import SourceColumns, block_width, resolve_obs_keys
 
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
 
+#: demonstrations held in memory by a collection or a training run (5x the paper's 4,000 per
+#: task); more is refused before the work starts, with this bound in the message
+MAX_DEMOS = 20_000
+
 
 @dataclass(frozen=True)
 class Episode:
@@ -228,6 +232,11 @@ def read_robomimic(
             names = [n for n in names if n in set(demos)]
         if not names:
             raise DatasetError(f"{p}: data/ holds no demo_<i> groups. Fix: write demos first.")
+        if len(names) > MAX_DEMOS:
+            raise DatasetError(
+                f"{p}: {len(names)} demos exceed the bound {MAX_DEMOS} read into memory at "
+                f"once. Fix: read a subset (demos=[...]) or split the file."
+            )
         episodes = [_read_demo(p, data[name], name, sources, next_obs) for name in names]
         masks = _read_masks(p, fh)
     return RobomimicDataset(
@@ -266,6 +275,8 @@ def _read_demo(
             "actions. Fix: rewrite the demo (the file may be truncated)."
         )
     obs = _read_obs(path, name, group["obs"], sources, length)
+    _check_finite(path, name, "actions", actions)
+    _check_finite(path, name, "obs", obs)
     nxt = None
     if next_obs and "next_obs" in group:
         nxt = _read_obs(path, name, group["next_obs"], sources, length)
@@ -282,6 +293,19 @@ def _read_demo(
         next_obs=nxt,
         states=_opt("states"),
     )
+
+
+def _check_finite(path: Path, name: str, key: str, value: np.ndarray) -> None:
+    """Refuse NaN / inf before anything trains on them (why: the loss goes NaN silently and
+    the checkpoint's weights with it)."""
+    bad = ~np.isfinite(value)
+    if bad.any():
+        step, col = (int(i) for i in np.argwhere(bad)[0])
+        raise DatasetError(
+            f"{path}: demo {name!r} {key}[{step}, {col}] = {value[step, col]} ({int(bad.sum())} "
+            f"non-finite values in {key}); training needs finite {key}. Fix: drop or repair "
+            "that demo (e.g. recollect it) before training."
+        )
 
 
 def check_robomimic(

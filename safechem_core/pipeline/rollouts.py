@@ -3,7 +3,9 @@
 The file is robomimic-compatible (`safechem_core.datasets.write_robomimic`) plus, per demo,
 ``sigma2`` `(T, A)`, ``member_actions`` `(T, M, 8)` and attrs ``success``, ``violation_kind``
 ("" for none), ``length``, ``seed``; ``data`` attrs hold ``simulator``, ``task``, ``size`` and
-``checkpoint_hash`` (the estimator's, which the thresholds are bound to).
+``pipeline_hash``; the root attrs ``checkpoint_hash`` and ``estimator_identity`` bind the file
+to the estimator (written and read by `safechem_core.calibration.rollouts`, the one reader and
+writer of that part, as spec/CALIBRATION.md §3 says).
 """
 
 from __future__ import annotations
@@ -16,11 +18,38 @@ from typing import Any
 import numpy as np
 
 from ..atomic import atomic_path
-from ..errors import DatasetError, SafechemError
+from ..calibration.rollouts import read_rollouts_hdf5, write_rollouts_identity
+from ..errors import ConfigError, DatasetError, SafechemError
+from ..schemas import EstimatorIdentity
 from .components import estimator_config, make_env, make_estimator
 from .config import PipelineConfig, config_hash
 from .executors import run_tasks
 from .runner import EnsemblePolicy, EpisodeResult, run_episodes
+
+#: rollouts are held in memory until written (obs, actions, sigma2, member actions per step:
+#: ~1 kB a step at 15 members, so 10^4 episodes of 500 steps are ~5 GB); more is refused
+MAX_ROLLOUT_EPISODES = 10_000
+#: episodes of one evaluation cell (groups x episodes per group); results are per episode
+MAX_CELL_EPISODES = 100_000
+
+
+def check_counts(cfg: PipelineConfig) -> None:
+    """Refuse episode counts that would exhaust memory, before any work (the bound named)."""
+    r, ev = cfg.rollouts, cfg.evaluation
+    if r.n_episodes > MAX_ROLLOUT_EPISODES:
+        raise ConfigError(
+            f"rollouts.n_episodes = {r.n_episodes} exceeds the bound {MAX_ROLLOUT_EPISODES} "
+            "(every recorded episode is held in memory until the file is written). Fix: "
+            f"record at most {MAX_ROLLOUT_EPISODES} (e.g. --rollout-episodes 500)."
+        )
+    per_cell = ev.n_groups * ev.episodes_per_group
+    if per_cell > MAX_CELL_EPISODES:
+        raise ConfigError(
+            f"evaluation.n_groups x episodes_per_group = {ev.n_groups} x "
+            f"{ev.episodes_per_group} = {per_cell} exceeds the bound {MAX_CELL_EPISODES} "
+            f"episodes per cell. Fix: lower --groups or --episodes (at most "
+            f"{MAX_CELL_EPISODES} together)."
+        )
 
 
 @dataclass(frozen=True)
@@ -29,7 +58,8 @@ class RolloutSet:
 
     Attributes:
         sigma2: per episode a `(T_e, A)` array; success `(E,)` bool; violation_kind per episode
-        (None if none); length `(E,)` int; seed `(E,)` int; attrs: the file's data attrs.
+        (None if none); length `(E,)` int; seed `(E,)` int; attrs: the file's data attrs;
+        checkpoint_hash / estimator: what the file is bound to (root attrs).
     """
 
     path: Path
@@ -39,11 +69,8 @@ class RolloutSet:
     length: np.ndarray
     seed: np.ndarray
     attrs: dict[str, Any]
-
-    @property
-    def checkpoint_hash(self) -> str | None:
-        value = self.attrs.get("checkpoint_hash") or None
-        return str(value) if value else None
+    checkpoint_hash: str | None = None
+    estimator: EstimatorIdentity | None = None
 
     def padded(self, components: list[int]) -> np.ndarray:
         """`(E, T_max, len(components))` sigma2, zero-padded past each episode's end."""
@@ -56,16 +83,26 @@ class RolloutSet:
 
 def rollout_shard(
     cfg_data: dict[str, Any], simulator: str, task: str, size: int, seeds: list[int]
-) -> tuple[str | None, list[EpisodeResult]]:
-    """One shard of rollouts (a picklable executor task): `(checkpoint_hash, episodes)`."""
+) -> tuple[tuple[str | None, dict[str, Any] | None], list[EpisodeResult]]:
+    """One shard of rollouts (a picklable executor task):
+    `((checkpoint_hash, identity as a dict or None), episodes)`."""
     cfg = PipelineConfig.model_validate(cfg_data)
     env = make_env(cfg, simulator, task, min(cfg.rollouts.n_envs, len(seeds)))
     try:
         est = make_estimator(cfg, simulator, task, size)
         episodes = run_episodes(env, EnsemblePolicy(est), seeds, record=True)
-        return getattr(est, "checkpoint_hash", None), episodes
+        return _identity_of(est), episodes
     finally:
         env.close()
+
+
+def _identity_of(est: Any) -> tuple[str | None, dict[str, Any] | None]:
+    # `identity` is the ensemble's structured record; other estimators name only a hash
+    ident = getattr(est, "identity", None)
+    key = getattr(est, "checkpoint_hash", None)
+    if isinstance(ident, EstimatorIdentity):
+        return ident.key(), ident.model_dump(mode="json")
+    return (str(key) if key else None), None
 
 
 def collect_rollouts(
@@ -80,6 +117,7 @@ def collect_rollouts(
 
     Episode i uses seed ``cfg.rollouts.seed + i``. Shards run on `cfg.executor`.
     """
+    check_counts(cfg)
     r = cfg.rollouts
     seeds = [r.seed + i for i in range(r.n_episodes)]
     n_shards = min(r.shards, len(seeds))
@@ -101,9 +139,10 @@ def collect_rollouts(
             f"{failed[0].key}: {failed[0].error}. Nothing was written; rerun the command."
         )
     episodes = [ep for o in outcomes for ep in o.result[1]]
-    est_hash = outcomes[0].result[0]
+    est_hash, ident = outcomes[0].result[0]
     tag = rollouts_hash(cfg, simulator, task, size)
-    return write_rollouts(out, episodes, cfg, simulator, task, size, est_hash, tag)
+    identity = EstimatorIdentity.model_validate(ident) if ident is not None else None
+    return write_rollouts(out, episodes, cfg, simulator, task, size, est_hash, tag, identity)
 
 
 def rollouts_hash(cfg: PipelineConfig, simulator: str, task: str, size: int) -> str:
@@ -144,10 +183,12 @@ def write_rollouts(
     size: int,
     checkpoint_hash: str | None,
     tag: str = "",
+    estimator: EstimatorIdentity | None = None,
 ) -> Path:
     """Write recorded episodes atomically (robomimic layout + the extra datasets).
 
-    `tag` (stored as ``data.attrs['pipeline_hash']``) identifies the settings that made them.
+    `tag` (stored as ``data.attrs['pipeline_hash']``) identifies the settings that made them;
+    `checkpoint_hash` / `estimator` go to the root attributes (spec/CALIBRATION.md §3).
     """
     import h5py
 
@@ -185,11 +226,11 @@ def write_rollouts(
     with atomic_path(target) as tmp:
         write_robomimic(tmp, demos, env_args)
         with h5py.File(tmp, "a") as fh:
+            write_rollouts_identity(fh, checkpoint_hash, estimator)
             data = fh["data"]
             data.attrs["simulator"] = simulator
             data.attrs["task"] = task
             data.attrs["size"] = int(size)
-            data.attrs["checkpoint_hash"] = checkpoint_hash or ""
             data.attrs["pipeline_hash"] = tag
             for i, ep in enumerate(episodes):
                 grp = data[f"demo_{i}"]
@@ -209,31 +250,28 @@ def write_rollouts(
 
 
 def load_rollouts(path: str | os.PathLike[str]) -> RolloutSet:
-    """Read a rollouts file's per-episode variance and outcomes."""
-    import h5py
-
+    """Read a rollouts file's per-episode variance and outcomes (the calibration reader's
+    HDF5 part plus the pipeline's per-episode attrs)."""
     p = Path(path)
     if not p.exists():
         raise DatasetError(f"{p}: rollouts file not found. Fix: run `safechem-shield rollouts`.")
-    with h5py.File(p, "r") as fh:
-        data = fh["data"]
-        names = sorted(
-            (k for k in data.keys() if k.startswith("demo_")), key=lambda k: int(k.split("_")[1])
-        )
-        sig, succ, kinds, lens, seeds = [], [], [], [], []
-        for name in names:
-            grp = data[name]
-            if "sigma2" not in grp:
-                raise DatasetError(
-                    f"{p}: {name} has no 'sigma2' dataset; this is a plain demo file, not "
-                    "rollouts. Fix: run `safechem-shield rollouts` to record them."
-                )
-            sig.append(np.asarray(grp["sigma2"][()], dtype=np.float64))
-            succ.append(bool(grp.attrs["success"]))
-            kinds.append(str(grp.attrs["violation_kind"]) or None)
-            lens.append(int(grp.attrs["length"]))
-            seeds.append(int(grp.attrs["seed"]))
-        attrs = {k: (v.item() if hasattr(v, "item") else v) for k, v in data.attrs.items()}
+    ro = read_rollouts_hdf5(p)
+    sig, succ, kinds, lens, seeds = [], [], [], [], []
+    for ep in ro.episodes:
+        if not ep.name.startswith("demo_"):
+            continue
+        missing = [k for k in ("violation_kind", "length", "seed") if k not in ep.attrs]
+        if missing:
+            raise DatasetError(
+                f"{p}: data/{ep.name} lacks the attributes {missing}; this is not a pipeline "
+                "rollouts file. Fix: record it with `safechem-shield rollouts` (or calibrate "
+                "it without --grid)."
+            )
+        sig.append(ep.sigma2)
+        succ.append(ep.success)
+        kinds.append(str(ep.attrs["violation_kind"]) or None)
+        lens.append(int(ep.attrs["length"]))
+        seeds.append(int(ep.attrs["seed"]))
     return RolloutSet(
         p,
         sig,
@@ -241,5 +279,7 @@ def load_rollouts(path: str | os.PathLike[str]) -> RolloutSet:
         kinds,
         np.array(lens, dtype=np.int64),
         np.array(seeds, dtype=np.int64),
-        attrs,
+        ro.data_attrs,
+        ro.checkpoint_hash,
+        ro.estimator,
     )

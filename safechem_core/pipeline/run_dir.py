@@ -12,22 +12,54 @@ Layout::
     RUN/compare/                            the cross-simulator comparison
     RUN/report.html                         everything above on one offline page
 
-Everything is written atomically; the manifest is rewritten after each stage.
+Everything is written atomically; the manifest is rewritten after each stage. A command that
+writes a run holds `RunDir.session()`: the run's advisory lock (``RUN/.lock``: two runs into
+one directory would interleave their artifacts), checked before any work (not the filesystem
+root, not a foreign non-empty directory, writable, no symlink leading out of the run) and the
+temporary files of killed writers removed.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
+from typing import IO, Any
 
-from ..atomic import write_json
+from ..atomic import check_writable_dir, clean_stale_temps, write_json
 from ..datasets import file_sha256
 from ..errors import ConfigError
 from ..schemas import load_model, validate_model
 from .config import PipelineConfig, RunManifest, StageRecord, config_hash
+
+LOCK_NAME = ".lock"
+#: entries whose presence marks a directory as a run (or one being started)
+_RUN_ENTRIES = {
+    "config.json",
+    "manifest.json",
+    LOCK_NAME,
+    "demos",
+    "checkpoints",
+    "rollouts",
+    "calibration",
+    "evaluation",
+}
+
+
+def _unlock(fh: IO[Any] | None) -> None:
+    if fh is None:
+        return
+    import fcntl
+
+    with contextlib.suppress(OSError):
+        fh.seek(0)
+        fh.truncate()
+        fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+    fh.close()
 
 
 def _now() -> str:
@@ -103,11 +135,98 @@ class RunDir:
 
     @property
     def evaluation(self) -> Path:
-        return self.root / "evaluation"
+        return self.inside("evaluation")
 
     @property
     def compare(self) -> Path:
-        return self.root / "compare"
+        return self.inside("compare")
+
+    @property
+    def lock_path(self) -> Path:
+        return self.root / LOCK_NAME
+
+    # ------------------------------------------------------------------ session
+
+    @contextlib.contextmanager
+    def session(self, *, create: bool = True) -> Iterator[RunDir]:
+        """Check the directory, take its lock and clean stale temporary files, for one command.
+
+        Raises:
+            ConfigError: the directory is the filesystem root, a foreign non-empty directory,
+                not writable, holds a symlink that leads out of it, or another process holds
+                the lock (its pid is named).
+        """
+        self.check(create=create)
+        fh = self._lock()
+        try:
+            clean_stale_temps(self.root, recursive=True)
+            yield self
+        finally:
+            _unlock(fh)
+
+    def check(self, *, create: bool = True) -> None:
+        """The checks of `session` that need no lock (also usable on their own)."""
+        res = self.root.resolve()
+        if res.parent == res:
+            raise ConfigError(
+                f"run directory {str(self.root)!r} is the filesystem root; a run writes "
+                "config.json, rollouts/, evaluation/... into it. Fix: --out runs/NAME."
+            )
+        if self.root.exists() and not self.root.is_dir():
+            raise ConfigError(
+                f"run directory {self.root} exists and is not a directory. Fix: choose another "
+                "--out."
+            )
+        if self.root.is_dir() and not self._looks_like_run():
+            entries = sorted(os.listdir(self.root))
+            raise ConfigError(
+                f"run directory {self.root} is not empty and is not a run directory (it holds "
+                f"{entries[:5]}{'...' if len(entries) > 5 else ''}, no config.json); writing a "
+                "run there would mix it with other files. Fix: choose a new or empty --out."
+            )
+        if not create and not self.root.is_dir():
+            raise ConfigError(f"{self.root}: not found. Fix: check the run directory.")
+        check_writable_dir(self.root, option="run directory")
+        self._check_links()
+
+    def _looks_like_run(self) -> bool:
+        names = set(os.listdir(self.root))
+        return not names or bool(names & _RUN_ENTRIES)
+
+    def _check_links(self) -> None:
+        root = self.root.resolve()
+        for folder, dirs, files in os.walk(self.root):
+            for name in [*dirs, *files]:
+                p = Path(folder) / name
+                if p.is_symlink() and not p.resolve().is_relative_to(root):
+                    raise ConfigError(
+                        f"{p} is a symlink to {os.readlink(p)}, outside the run directory "
+                        f"{root}; the run would read or write there. Fix: replace the link by "
+                        "a real directory (or copy the file) inside the run."
+                    )
+
+    def _lock(self) -> IO[Any] | None:
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - Windows: no advisory lock
+            return None
+        fh = open(self.lock_path, "a+", encoding="utf-8")
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            fh.seek(0)
+            holder = fh.read().strip() or "?"
+            fh.close()
+            raise ConfigError(
+                f"run directory {self.root} is in use by another safechem-shield process (pid "
+                f"{holder}); two runs into one directory would interleave their artifacts. "
+                "Fix: wait for it to finish, or use another --out."
+            ) from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"{os.getpid()}\n")
+        fh.flush()
+        return fh
 
     @property
     def report(self) -> Path:

@@ -57,7 +57,10 @@ def test_rollouts_file_is_robomimic_plus_extras(tmp_path) -> None:
     assert ro.seed.tolist() == list(range(5, 14))
     with h5py.File(path, "r") as fh:
         data = fh["data"]
-        assert data.attrs["checkpoint_hash"].endswith("+members=3")
+        # the estimator binding is on the root, where spec/CALIBRATION.md and the reader look
+        assert fh.attrs["checkpoint_hash"].endswith("+members=3")
+        assert "checkpoint_hash" not in data.attrs
+        assert ro.checkpoint_hash == fh.attrs["checkpoint_hash"]
         for i in range(9):
             g = data[f"demo_{i}"]
             t = int(g.attrs["length"])
