@@ -55,7 +55,7 @@ def bench(
     est = make_estimator(cfg, sim, task, size)
     backup = TimedBackup(make_backup(cfg, sim, task))
     switcher = make_switcher(
-        cfg, (th.window if th else None) or 10, (th.n_peaks if th else None) or 8
+        cfg, {"window": th.window or 10, "n_peaks": th.n_peaks or 8} if th else None
     )
     q = cfg.grid.quantile
     shield = Shield(est, switcher, backup, th, quantile=q)  # type: ignore[arg-type]

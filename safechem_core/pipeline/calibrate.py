@@ -27,7 +27,9 @@ from ..errors import CalibrationError
 from ..plugins import get_host
 from ..schemas import Thresholds
 from ..switching import detect
+from .components import make_switcher
 from .config import CalibrationReport, GridCell, PipelineConfig
+from .grid import switcher_grid
 from .rollouts import RolloutSet, load_rollouts
 from .tables import csv_table, markdown_table
 
@@ -195,8 +197,7 @@ def choose(cells: list[GridCell]) -> GridCell:
             round(c.f1, 12),
             -c.false_alarm_rate,
             c.lead_time_steps or 0.0,
-            c.window,
-            c.n_peaks,
+            tuple(c.settings.values()) if c.settings else (c.window or 0, c.n_peaks or 0),
         ),
     )
 
@@ -233,17 +234,18 @@ def calibrate_rollouts(
         samples, tuple(cfg.quantiles), ro.checkpoint_hash, components=comps, episodes=nominal_eps
     )
     theta = thresholds.theta_for(cfg.grid.quantile)
-    cells = grid_search(
-        episodes, theta, comps, cfg.grid.windows, cfg.grid.n_peaks, cfg.grid.min_components
-    )
+    obs = None if from_demos or not make_switcher(cfg).needs_obs else _rollout_obs(ro)
+    cells = switcher_grid(cfg, episodes, theta, comps, obs)
     best = choose(cells)
-    thresholds = thresholds.model_copy(update={"window": best.window, "n_peaks": best.n_peaks})
+    thresholds = thresholds.model_copy(
+        update={k: best.settings[k] for k in ("window", "n_peaks") if k in best.settings}
+    )
     th_path = out / "thresholds.json"
     thresholds.save(th_path)
+    names = list(best.settings)
     rows = [
         [
-            c.window,
-            c.n_peaks,
+            *(c.settings.get(n) for n in names),
             c.detection_rate,
             c.false_alarm_rate,
             c.f1,
@@ -254,8 +256,7 @@ def calibrate_rollouts(
         for c in cells
     ]
     head = [
-        "window",
-        "n_peaks",
+        *names,
         "detection_rate",
         "false_alarm_rate",
         "F1",
@@ -287,6 +288,8 @@ def calibrate_rollouts(
         grid=cells,
         window=best.window,
         n_peaks=best.n_peaks,
+        switcher=cfg.switcher.name,
+        settings=best.settings,
         chosen_f1=best.f1,
     )
     from ..atomic import write_json
@@ -298,6 +301,14 @@ def calibrate_rollouts(
         label = "success + demos (teacher-forced)" if from_demos else "success"
         density_figure(episodes, thresholds, comps, out / "density.png", nominal_label=label)
     return report
+
+
+def _rollout_obs(ro: RolloutSet) -> list[np.ndarray]:
+    """The rollouts' observations `(T, 29)` per episode (for switchers that read them)."""
+    from ..datasets import read_robomimic
+
+    episodes = read_robomimic(ro.path, with_hash=False).episodes
+    return [np.asarray(ep.obs, dtype=np.float64) for ep in episodes]
 
 
 def _rel(path: Path, root: Path) -> str:

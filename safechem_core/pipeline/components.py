@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..errors import ConfigError
-from ..interfaces import BackupController, TaskEnv, UncertaintyEstimator
+from ..interfaces import BackupController, Switcher, TaskEnv, UncertaintyEstimator
 from ..plugins import get_host
 from .config import PipelineConfig
 
@@ -61,17 +61,17 @@ def make_backup(cfg: PipelineConfig, simulator: str, task: str) -> BackupControl
     return backup
 
 
-def make_switcher(cfg: PipelineConfig, window: int, n_peaks: int) -> Any:
-    """The configured switcher with the calibrated window and n_peaks, where it has them
-    (a switcher without such settings, e.g. ``progress``, gets only those it declares)."""
+def make_switcher(cfg: PipelineConfig, settings: dict[str, Any] | None = None) -> Switcher:
+    """The configured switcher: its config, with the grid's chosen `settings` over it, and the
+    pipeline's ``min_components`` / ``latch`` where it has such fields (a switcher without
+    them, e.g. ``progress``, gets only what it declares)."""
     host = get_host()
-    fields = host.config_model("switcher", cfg.switcher).model_fields
-    settings = {
-        "window": window,
-        "n_peaks": n_peaks,
-        "min_components": cfg.grid.min_components,
-        "latch": cfg.latch,
-    }
-    return host.create(
-        "switcher", cfg.switcher, **{k: v for k, v in settings.items() if k in fields}
+    ref = cfg.switcher
+    fields = host.config_model("switcher", ref.name).model_fields
+    merged: dict[str, Any] = {"min_components": cfg.grid.min_components, "latch": cfg.latch}
+    merged.update(ref.config)
+    merged.update(settings or {})
+    sw: Switcher = host.create(
+        "switcher", ref.name, **{k: v for k, v in merged.items() if k in fields}
     )
+    return sw

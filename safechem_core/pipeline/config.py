@@ -62,8 +62,16 @@ class RolloutSettings(StrictModel):
 class GridSettings(StrictModel):
     """The switching-logic grid search (paper: w in {8, 9, 10}, n_peaks in 1..10, theta_0.90)."""
 
-    windows: list[int] = Field(default_factory=lambda: list(PAPER_WINDOWS), min_length=1)
-    n_peaks: list[int] = Field(default_factory=lambda: list(PAPER_N_PEAKS), min_length=1)
+    windows: list[int] = Field(
+        default_factory=lambda: list(PAPER_WINDOWS), min_length=1, description="'window' values"
+    )
+    n_peaks: list[int] = Field(
+        default_factory=lambda: list(PAPER_N_PEAKS), min_length=1, description="'n_peaks' values"
+    )
+    values: dict[str, list[Any]] = Field(
+        default_factory=dict,
+        description="values of other grid settings a switcher declares, e.g. {'stall_s': [2, 3]}",
+    )
     quantile: float = Field(0.90, gt=0.0, lt=1.0, description="theta_q the grid detects with")
     min_components: int = Field(3, ge=1, description="paper: more than two components")
 
@@ -181,7 +189,11 @@ class PipelineConfig(StrictModel):
     backup_by_simulator: dict[str, ComponentRef] = Field(
         default_factory=dict, description="simulator -> backup, overriding `backup`"
     )
-    switcher: str = "peak-window"
+    switcher: ComponentRef = Field(
+        default_factory=lambda: ComponentRef(name="peak-window"),
+        description="the switcher and its config (a bare name is accepted); the grid searches "
+        "the settings it declares (`Switcher.grid_settings`), the rest come from this config",
+    )
     calibrator: ComponentRef = Field(default_factory=lambda: ComponentRef(name="kde"))
     quantiles: list[float] = Field(default_factory=lambda: list(DEFAULT_QUANTILES))
     components: list[int] = Field(default_factory=lambda: list(range(7)))
@@ -205,6 +217,11 @@ class PipelineConfig(StrictModel):
                     f"{self.quantiles}; add it there"
                 )
         return self
+
+    @field_validator("switcher", mode="before")
+    @classmethod
+    def _switcher_by_name(cls, v: Any) -> Any:
+        return {"name": v, "config": {}} if isinstance(v, str) else v
 
     @model_validator(mode="after")
     def _held_out(self) -> PipelineConfig:
@@ -234,10 +251,13 @@ class PipelineConfig(StrictModel):
 
 
 class GridCell(StrictModel):
-    """One (window, n_peaks) cell of the calibration grid."""
+    """One cell of the calibration grid: values of the switcher's grid settings."""
 
-    window: int
-    n_peaks: int
+    window: int | None = None
+    n_peaks: int | None = None
+    settings: dict[str, Any] = Field(
+        default_factory=dict, description="the switcher's grid settings in this cell"
+    )
     detection_rate: float = Field(description="detected failed episodes / failed episodes")
     false_alarm_rate: float = Field(description="detected successful / successful episodes")
     f1: float
@@ -281,8 +301,12 @@ class CalibrationReport(StrictModel):
     n_nominal_demos: int = Field(0, description="demonstrations replayed (source 'demos')")
     nominal_demos: str | None = Field(None, description="their file (relative to the run)")
     nominal_demos_sha256: str | None = None
-    window: int = Field(description="the chosen window")
-    n_peaks: int = Field(description="the chosen n_peaks")
+    window: int | None = Field(None, description="the chosen window (peak-window)")
+    n_peaks: int | None = Field(None, description="the chosen n_peaks (peak-window)")
+    switcher: str = Field("peak-window", description="the switcher the grid was run for")
+    settings: dict[str, Any] = Field(
+        default_factory=dict, description="the chosen cell's grid settings"
+    )
     chosen_f1: float
 
 

@@ -42,7 +42,9 @@ from ..metrics.events import FailureEvents
 from ..plugins import get_host
 from ..progress import task_potential
 from ..schemas import Thresholds
+from .components import make_switcher
 from .config import DetectorMetrics, PipelineConfig
+from .grid import chosen_settings
 from .traces import TRACES_SUFFIX, TestTraces, load_traces
 
 #: steps of the burn-in variant: the members start from a zero LSTM state and disagree most in
@@ -166,13 +168,14 @@ def test_traces_of(cell_dir: Path, cell_ids: list[str]) -> TestTraces | None:
     return load_traces(paths)
 
 
-def _calibration_f1(th_path: Path, window: int | None, n_peaks: int | None) -> float | None:
+def _calibration_f1(th_path: Path, settings: dict[str, Any]) -> float | None:
     cal = th_path.parent / "calibration.json"
     if not cal.exists():
         return None
     data = json.loads(cal.read_text(encoding="utf-8"))
     for c in data.get("grid", []):
-        if c["window"] == window and c["n_peaks"] == n_peaks:
+        cell = c.get("settings") or {"window": c.get("window"), "n_peaks": c.get("n_peaks")}
+        if all(cell.get(k) == v for k, v in settings.items()):
             return float(c["f1"])
     return None
 
@@ -192,35 +195,32 @@ def detectors_for(
     pots = [task_potential(o) for o in traces.obs]
     events = failure_events(traces.success, traces.violation, traces.length, pots)
     host = get_host()
-    w = th.window if th.window is not None else 10
-    k = th.n_peaks if th.n_peaks is not None else 8
+    chosen = chosen_settings(th_path) or {
+        "window": th.window if th.window is not None else 10,
+        "n_peaks": th.n_peaks if th.n_peaks is not None else 8,
+    }
+    w = int(chosen.get("window", 0))
+    name = cfg.switcher.name
     base = {"simulator": sim, "task": task, "size": size}
     out = []
     quantiles = [float(q) for q in cfg.evaluation.thresholds if q != "none"]
 
     def peak(theta_rec: Thresholds, q: float, label: str, burn_in: int = 0) -> DetectorMetrics:
-        fields: dict[str, Any] = {"window": w, "n_peaks": k}
-        fields.update({"min_components": cfg.grid.min_components, "latch": True})
-        if burn_in:
-            fields["burn_in"] = burn_in
-        known = host.config_model("switcher", cfg.switcher).model_fields
-        fields = {key: v for key, v in fields.items() if key in known}
-        sw = host.create("switcher", cfg.switcher, **fields)
+        settings = dict(chosen, **({"burn_in": burn_in} if burn_in else {}))
+        sw = make_switcher(cfg, settings)
         score, first = replay(sw, traces, theta_rec.theta_for(q), comps)
-        head = dict(base, threshold=q, settings=fields, calibrator=label)
-        head["detector"] = f"{cfg.switcher} w={w} n_peaks={k}" + (
-            f" burn_in={burn_in}" if burn_in else ""
-        )
+        head = dict(base, threshold=q, settings=settings, calibrator=label)
+        head["detector"] = f"{name} " + " ".join(f"{k}={v}" for k, v in settings.items())
         head["score"] = "max over steps of the switcher's score (fires at >= 1)"
         if burn_in == 0 and label == cfg.calibrator.name and q == cfg.grid.quantile:
-            head["calibration_f1"] = _calibration_f1(th_path, w, k)
+            head["calibration_f1"] = _calibration_f1(th_path, chosen)
         head["statement"] = _bound_statement(theta_rec, w, burn_in, cfg.grid.min_components)
         return score_metrics(head, traces, events, score, first)
 
     for q in quantiles:
         out.append(peak(th, q, cfg.calibrator.name))
     q0 = cfg.grid.quantile if cfg.grid.quantile in quantiles else (quantiles or [0.9])[0]
-    if "burn_in" in host.config_model("switcher", cfg.switcher).model_fields:
+    if "burn_in" in host.config_model("switcher", name).model_fields:
         out.append(peak(th, q0, cfg.calibrator.name, burn_in=BURN_IN_STEPS))
     theta0 = th.theta_for(q0)
     signal = np.array(
@@ -266,19 +266,22 @@ def _any_of(
         (
             m
             for m in [shipped]
-            if m is not None and m.threshold == q and m.detector.startswith(cfg.switcher)
+            if m is not None and m.threshold == q and m.detector.startswith(cfg.switcher.name)
         ),
         None,
     )
+    known = host.config_model("switcher", cfg.switcher.name).model_fields
+    mine = {**cfg.switcher.config, **(peak.settings if peak else {})}
     children = [
-        {"name": cfg.switcher, "config": dict(peak.settings) if peak else {}},
+        {"name": cfg.switcher.name, "config": {k: v for k, v in mine.items() if k in known}},
         {"name": progress.detector, "config": dict(progress.settings)},
     ]
     sw = host.create("switcher", "any-of", switchers=children)
     score, first = replay(sw, traces, theta, comps)
     head = dict(
         simulator=progress.simulator, task=progress.task, size=progress.size, threshold=q,
-        detector=f"any-of({cfg.switcher}, {progress.detector})", calibrator=cfg.calibrator.name,
+        detector=f"any-of({cfg.switcher.name}, {progress.detector})",
+        calibrator=cfg.calibrator.name,
         settings={"switchers": children}, score="max of the children's scores",
     )  # fmt: skip
     rates = [m.fpr for m in (peak, progress) if m is not None and m.fpr is not None]

@@ -39,6 +39,7 @@ from .config import (
 from .detection import conformal_on_rollouts, run_detection
 from .detection_figures import write_detection_figures
 from .executors import run_tasks
+from .grid import chosen_settings
 from .outputs import write_detection_outputs, write_figures, write_tables
 from .runner import BackupPolicy, EnsemblePolicy, ShieldPolicy, run_episodes
 from .summary import (
@@ -157,11 +158,12 @@ def cell_specs(
                         "backup": cfg.backup_for(sim).model_dump(mode="json"),
                         "components": cfg.components,
                         "latch": cfg.latch,
-                        "switcher": cfg.switcher
+                        "switcher": cfg.switcher.model_dump(mode="json")
                         if mode != "progress"
                         else ev.progress_baseline.model_dump(mode="json")
                         if ev.progress_baseline is not None
                         else None,
+                        "switcher_settings": chosen_settings(th_path) if mode == "hybrid" else None,
                         "test_traces": mode == "ensemble",
                         "min_components": cfg.grid.min_components,
                         "estimator": None
@@ -194,8 +196,7 @@ def _policy(cfg: PipelineConfig, spec: dict[str, Any], backup: Any) -> tuple[Any
     th = Thresholds.load(spec["thresholds"]) if spec.get("thresholds") else None
     window = n_peaks = None
     if mode in ("hybrid", "random") and th is not None:
-        window = th.window if th.window is not None else 10
-        n_peaks = th.n_peaks if th.n_peaks is not None else 8
+        window, n_peaks = th.window, th.n_peaks
     switcher: Any
     if mode == "random":
         switcher = ScheduledSwitcher({int(k): v for k, v in spec["schedule"].items()})
@@ -203,7 +204,10 @@ def _policy(cfg: PipelineConfig, spec: dict[str, Any], backup: Any) -> tuple[Any
         ref = spec["switcher"]
         switcher = get_host().create("switcher", ref["name"], **ref["config"])
     else:
-        switcher = make_switcher(cfg, window or 10, n_peaks or 8)
+        settings = spec.get("switcher_settings")
+        if settings is None:  # thresholds from before the grid recorded its settings
+            settings = {"window": window or 10, "n_peaks": n_peaks or 8}
+        switcher = make_switcher(cfg, settings)
     shield = Shield(
         est,
         switcher,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -37,6 +37,8 @@ class PeakWindowSwitcher(Switcher):
             NaN included (the members start from a zero recurrent state and disagree most at
             the first steps; a non-finite variance is still a fault for the Shield).
     """
+
+    grid_settings: ClassVar[tuple[str, ...]] = ("window", "n_peaks")
 
     def __init__(
         self,
