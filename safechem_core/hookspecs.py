@@ -9,6 +9,20 @@ match the specs below, declared in the ``safechem`` entry-point group of its dis
 The SDK imports each entry point inside a guard (one broken plugin never stops the others),
 then calls its hooks. ``SAFECHEM_PLUGINS=a,b`` loads only those entry points;
 ``SAFECHEM_DISABLE_PLUGINS=c`` skips some.
+
+Names:
+
+* the core's own names (``kde``, ``peak-window``, ``toy``, ...) are reserved: a plugin that
+  registers one is listed as an error and ignored (it can never replace the built-in by
+  loading first); the entry-point name ``core`` is reserved too;
+* when two plugins register the same name, ``create(kind, name)`` refuses the bare name and
+  names both distributions; pick one as ``"name@distribution"`` (or ``"name@plugin"``, the
+  entry point's name), in Python (``create("switcher", "echo@my-dist")``) or in a config's
+  ``name`` field (``{"name": "echo@my-dist"}``);
+* a function marked ``@hookimpl`` whose name is no hook below (a misspelling), a
+  ``safechem_*`` function without the marker, and a hook whose arguments differ from its
+  spec are reported by ``safechem-shield plugins``; ``safechem-shield plugins --check``
+  exits 1 when anything is broken, for a plugin's CI.
 """
 
 from __future__ import annotations

@@ -1,7 +1,22 @@
-"""The plugin manager: entry-point discovery, guarded loading and the component registry."""
+"""The plugin manager: entry-point discovery, guarded loading and the component registry.
+
+Names are resolved in one place (`PluginHost._entry`), with three rules:
+
+* a name the core registers (plugin ``core``) is the core's: another plugin registering it is
+  listed as an error and ignored, whatever order the entry points load in;
+* a name two other plugins register is ambiguous: ``create()`` refuses the bare name and names
+  both distributions; the user picks one as ``name@distribution`` (or ``name@plugin``, the
+  entry point's name), in Python or in a config's ``name`` field;
+* hook implementations are checked against the specs when a plugin registers: a misspelled
+  ``@hookimpl`` (pluggy would call it never) and a ``safechem_*`` function without the marker
+  are listed as errors.
+
+``safechem-shield plugins --check`` exits non-zero when any row is an error.
+"""
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import importlib.metadata as md
 import os
@@ -21,6 +36,8 @@ ENTRY_POINT_GROUP = "safechem"
 ENV_ALLOW = "SAFECHEM_PLUGINS"
 ENV_DENY = "SAFECHEM_DISABLE_PLUGINS"
 BUILTIN_MODULE = "safechem_core.builtin"
+BUILTIN_PLUGIN = "core"
+HOOK_PREFIX = "safechem_"
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9_.-]*$")
 
 #: heavy modules -> the extra that installs them (for hints)
@@ -65,7 +82,24 @@ class _PluginInfo:
     distribution: str | None = None
     version: str | None = None
     collected: bool = False
+    builtin: bool = False
     names: list[tuple[str, str]] = field(default_factory=list)
+
+    def matches(self, pick: str) -> bool:
+        """Whether `pick` (from ``name@pick``) names this plugin or its distribution."""
+        want = _norm(pick)
+        return want == _norm(self.name) or (
+            self.distribution is not None and want == _norm(self.distribution)
+        )
+
+    def label(self) -> str:
+        dist = self.distribution or "no distribution"
+        return f"plugin {self.name!r} ({dist}{' ' + self.version if self.version else ''})"
+
+
+def _norm(name: str) -> str:
+    # distribution names compare case-insensitively with - _ . equivalent (PEP 503)
+    return re.sub(r"[-_.]+", "-", name).lower()
 
 
 class PluginHost:
@@ -92,13 +126,14 @@ class PluginHost:
         self.allow = _csv_env(env, ENV_ALLOW)
         self.deny = _csv_env(env, ENV_DENY) or set()
         self._lock = threading.RLock()
-        self._entries: dict[tuple[str, str], _Entry] = {}
+        #: every registration of each (kind, name), in registration order
+        self._entries: dict[tuple[str, str], list[_Entry]] = {}
         self._errors: list[Registration] = []
         self._plugins: dict[str, _PluginInfo] = {}
         if entrypoints:
             self._load_entrypoints()
-        if builtins and "core" not in self._plugins and self._selected("core"):
-            self.register_plugin(importlib.import_module(BUILTIN_MODULE), name="core")
+        if builtins and BUILTIN_PLUGIN not in self._plugins and self._selected(BUILTIN_PLUGIN):
+            self.register_plugin(importlib.import_module(BUILTIN_MODULE), name=BUILTIN_PLUGIN)
 
     # ------------------------------------------------------------------ loading
 
@@ -109,31 +144,63 @@ class PluginHost:
 
     def _load_entrypoints(self) -> None:
         for ep in sorted(md.entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
-            if not self._selected(ep.name) or ep.name in self._plugins:
+            if not self._selected(ep.name):
                 continue
             dist = getattr(ep, "dist", None)
             dist_name = dist.metadata["Name"] if dist is not None else None
             version = dist.version if dist is not None else None
-            try:
-                obj = ep.load()
-            except Exception as exc:  # a broken plugin must not stop the others
-                self._errors.append(
-                    Registration(
-                        kind="plugin",
-                        name=ep.name,
-                        factory=ep.value,
-                        plugin=ep.name,
-                        distribution=dist_name,
-                        version=version,
-                        status="error",
-                        error=f"{type(exc).__name__}: {exc}",
-                        hint=install_hint(exc)
-                        or "reinstall the plugin's distribution or disable it with "
-                        f"{ENV_DENY}={ep.name}",
-                    )
+            if ep.name in self._plugins and ep.name != BUILTIN_PLUGIN:
+                continue  # the same entry point seen twice on the path
+            if ep.name == BUILTIN_PLUGIN and ep.value != BUILTIN_MODULE:
+                self._plugin_error(
+                    ep.name,
+                    ep.value,
+                    dist_name,
+                    version,
+                    f"entry point name {BUILTIN_PLUGIN!r} is reserved for the SDK's builtins "
+                    f"({BUILTIN_MODULE}); this one points at {ep.value!r} and was not loaded",
+                    "rename the entry point in the plugin's pyproject.toml",
                 )
                 continue
-            self.register_plugin(obj, name=ep.name, distribution=dist_name, version=version)
+            if ep.name in self._plugins:
+                continue  # the SDK's own core entry point, seen twice
+            try:
+                obj = ep.load()
+                self.register_plugin(obj, name=ep.name, distribution=dist_name, version=version)
+            except Exception as exc:  # a broken plugin must not stop the others
+                self._plugin_error(
+                    ep.name,
+                    ep.value,
+                    dist_name,
+                    version,
+                    f"{type(exc).__name__}: {exc}",
+                    install_hint(exc)
+                    or "reinstall the plugin's distribution or disable it with "
+                    f"{ENV_DENY}={ep.name}",
+                )
+
+    def _plugin_error(
+        self,
+        name: str,
+        factory: str,
+        distribution: str | None,
+        version: str | None,
+        error: str,
+        hint: str,
+    ) -> None:
+        self._errors.append(
+            Registration(
+                kind="plugin",
+                name=name,
+                factory=factory,
+                plugin=name,
+                distribution=distribution,
+                version=version,
+                status="error",
+                error=error,
+                hint=hint,
+            )
+        )
 
     def register_plugin(
         self,
@@ -143,13 +210,72 @@ class PluginHost:
         distribution: str | None = None,
         version: str | None = None,
     ) -> str:
-        """Register a plugin object (module, class or instance with `@hookimpl` functions)."""
+        """Register a plugin object (module, class or instance with `@hookimpl` functions).
+
+        Raises:
+            PluginError: the name is taken, or a hook's arguments do not match its spec.
+        """
         with self._lock:
-            plugin_name = self.pm.register(plugin, name=name)
+            try:
+                plugin_name = self.pm.register(plugin, name=name)
+            except pluggy.PluginValidationError as exc:
+                raise PluginError(
+                    f"plugin {name!r}: {exc}. Fix: the hook must take the arguments its spec "
+                    "declares (safechem_core.hookspecs), e.g. safechem_register(register)."
+                ) from None
+            except ValueError as exc:  # pluggy: the name or the object is already registered
+                raise PluginError(f"plugin {name!r} cannot be registered: {exc}") from None
             if plugin_name is None:
                 raise PluginError(f"plugin {name!r} is blocked or already registered")
-            self._plugins[plugin_name] = _PluginInfo(plugin_name, distribution, version)
+            info = _PluginInfo(
+                plugin_name,
+                distribution,
+                version,
+                builtin=plugin_name == BUILTIN_PLUGIN
+                and getattr(plugin, "__name__", None) == BUILTIN_MODULE,
+            )
+            self._plugins[plugin_name] = info
+            self._check_hooks(plugin, info)
             return plugin_name
+
+    def _check_hooks(self, plugin: object, info: _PluginInfo) -> None:
+        """Record hook implementations pluggy would never call (why: a misspelled hook makes a
+        plugin silently register nothing)."""
+        specs = sorted(n for n in dir(hookspecs) if n.startswith(HOOK_PREFIX))
+        for caller in self.pm.get_hookcallers(plugin) or []:
+            if caller.has_spec():
+                continue
+            for impl in caller.get_hookimpls():
+                if impl.plugin is plugin and not impl.optionalhook:
+                    self._hook_error(info, caller.name, "is not a hook of the SDK", specs)
+        for attr in dir(plugin):
+            if not attr.startswith(HOOK_PREFIX):
+                continue
+            value = getattr(plugin, attr, None)
+            if callable(value) and self.pm.parse_hookimpl_opts(plugin, attr) is None:
+                self._hook_error(info, attr, "is not marked @hookimpl; pluggy ignores it", specs)
+
+    def _hook_error(self, info: _PluginInfo, attr: str, problem: str, specs: list[str]) -> None:
+        close = difflib.get_close_matches(attr, specs, n=1)
+        if attr in specs:
+            hint = "decorate it with safechem_core.hookspecs.hookimpl"
+        elif close:
+            hint = f"rename it {close[0]!r} (the hook it looks like)"
+        else:
+            hint = f"the hooks are {specs}; mark helpers optionalhook=True or rename them"
+        self._errors.append(
+            Registration(
+                kind="plugin",
+                name=info.name,
+                factory=attr,
+                plugin=info.name,
+                distribution=info.distribution,
+                version=info.version,
+                status="error",
+                error=f"function {attr!r} {problem}",
+                hint=hint,
+            )
+        )
 
     def unregister_plugin(self, name: str) -> None:
         """Remove a plugin and everything it registered."""
@@ -159,7 +285,11 @@ class PluginHost:
                 raise PluginError(f"no plugin named {name!r} is registered")
             self.pm.unregister(name=name)
             for key in info.names:
-                self._entries.pop(key, None)
+                rest = [e for e in self._entries.get(key, []) if e.registration.plugin != name]
+                if rest:
+                    self._entries[key] = rest
+                else:
+                    self._entries.pop(key, None)
             self._errors = [r for r in self._errors if r.plugin != name]
 
     def _collect(self) -> None:
@@ -208,9 +338,8 @@ class PluginHost:
                 isinstance(config, type) and issubclass(config, StrictModel)
             ):
                 problem = f"config {config!r} must be a StrictModel subclass"
-            elif (kind, name) in self._entries:
-                other = self._entries[(kind, name)].registration.plugin
-                problem = f"{kind} {name!r} is already registered by plugin {other!r}"
+            elif (kind, name) in info.names:
+                problem = f"{kind} {name!r} is registered twice by plugin {info.name!r}"
             factory_str = factory if isinstance(factory, str) else _qualified_name(factory)
             reg = Registration(
                 kind=kind if isinstance(kind, str) else repr(kind),
@@ -227,30 +356,86 @@ class PluginHost:
             if problem:
                 self._errors.append(reg)
                 return
-            self._entries[(kind, name)] = _Entry(reg, factory, config or EmptyConfig)
+            self._entries.setdefault((kind, name), []).append(
+                _Entry(reg, factory, config or EmptyConfig)
+            )
             info.names.append((kind, name))
 
         return register
 
     # ------------------------------------------------------------------ queries
 
+    def _info(self, entry: _Entry) -> _PluginInfo:
+        return self._plugins[entry.registration.plugin]
+
+    def _conflict(self, key: tuple[str, str]) -> tuple[_Entry | None, list[tuple[_Entry, str]]]:
+        """(the entry a bare name resolves to or None, [(entry, why it is refused)])."""
+        kind, name = key
+        cands = self._entries.get(key, [])
+        core = [e for e in cands if self._info(e).builtin]
+        if core:
+            others = [e for e in cands if e is not core[0]]
+            why = (
+                f"{kind} {name!r} is a built-in of the SDK (plugin {BUILTIN_PLUGIN!r}); a plugin "
+                "cannot shadow it, so this registration is ignored"
+            )
+            return core[0], [(e, why) for e in others]
+        if len(cands) > 1:
+            labels = " and ".join(self._info(e).label() for e in cands)
+            why = (
+                f"{kind} {name!r} is registered by {labels}; create() refuses the bare name "
+                "rather than guess"
+            )
+            return None, [(e, why) for e in cands]
+        return (cands[0] if cands else None), []
+
+    def _qualified(self, entry: _Entry) -> str:
+        info = self._info(entry)
+        return f"{entry.registration.name}@{info.distribution or info.name}"
+
     def registrations(self, kind: str | None = None) -> list[Registration]:
         """Every registration (ok and failed), sorted by kind and name."""
         self._collect()
-        rows = [e.registration for e in self._entries.values()] + list(self._errors)
+        rows = list(self._errors)
+        for key, cands in self._entries.items():
+            winner, refused = self._conflict(key)
+            bad = {id(e): why for e, why in refused}
+            for e in cands:
+                reg = e.registration
+                if id(e) in bad:
+                    hint = (
+                        "rename it in the plugin (built-in names are reserved)"
+                        if winner is not None
+                        else f"rename it in the plugin, or pick it as {self._qualified(e)!r}"
+                    )
+                    reg = reg.model_copy(
+                        update={"status": "error", "error": bad[id(e)], "hint": hint}
+                    )
+                rows.append(reg)
         if kind is not None:
             rows = [r for r in rows if r.kind == kind]
         return sorted(rows, key=lambda r: (r.kind, r.name, r.plugin))
 
+    def problems(self) -> list[Registration]:
+        """The rows of `registrations` that are errors (what ``plugins --check`` reports)."""
+        return [r for r in self.registrations() if r.status == "error"]
+
     def available(self, kind: str | None = None) -> dict[str, list[str]] | list[str]:
-        """Names of working registrations: a list for one kind, else a dict kind -> names."""
+        """Names that `create` accepts: a list for one kind, else a dict kind -> names.
+
+        A name two plugins register appears only qualified (``name@distribution``)."""
         self._collect()
         if kind is not None:
             _check_kind(kind)
-            return sorted(n for (k, n) in self._entries if k == kind)
         out: dict[str, list[str]] = {k: [] for k in KINDS}
-        for k, n in self._entries:
-            out[k].append(n)
+        for key, cands in self._entries.items():
+            winner, _ = self._conflict(key)
+            if winner is not None:
+                out[key[0]].append(key[1])
+            else:
+                out[key[0]].extend(self._qualified(e) for e in cands)
+        if kind is not None:
+            return sorted(out[kind])
         return {k: sorted(v) for k, v in out.items()}
 
     def config_model(self, kind: str, name: str) -> type[StrictModel]:
@@ -258,21 +443,40 @@ class PluginHost:
         return self._entry(kind, name).config
 
     def _entry(self, kind: str, name: str) -> _Entry:
+        """The registration `name` (or ``name@distribution``) resolves to."""
         self._collect()
         _check_kind(kind)
-        entry = self._entries.get((kind, name))
-        if entry is None:
-            known = self.available(kind)
-            failed = [r for r in self._errors if r.name == name]
-            extra = ""
-            if failed:
-                r = failed[0]
-                extra = f" A plugin named {name!r} failed to load: {r.error}. Fix: {r.hint}."
+        base, at, pick = name.partition("@")
+        cands = self._entries.get((kind, base), [])
+        if at:
+            chosen = [e for e in cands if self._info(e).matches(pick)]
+            if len(chosen) == 1:
+                return chosen[0]
+            offered = [self._qualified(e) for e in cands]
             raise UnknownComponentError(
-                f"no {kind} named {name!r} is registered; known {kind}s: {known}.{extra} "
-                "See `safechem-shield plugins`."
+                f"no {kind} {base!r} from a plugin or distribution named {pick!r}; "
+                f"{'it is registered as ' + str(offered) if offered else 'nobody registers it'}."
+                " See `safechem-shield plugins`."
             )
-        return entry
+        winner, refused = self._conflict((kind, base))
+        if winner is not None:
+            return winner
+        if refused:
+            options = " or ".join(repr(self._qualified(e)) for e, _ in refused)
+            raise PluginError(
+                f"{refused[0][1]}. Fix: name one, e.g. create({kind!r}, {options.split(' or ')[0]})"
+                f' or in a config "name": {options}; or disable one with {ENV_DENY}=<plugin>.'
+            )
+        known = self.available(kind)
+        failed = [r for r in self._errors if r.name == name]
+        extra = ""
+        if failed:
+            r = failed[0]
+            extra = f" A plugin named {name!r} failed to load: {r.error}. Fix: {r.hint}."
+        raise UnknownComponentError(
+            f"no {kind} named {name!r} is registered; known {kind}s: {known}.{extra} "
+            "See `safechem-shield plugins`."
+        )
 
     def resolve(self, kind: str, name: str) -> Callable[..., Any]:
         """Import (once) and return a component's factory."""

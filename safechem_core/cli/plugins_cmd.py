@@ -1,25 +1,55 @@
-"""`safechem-shield plugins [--json]`: every registration, and every plugin that failed."""
+"""`safechem-shield plugins [--json] [--check]`: every registration, and every plugin that failed.
+
+``--check`` exits 1 when any row is an error (a plugin that failed to load, an invalid or
+conflicting registration, a hook pluggy would never call), so a CI job can gate on it.
+"""
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from ..plugins import get_host
+
+#: exit status of `plugins --check` when something is broken
+CHECK_FAILED = 1
 
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser("plugins", help="list registered components and plugin load errors")
     p.add_argument("--json", action="store_true", help="print a JSON list of objects")
+    p.add_argument(
+        "--check",
+        action="store_true",
+        help=f"exit {CHECK_FAILED} when any plugin or registration is broken or conflicting",
+    )
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    rows = get_host().plugin_rows()
+    host = get_host()
+    rows = host.plugin_rows()
     if args.json:
         print(json.dumps(rows, indent=2))
+    else:
+        _print_table(rows)
+    if not args.check:
         return 0
+    problems = [r for r in rows if r["status"] == "error"]
+    if problems:
+        print(
+            f"plugins --check: {len(problems)} problem(s); each row marked error above says "
+            "what is wrong and how to fix it",
+            file=sys.stderr,
+        )
+        return CHECK_FAILED
+    print("plugins --check: every plugin loaded and every registration is valid", file=sys.stderr)
+    return 0
+
+
+def _print_table(rows: list[dict[str, Any]]) -> None:
     cols = ("kind", "name", "plugin", "distribution", "version", "status")
     table = [[str(r.get(c) or "-") for c in cols] for r in rows]
     widths = [
@@ -32,4 +62,3 @@ def run(args: argparse.Namespace) -> int:
             print(f"    error: {r['error']}")
             if r.get("hint"):
                 print(f"    fix:   {r['hint']}")
-    return 0

@@ -83,10 +83,14 @@ def test_invalid_registrations_are_listed_and_do_not_break_others(host: PluginHo
     errors = {(r.plugin, r.name): r.error for r in rows if r.status == "error"}
     assert "unknown kind 'teleporter'" in errors[("bad", "beam")]
     assert "invalid name" in errors[("bad", "Bad Name")]
-    assert "already registered by plugin 'good'" in errors[("bad", "thing")]
+    # two plugins registering one name: both listed, the bare name refused, either pickable
+    assert "registered by plugin 'good' (no distribution) and plugin 'bad'" in errors[
+        ("bad", "thing")
+    ]
+    assert ("good", "thing") in errors
     assert "RuntimeError: boom" in errors[("raising", "raising")]
-    assert "thing" in host.available("backup")
-    assert isinstance(host.create("backup", "thing"), Thing)
+    assert {"thing@good", "thing@bad"} <= set(host.available("backup"))
+    assert isinstance(host.create("backup", "thing@good"), Thing)
 
 
 def test_unregister_removes_components(host: PluginHost) -> None:
