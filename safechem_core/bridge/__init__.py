@@ -9,32 +9,39 @@ from __future__ import annotations
 
 from .config import DROP_KINDS, BridgeConfig, BridgeCounters
 from .lossy import Delivery, LossyChannel
-from .receiver import BridgeReceiver
+from .receiver import BridgeReceiver, all_interfaces
 from .sender import BridgeSender, Pacer
 from .state import ReceiverCore, ReceiverStatus, Verdict
 from .wire import (
     CORRUPT_KINDS,
+    FLAG_END_SESSION,
     JOINT_LOWER_RAD,
     JOINT_UPPER_RAD,
     MAGIC,
     PACKET_SIZE,
+    PACKET_SIZE_AUTH,
     VERSION,
+    VERSION_AUTH,
     Packet,
     Source,
     WireRejection,
     decode,
     encode,
+    load_key,
     make_packet,
 )
 
 __all__ = [
     "CORRUPT_KINDS",
     "DROP_KINDS",
+    "FLAG_END_SESSION",
     "JOINT_LOWER_RAD",
     "JOINT_UPPER_RAD",
     "MAGIC",
     "PACKET_SIZE",
+    "PACKET_SIZE_AUTH",
     "VERSION",
+    "VERSION_AUTH",
     "BridgeConfig",
     "BridgeCounters",
     "BridgeReceiver",
@@ -48,7 +55,9 @@ __all__ = [
     "Source",
     "Verdict",
     "WireRejection",
+    "all_interfaces",
     "decode",
     "encode",
+    "load_key",
     "make_packet",
 ]

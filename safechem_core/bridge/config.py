@@ -16,6 +16,10 @@ DROP_KINDS: tuple[str, ...] = (
     "duplicate",
     "out_of_order",
     "stale_session",
+    "bad_auth",
+    "unauthenticated",
+    "session_busy",
+    "seq_jump",
 )
 
 
@@ -41,13 +45,24 @@ class BridgeConfig(StrictModel):
         le=60.0,
         description="receiver: hold the last safe targets after this long without a valid packet",
     )
+    key_file: str | None = Field(
+        None,
+        min_length=1,
+        description="shared HMAC-SHA256 key (hex text, 32+ bytes): the sender writes version 2; "
+        "the receiver demands version 2 (spec/BRIDGE.md section 8)",
+    )
+    allow_v1: bool = Field(
+        False,
+        description="receiver with a key_file: accept unauthenticated version 1 packets too "
+        "(migration only; never on a robot network)",
+    )
 
 
 class BridgeCounters(StrictModel):
     """What a receiver did with every datagram it read.
 
-    Invariant: ``received == applied + sum of the drop kinds``. `holds`, `resumes` and
-    `session_changes` count events, not datagrams.
+    Invariant: ``received == applied + sum of the drop kinds``. `holds`, `resumes`,
+    `session_changes` and `rate_limited` count events, not datagrams.
     """
 
     received: int = Field(0, ge=0, description="datagrams read from the socket")
@@ -62,6 +77,21 @@ class BridgeCounters(StrictModel):
     duplicate: int = Field(0, ge=0, description="same session, sequence == last applied")
     out_of_order: int = Field(0, ge=0, description="same session, sequence < last applied")
     stale_session: int = Field(0, ge=0, description="from a session this receiver already left")
+    bad_auth: int = Field(
+        0, ge=0, description="version 2: HMAC mismatch (wrong key, forged, damaged) or no key"
+    )
+    unauthenticated: int = Field(
+        0, ge=0, description="version 1 packet where the receiver demands authentication"
+    )
+    session_busy: int = Field(
+        0, ge=0, description="a new session while the followed one is still live (not timed out)"
+    )
+    seq_jump: int = Field(
+        0, ge=0, description="same session, sequence further ahead than time allows"
+    )
+    rate_limited: int = Field(
+        0, ge=0, description="applied packets whose targets were rate-limited (a subset of applied)"
+    )
     holds: int = Field(0, ge=0, description="times the receiver entered hold")
     resumes: int = Field(0, ge=0, description="times a valid packet ended a hold")
     session_changes: int = Field(0, ge=0, description="times a new sender session took over")

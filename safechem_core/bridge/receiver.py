@@ -7,6 +7,8 @@ so it never spins, and it notices the hold at the deadline even when nothing arr
 from __future__ import annotations
 
 import errno
+import ipaddress
+import logging
 import select
 import time
 from collections.abc import Callable
@@ -23,6 +25,18 @@ IDLE_WAIT_S = 0.5
 #: datagrams read per wake-up before the deadline is checked again
 DRAIN_LIMIT = 256
 
+log = logging.getLogger("safechem.bridge")
+
+
+def all_interfaces(host: str) -> bool:
+    """True when binding `host` listens on every interface (0.0.0.0, ::, or empty)."""
+    if not host.strip():
+        return True
+    try:
+        return ipaddress.ip_address(host.strip().strip("[]")).is_unspecified
+    except ValueError:
+        return False
+
 
 class BridgeReceiver:
     """Binds a UDP port and feeds every datagram to a `ReceiverCore`.
@@ -32,6 +46,9 @@ class BridgeReceiver:
         port: UDP port, 0 for any free port (see `address` for the one bound).
         timeout_s: hold the last safe targets after this long without a valid packet (s).
         retired_sessions: how many earlier session ids are refused (spec: "Sessions").
+        key: the shared HMAC key (`wire.load_key`): demand authenticated version 2 packets.
+        allow_v1: with a key, accept unauthenticated version 1 packets too (migration only).
+        rate_hz: the sender's nominal rate (bounds the sequence advance).
         clock: monotonic clock (s).
 
     Raises:
@@ -44,13 +61,22 @@ class BridgeReceiver:
         port: int = 0,
         timeout_s: float = 0.1,
         *,
-        retired_sessions: int = 16,
+        retired_sessions: int = 4096,
+        key: bytes | None = None,
+        allow_v1: bool = False,
+        rate_hz: float = 50.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not timeout_s > 0.0:
             raise BridgeError(f"timeout_s={timeout_s} must be > 0 s (default 0.1)")
         family, sockaddr = resolve(host, port, bind=True)
-        self.core = ReceiverCore(timeout_s, retired_sessions=retired_sessions)
+        self.core = ReceiverCore(
+            timeout_s,
+            retired_sessions=retired_sessions,
+            key=key,
+            allow_v1=allow_v1,
+            rate_hz=rate_hz,
+        )
         self._clock = clock
         self._sock = udp_socket(family)
         try:
@@ -59,6 +85,14 @@ class BridgeReceiver:
             self._sock.close()
             raise BridgeError(_bind_message(host, port, exc)) from None
         self.address: tuple[str, int] = self._sock.getsockname()[:2]
+        #: the receiver listens on every interface: anyone on any network can reach it
+        self.all_interfaces = all_interfaces(host)
+        if self.all_interfaces:
+            log.warning(
+                "bridge receiver bound to %s: it listens on ALL interfaces; bind the interface "
+                "of the robot network instead (spec/BRIDGE.md section 8)",
+                host,
+            )
 
     def poll(self, max_wait_s: float) -> list[Verdict]:
         """Wait up to `max_wait_s` (s) for datagrams, judge them, and check the hold timer.
@@ -81,7 +115,9 @@ class BridgeReceiver:
                     break
                 except ConnectionRefusedError:
                     continue  # ICMP echo of our own earlier traffic; not a datagram
-                verdicts.append(self.core.accept(data, self._clock()))
+                verdict = self.core.accept(data, self._clock())
+                verdicts.extend(self.core.take_events())  # a hold that began before it
+                verdicts.append(verdict)
         hold = self.core.check(self._clock())
         if hold is not None:
             verdicts.append(hold)

@@ -11,7 +11,16 @@ import numpy as np
 
 from ..errors import BridgeError, PacketError
 from .net import resolve, udp_socket
-from .wire import N_JOINTS, Packet, Source, encode, make_packet
+from .wire import (
+    FLAG_END_SESSION,
+    N_JOINTS,
+    VERSION,
+    VERSION_AUTH,
+    Packet,
+    Source,
+    encode,
+    make_packet,
+)
 
 #: what a paced step returns: (7 joint targets in rad, gripper width in m, source), or None to stop
 Command = tuple[Sequence[float] | np.ndarray, float, Source | int | str]
@@ -72,6 +81,7 @@ class BridgeSender:
         rate_hz: the control rate `run` paces at (paper: 50 Hz).
         session_id: fix the session id (tests); default: random.
         clock_ns: monotonic clock for the packet timestamp (ns).
+        key: the shared HMAC key (`wire.load_key`): send authenticated version 2 packets.
 
     Raises:
         BridgeError: bad host or port.
@@ -85,6 +95,7 @@ class BridgeSender:
         *,
         session_id: int | None = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        key: bytes | None = None,
     ) -> None:
         family, self.address = resolve(host, port, bind=False)
         if not rate_hz > 0.0:
@@ -94,6 +105,9 @@ class BridgeSender:
         if not 0 <= self.session_id < 1 << 32:
             raise BridgeError(f"session_id={session_id} must fit a u32 (0..{(1 << 32) - 1})")
         self._clock_ns = clock_ns
+        self.key = key
+        self.version = VERSION if key is None else VERSION_AUTH
+        self.last_command: tuple[tuple[float, ...], float, Source] | None = None
         self.next_sequence = 0
         self.sent = 0
         self.send_errors = 0
@@ -105,6 +119,7 @@ class BridgeSender:
         joint_targets: Sequence[float] | np.ndarray,
         gripper_width_m: float,
         source: Source | int | str,
+        flags: int = 0,
     ) -> tuple[Packet, bytes]:
         """Stamp the next sequence number and the time; validate and encode (nothing is sent).
 
@@ -118,9 +133,12 @@ class BridgeSender:
             source=source,
             joint_targets=joint_targets,
             gripper_width_m=gripper_width_m,
+            version=self.version,
+            flags=flags,
         )
-        data = encode(packet)
+        data = encode(packet, self.key)
         self.next_sequence += 1
+        self.last_command = (packet.joint_targets, packet.gripper_width_m, packet.source)
         return packet, data
 
     def send(
@@ -144,12 +162,36 @@ class BridgeSender:
         and the receiver holds; it is counted in `send_errors` and kept in `last_error`.
         """
         packet, data = self.encode(joint_targets, gripper_width_m, source)
+        self._put(data)
+        return packet
+
+    def _put(self, data: bytes) -> None:
         try:
             self._sock.sendto(data, self.address)
             self.sent += 1
         except OSError as exc:
             self.send_errors += 1
             self.last_error = exc
+
+    def release(self) -> Packet:
+        """End this session explicitly: the last command again, flagged end-of-session.
+
+        The receiver applies it and then lets another session take over at once instead of
+        after its timeout (spec/BRIDGE.md section 5, "Handover"). Version 2 only: an
+        unauthenticated release would let anyone hand the robot over.
+
+        Raises:
+            PacketError: no key (version 1), or nothing was sent yet.
+        """
+        if self.key is None:
+            raise PacketError(
+                "release() needs an authenticated sender (key=...): version 1 has no "
+                "end-of-session flag; the receiver frees a version 1 session after its timeout"
+            )
+        if self.last_command is None:
+            raise PacketError("release() before any command: send the targets to hold first")
+        packet, data = self.encode(*self.last_command, flags=FLAG_END_SESSION)
+        self._put(data)
         return packet
 
     def send_shield(self, action: np.ndarray | Sequence[Any], source: Any, env: int = 0) -> Packet:
@@ -163,9 +205,12 @@ class BridgeSender:
                 ``"hold"``), or one label for all envs.
             env: which environment drives the robot.
         """
+        info: Any = None
         if isinstance(source, Mapping):
+            info = _MappingInfo(source)
             source = source["source"]
         elif hasattr(source, "source"):
+            info = source
             source = source.source
         a = np.asarray(action, dtype=np.float64)
         if a.ndim == 1:
@@ -178,6 +223,13 @@ class BridgeSender:
         if not 0 <= env < a.shape[0]:
             raise PacketError(f"env={env} is out of range for {a.shape[0]} environment(s)")
         label = source if isinstance(source, str) else source[env]
+        valid = getattr(info, "command_valid", None) if info is not None else None
+        if valid is not None and len(valid) > env and not bool(valid[env]):
+            raise PacketError(
+                f"env {env}: the Shield marked this command invalid (no plausible joint "
+                "reading and no earlier command: it is the home pose, not a safe target); "
+                "nothing is sent, so the receiver holds"
+            )
         return self.send(a[env, :N_JOINTS], float(a[env, N_JOINTS]), label)
 
     def run(
@@ -221,3 +273,10 @@ class BridgeSender:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+class _MappingInfo:
+    """`ShieldInfo.as_dict()` read like the info object (only `command_valid` is needed)."""
+
+    def __init__(self, data: Mapping[str, Any]) -> None:
+        self.command_valid = data.get("command_valid")

@@ -1,6 +1,6 @@
-"""The bridge's UDP wire format, version 1 (spec/BRIDGE.md is the normative text).
+"""The bridge's UDP wire format, versions 1 and 2 (spec/BRIDGE.md is the normative text).
 
-One datagram carries one command: 96 bytes, little-endian, no padding::
+Version 1, one datagram per command: 96 bytes, little-endian, no padding::
 
     off size type     field
       0    4 char[4]  magic b"SCS1"
@@ -14,6 +14,9 @@ One datagram carries one command: 96 bytes, little-endian, no padding::
      84    8 f64      gripper opening width (m)
      92    4 u32      CRC-32 (zlib / IEEE 802.3) of bytes 0..91
 
+Version 2 (authenticated) has the same bytes 0..91, except byte 7 (`flags`: bit 0 ends the
+session, spec section 5), followed by ``HMAC-SHA256(key, bytes 0..91)`` (32 bytes): 124 bytes.
+
 `encode` refuses values a robot must never receive (non-finite, outside the FP3 joint limits,
 gripper outside 0..0.08 m); `decode` checks the same, after the framing and the CRC.
 """
@@ -21,24 +24,38 @@ gripper outside 0..0.08 m); `decode` checks the same, after the framing and the 
 from __future__ import annotations
 
 import enum
+import hashlib
+import hmac
 import operator
+import os
+import stat
 import struct
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
-from ..errors import PacketError
+from ..errors import BridgeError, PacketError
 
 MAGIC = b"SCS1"
 VERSION = 1
+#: the authenticated version: bytes 0..91 as version 1 (byte 7 = flags), then HMAC-SHA256
+VERSION_AUTH = 2
+VERSIONS = (VERSION, VERSION_AUTH)
 N_JOINTS = 7
+#: flags bit 0 (version 2): the sender ends its session; another may take over at once
+FLAG_END_SESSION = 0x01
+#: shortest shared key (bytes) a key file may hold: 256 bits, the HMAC-SHA256 block's half
+MIN_KEY_BYTES = 32
 
 _BODY = struct.Struct("<4sHBBIQQ7dd")
 _CRC = struct.Struct("<I")
 _HEAD = struct.Struct("<4sH")  # enough to read magic + version of a packet of any size
 BODY_SIZE = _BODY.size  # 92: the bytes the CRC covers
 PACKET_SIZE = BODY_SIZE + _CRC.size  # 96
+MAC_SIZE = hashlib.sha256().digest_size  # 32
+PACKET_SIZE_AUTH = BODY_SIZE + MAC_SIZE  # 124
 
 #: FP3 joint position limits (rad) that spec/BRIDGE.md fixes for wire version 1: the
 #: conservative set of the Franka FP3 datasheet, as gathered in /work/shared/facts/FP3.md
@@ -86,6 +103,7 @@ KIND_BAD_MAGIC = "bad_magic"
 KIND_BAD_VERSION = "bad_version"
 KIND_BAD_CRC = "bad_crc"
 KIND_BAD_PAYLOAD = "bad_payload"
+KIND_BAD_AUTH = "bad_auth"
 #: kinds that mean the bytes were damaged or foreign (as opposed to well-formed but invalid)
 CORRUPT_KINDS: frozenset[str] = frozenset(
     {KIND_BAD_SIZE, KIND_BAD_MAGIC, KIND_BAD_VERSION, KIND_BAD_CRC}
@@ -152,6 +170,12 @@ class Packet:
     joint_targets: tuple[float, ...]
     gripper_width_m: float
     version: int = VERSION
+    flags: int = 0
+
+    @property
+    def ends_session(self) -> bool:
+        """Version 2: the sender hands the receiver over after this packet (spec section 5)."""
+        return bool(self.flags & FLAG_END_SESSION)
 
 
 def payload_problem(source: int, joint_targets: Sequence[float], gripper_width_m: float) -> str:
@@ -184,6 +208,8 @@ def make_packet(
     source: Source | int | str,
     joint_targets: Sequence[float] | Any,
     gripper_width_m: float,
+    version: int = VERSION,
+    flags: int = 0,
 ) -> Packet:
     """A validated `Packet` from loose inputs (a numpy `(7,)` array is fine for the targets).
 
@@ -210,29 +236,96 @@ def make_packet(
             f"joint_targets / gripper_width_m must be numbers; got {joint_targets!r}, "
             f"{gripper_width_m!r} ({exc})"
         ) from None
-    problem = payload_problem(int(src), targets, width)
+    problem = payload_problem(int(src), targets, width) or _flags_problem(version, flags)
     if problem:
         raise PacketError(problem)
-    return Packet(int(session_id), int(sequence), int(timestamp_ns), src, targets, width)
+    return Packet(
+        int(session_id), int(sequence), int(timestamp_ns), src, targets, width, version, flags
+    )
 
 
-def encode(packet: Packet) -> bytes:
-    """The 96 wire bytes of `packet` (validated again: a `Packet` can be built by hand).
+def _flags_problem(version: int, flags: int) -> str:
+    if version not in VERSIONS:
+        return f"version={version!r}: this SDK writes versions {VERSIONS}"
+    allowed = FLAG_END_SESSION if version == VERSION_AUTH else 0
+    if not isinstance(flags, int) or flags & ~allowed or flags < 0:
+        return (
+            f"flags={flags!r} is not allowed in version {version} (version 1: 0; version 2: "
+            f"0 or {FLAG_END_SESSION} = end of session)"
+        )
+    return ""
+
+
+def load_key(path: str | Path) -> bytes:
+    """The shared HMAC key from a key file: hex text (64+ hex digits = 32+ bytes), one line.
+
+    Make one with ``python -c "import secrets; print(secrets.token_hex(32))" > bridge.key``
+    and ``chmod 600 bridge.key``; copy it to the sender and the receiver only.
 
     Raises:
-        PacketError: a field does not fit or a value is outside the limits.
+        BridgeError: the file is missing, not hex, or too short (the message names the fix).
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise BridgeError(
+            f"key file {str(p)!r} cannot be read ({exc}). Fix: create it with "
+            '`python -c "import secrets; print(secrets.token_hex(32))" > bridge.key`'
+        ) from None
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise BridgeError(
+            f"key file {str(p)!r} is not hex text. Fix: one line of {2 * MIN_KEY_BYTES}+ hex "
+            "digits (secrets.token_hex(32))"
+        ) from None
+    if len(key) < MIN_KEY_BYTES:
+        raise BridgeError(
+            f"key file {str(p)!r} holds {len(key)} bytes; the bridge needs at least "
+            f"{MIN_KEY_BYTES}. Fix: secrets.token_hex(32)"
+        )
+    return key
+
+
+def key_file_is_private(path: str | Path) -> bool:
+    """False when group or others may read the key file (the CLI warns then)."""
+    try:
+        return not (os.stat(path).st_mode & (stat.S_IRWXG | stat.S_IRWXO))
+    except OSError:
+        return False
+
+
+def mac(key: bytes, body: bytes | memoryview) -> bytes:
+    """HMAC-SHA256 of the 92 body bytes under `key` (spec section 3)."""
+    return hmac.new(key, bytes(body), hashlib.sha256).digest()
+
+
+def encode(packet: Packet, key: bytes | None = None) -> bytes:
+    """The wire bytes of `packet`: version 1 (96 bytes), or version 2 (124) under `key`.
+
+    The packet is validated again (a `Packet` can be built by hand); its `version` must be 2
+    exactly when a key is given.
+
+    Raises:
+        PacketError: a field does not fit, a value is outside the limits, or the version and
+            the key do not go together.
     """
     problem = payload_problem(int(packet.source), packet.joint_targets, packet.gripper_width_m)
+    problem = problem or _flags_problem(packet.version, packet.flags)
     if problem:
         raise PacketError(problem)
-    if packet.version != VERSION:
-        raise PacketError(f"version={packet.version}: this encoder writes version {VERSION} only")
+    if (packet.version == VERSION_AUTH) != (key is not None):
+        raise PacketError(
+            f"version={packet.version} with key={'set' if key is not None else 'None'}: "
+            "version 2 packets need the shared key, version 1 packets carry none"
+        )
     try:
         body = _BODY.pack(
             MAGIC,
-            VERSION,
+            packet.version,
             int(packet.source),
-            0,
+            packet.flags,
             packet.session_id,
             packet.sequence,
             packet.timestamp_ns,
@@ -243,14 +336,20 @@ def encode(packet: Packet) -> bytes:
         raise PacketError(
             f"session_id / sequence / timestamp_ns out of range for the wire ({exc})"
         ) from None
+    if key is not None:
+        return body + mac(key, body)
     return body + _CRC.pack(zlib.crc32(body))
 
 
-def decode(data: bytes | bytearray | memoryview) -> Packet:
+def decode(data: bytes | bytearray | memoryview, key: bytes | None = None) -> Packet:
     """Parse and check one datagram (checks in the order spec/BRIDGE.md gives).
 
+    Version 2 datagrams are checked against `key`; without a key they are refused
+    (`bad_auth`). Whether a version 1 datagram is acceptable is the receiver's policy.
+
     Raises:
-        WireRejection: with `kind` bad_size, bad_magic, bad_version, bad_crc or bad_payload.
+        WireRejection: with `kind` bad_size, bad_magic, bad_version, bad_crc, bad_auth or
+            bad_payload.
     """
     buf = bytes(data)
     n = len(buf)
@@ -259,22 +358,31 @@ def decode(data: bytes | bytearray | memoryview) -> Packet:
     magic, version = _HEAD.unpack_from(buf)
     if magic != MAGIC:
         raise WireRejection(KIND_BAD_MAGIC, f"magic {magic!r} is not {MAGIC!r}")
-    if version != VERSION:
+    if version not in VERSIONS:
         raise WireRejection(
-            KIND_BAD_VERSION, f"version {version} is unknown; this receiver speaks {VERSION}"
+            KIND_BAD_VERSION, f"version {version} is unknown; this receiver speaks {VERSIONS}"
         )
-    if n != PACKET_SIZE:
-        raise WireRejection(KIND_BAD_SIZE, f"datagram of {n} bytes; version 1 is {PACKET_SIZE}")
-    (crc,) = _CRC.unpack_from(buf, BODY_SIZE)
-    if zlib.crc32(memoryview(buf)[:BODY_SIZE]) != crc:
-        raise WireRejection(KIND_BAD_CRC, "CRC-32 mismatch")
+    size = PACKET_SIZE if version == VERSION else PACKET_SIZE_AUTH
+    if n != size:
+        raise WireRejection(KIND_BAD_SIZE, f"datagram of {n} bytes; version {version} is {size}")
+    body = memoryview(buf)[:BODY_SIZE]
+    if version == VERSION:
+        (crc,) = _CRC.unpack_from(buf, BODY_SIZE)
+        if zlib.crc32(body) != crc:
+            raise WireRejection(KIND_BAD_CRC, "CRC-32 mismatch")
+    elif key is None:
+        raise WireRejection(
+            KIND_BAD_AUTH, "version 2 (authenticated) packet, but this receiver has no key"
+        )
+    elif not hmac.compare_digest(mac(key, body), buf[BODY_SIZE:]):
+        raise WireRejection(KIND_BAD_AUTH, "HMAC-SHA256 mismatch (wrong key, or forged)")
     fields = _BODY.unpack_from(buf)
-    source, reserved = fields[2], fields[3]
+    source, flags = fields[2], fields[3]
     targets = fields[7:14]
     width = fields[14]
-    if reserved != 0:
-        raise WireRejection(KIND_BAD_PAYLOAD, f"reserved byte is {reserved}, must be 0")
-    problem = payload_problem(source, targets, width)
+    if version == VERSION and flags != 0:
+        raise WireRejection(KIND_BAD_PAYLOAD, f"reserved byte is {flags}, must be 0")
+    problem = payload_problem(source, targets, width) or _flags_problem(version, flags)
     if problem:
         raise WireRejection(KIND_BAD_PAYLOAD, problem)
-    return Packet(fields[4], fields[5], fields[6], Source(source), targets, width, version)
+    return Packet(fields[4], fields[5], fields[6], Source(source), targets, width, version, flags)

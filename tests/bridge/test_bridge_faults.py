@@ -39,11 +39,21 @@ def random_command(rng: np.random.Generator) -> tuple[np.ndarray, float, str]:
     return q, float(rng.uniform(0.0, 0.08)), str(rng.choice(["learned", "backup", "hold"]))
 
 
-def expected_kinds(deliveries: list[Delivery], sent: dict[bytes, Packet]) -> list[str]:
-    """The spec's rules, straight: "corrupt" for damaged bytes, else the verdict kind."""
+def expected_kinds(
+    deliveries: list[Delivery],
+    sent: dict[bytes, Packet],
+    times: list[float] | None = None,
+    timeout_s: float = 0.1,
+) -> list[str]:
+    """The spec's rules, straight: "corrupt" for damaged bytes, else the verdict kind.
+
+    `times`: each delivery's receiver time; a new session takes over only `timeout_s` after
+    the last applied packet (without times, sessions never overlap in the run).
+    """
     kinds: list[str] = []
-    session, last, retired = None, -1, []
-    for d in deliveries:
+    session, last, retired, last_t = None, -1, [], -1e9
+    for k, d in enumerate(deliveries):
+        now = times[k] if times is not None else 1e9 * k
         if d.corrupted:
             kinds.append("corrupt")
             continue
@@ -52,16 +62,19 @@ def expected_kinds(deliveries: list[Delivery], sent: dict[bytes, Packet]) -> lis
             if p.session_id in retired:
                 kinds.append("stale_session")
                 continue
+            if session is not None and now - last_t < timeout_s:
+                kinds.append("session_busy")
+                continue
             if session is not None:
                 retired.append(session)
-            session, last = p.session_id, p.sequence
+            session, last, last_t = p.session_id, p.sequence, now
             kinds.append("applied")
         elif p.sequence == last:
             kinds.append("duplicate")
         elif p.sequence < last:
             kinds.append("out_of_order")
         else:
-            last = p.sequence
+            last, last_t = p.sequence, now
             kinds.append("applied")
     return kinds
 
@@ -71,11 +84,13 @@ def check_run(
     verdicts: list[Verdict],
     sent: dict[bytes, Packet],
     core: ReceiverCore,
+    times: list[float] | None = None,
 ) -> dict[str, int]:
     """Every assertion of the fault test; returns the counters for the report."""
     assert len(verdicts) == len(deliveries)
     by_key = {(p.session_id, p.sequence): p for p in sent.values()}
-    for d, v, want in zip(deliveries, verdicts, expected_kinds(deliveries, sent)):
+    want_kinds = expected_kinds(deliveries, sent, times)
+    for d, v, want in zip(deliveries, verdicts, want_kinds):
         if d.corrupted:
             assert d.data != d.original
             assert v.kind in CORRUPT_KINDS, (v.kind, v.message)  # never applied
@@ -103,10 +118,13 @@ def test_faulty_channel_without_sockets() -> None:
     sent: dict[bytes, Packet] = {}
     deliveries: list[Delivery] = []
     verdicts: list[Verdict] = []
+    times: list[float] = []
     now = 0.0
-    # two sender sessions back to back: late packets of the first must not be applied
+    # two sender sessions, the second after the first timed out: late packets of the first
+    # must not be applied
     first_session: list[bytes] = []
     for session_id in (0x1111, 0x2222):
+        now += 0.2
         sender = BridgeSender(LOOPBACK, 9, session_id=session_id)  # encode only, never sends
         for i in range(2500):
             packet, data = sender.encode(*random_command(rng))
@@ -120,12 +138,14 @@ def test_faulty_channel_without_sockets() -> None:
                 now += 0.02
                 for d in channel.push(datagram):
                     deliveries.append(d)
+                    times.append(now)
                     verdicts.append(core.accept(d.data, now))
         sender.close()
     for d in channel.flush():
         deliveries.append(d)
+        times.append(now)
         verdicts.append(core.accept(d.data, now))
-    counters = check_run(deliveries, verdicts, sent, core)
+    counters = check_run(deliveries, verdicts, sent, core, times)
     # the faults really happened, each kind of them
     assert channel.stats["lost"] > 400 and channel.stats["corrupted"] > 20
     assert counters["duplicate"] > 50 and counters["out_of_order"] > 50

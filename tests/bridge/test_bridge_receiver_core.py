@@ -40,7 +40,7 @@ def test_before_any_packet_it_waits_with_no_targets_and_never_holds() -> None:
 def test_it_holds_the_last_targets_exactly_when_the_timeout_runs_out() -> None:
     core = ReceiverCore(0.1)
     assert core.accept(pkt(0), 1.0).applied
-    q2 = (0.0, 0.0, 0.0, -2.0, 0.0, 2.0, 0.0)
+    q2 = (0.11, -0.21, 0.31, -1.49, 0.01, 1.61, 0.41)  # within the 20 ms velocity bound
     assert core.accept(pkt(1, q=q2, width=0.05), 1.02).applied
     assert core.deadline_s == pytest.approx(1.12)
     assert core.check(1.1199) is None and not core.status(1.1199).holding
@@ -107,24 +107,25 @@ def test_sequence_rules_within_a_session() -> None:
 def test_a_new_session_resets_tracking_and_the_old_one_is_refused() -> None:
     core = ReceiverCore(0.1)
     assert core.accept(pkt(100, session=1), 0.0).applied
-    v = core.accept(pkt(0, session=2), 0.01)  # restarted sender: low sequence, applied
+    assert core.accept(pkt(0, session=2), 0.05).kind == "session_busy"  # session 1 is live
+    v = core.accept(pkt(1, session=2), 0.15)  # session 1 timed out: the restart takes over
     assert v.applied and core.session_id == 2
-    assert core.accept(pkt(101, session=1), 0.02).kind == "stale_session"
-    assert core.accept(pkt(0, session=2), 0.03).kind == "duplicate"
-    assert core.accept(pkt(1, session=2), 0.04).applied
+    assert core.accept(pkt(101, session=1), 0.16).kind == "stale_session"
+    assert core.accept(pkt(1, session=2), 0.17).kind == "duplicate"
+    assert core.accept(pkt(2, session=2), 0.18).applied
     c = core.counters()
-    assert (c.session_changes, c.stale_session, c.applied) == (1, 1, 3)
+    assert (c.session_changes, c.stale_session, c.session_busy, c.applied) == (1, 1, 1, 3)
     assert_counters_add_up(core)
 
 
 def test_retired_sessions_are_remembered_up_to_the_configured_number() -> None:
     core = ReceiverCore(0.1, retired_sessions=2)
     for i, session in enumerate([1, 2, 3, 4]):
-        assert core.accept(pkt(0, session=session), 0.01 * i).applied
-    assert core.accept(pkt(1, session=3), 0.1).kind == "stale_session"
-    assert core.accept(pkt(1, session=2), 0.1).kind == "stale_session"
-    # session 1 fell out of the memory: the new-session rule lets it take over (spec: risk)
-    assert core.accept(pkt(1, session=1), 0.1).applied
+        assert core.accept(pkt(0, session=session), 0.2 * i).applied  # each after a timeout
+    assert core.accept(pkt(1, session=3), 1.0).kind == "stale_session"
+    assert core.accept(pkt(1, session=2), 1.0).kind == "stale_session"
+    # session 1 fell out of the memory: after the timeout it may take over again (spec: risk)
+    assert core.accept(pkt(1, session=1), 1.0).applied
     assert core.counters().session_changes == 4
 
 

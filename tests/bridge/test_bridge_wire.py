@@ -220,8 +220,9 @@ def test_source_parses_names_values_and_members() -> None:
         (raw_packet()[:-1], "bad_size"),
         (raw_packet() + b"\x00", "bad_size"),
         (b"XCS1" + raw_packet()[4:], "bad_magic"),
-        (raw_packet(version=2), "bad_version"),
-        (raw_packet(version=2)[:50], "bad_version"),  # another version may have another size
+        (raw_packet(version=3), "bad_version"),
+        (raw_packet(version=3)[:50], "bad_version"),  # another version may have another size
+        (raw_packet(version=2), "bad_size"),  # version 2 is 124 bytes (HMAC-SHA256)
         (raw_packet()[:92] + b"\x00\x00\x00\x00", "bad_crc"),
         (raw_packet(source=3), "bad_payload"),
         (raw_packet(reserved=1), "bad_payload"),
