@@ -44,10 +44,80 @@ def _json(text: str, flag: str) -> Any:
         ) from None
 
 
+def read_config_file(path: str | Path, flag: str = "--config") -> dict[str, Any]:
+    """A JSON or YAML (``.yaml`` / ``.yml``) file of config fields, as a mapping."""
+    p = Path(path)
+    if p.suffix.lower() not in (".yaml", ".yml"):
+        data = _json("@" + str(p), flag)
+    else:
+        import yaml
+
+        try:
+            data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(
+                f"{flag} {p}: cannot read the file ({exc}). Fix: check the path."
+            ) from None
+        except yaml.YAMLError as exc:
+            raise ConfigError(
+                f"{flag} {p}: not valid YAML ({exc}). Fix: correct the file."
+            ) from None
+    if not isinstance(data, dict):
+        raise ConfigError(
+            f"{flag} {p}: holds a {type(data).__name__}, not a mapping of config fields. Fix: "
+            "write the fields at the top level, e.g. 'tasks: [lift]'."
+        )
+    return data
+
+
+def apply_sets(data: dict[str, Any], sets: list[str] | None) -> dict[str, Any]:
+    """Dotted ``a.b.c=value`` overrides (value parsed as JSON, else kept as a string)."""
+    for item in sets or []:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(
+                f"--set {item!r}: expected KEY=VALUE with a dotted key, e.g. "
+                "--set evaluation.n_groups=3 or --set switcher.config.burn_in=10"
+            )
+        try:
+            value: Any = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw  # a bare string such as a name or a path
+        node = data
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            child = node.setdefault(part, {})
+            if not isinstance(child, dict):
+                raise ConfigError(
+                    f"--set {item!r}: {part!r} is a {type(child).__name__}, not a section. Fix: "
+                    "set the whole value, or a key of a section."
+                )
+            node = child
+        node[parts[-1]] = value
+    return data
+
+
+def add_component_flags(p: argparse.ArgumentParser) -> None:
+    """--config (JSON or YAML), dotted --set, and the calibrator / switcher by name."""
+    g = p.add_argument_group("config")
+    g.add_argument("--config", default=None, help="JSON or YAML file of PipelineConfig fields")
+    g.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help="override a field by its dotted path (repeatable), e.g. evaluation.n_groups=3",
+    )
+    g.add_argument("--calibrator", default=None, help="registered calibrator, e.g. conformal")
+    g.add_argument("--calibrator-config", default=None, help="JSON (or @file)")
+    g.add_argument("--switcher", default=None, help="registered switcher, e.g. progress")
+    g.add_argument("--switcher-config", default=None, help="JSON (or @file)")
+
+
 def add_config_flags(p: argparse.ArgumentParser, *, components: bool = True) -> None:
     """Flags that set `PipelineConfig` fields (every count a flag)."""
+    add_component_flags(p)
     g = p.add_argument_group("pipeline settings")
-    g.add_argument("--config", default=None, help="JSON file of PipelineConfig fields")
     if components:
         g.add_argument("--sims", default=None, help="simulators, comma-separated")
         g.add_argument("--tasks", default=None, help="tasks, comma-separated")
@@ -75,8 +145,16 @@ def config_from_args(
     """`base` (or the defaults / --config file) updated with the flags that were given."""
     data: dict[str, Any] = base.model_dump(mode="json") if base is not None else {}
     if getattr(args, "config", None):
-        data.update(_json("@" + args.config, "--config"))
+        data.update(read_config_file(args.config))
     get = lambda name: getattr(args, name, None)  # noqa: E731
+    for kind in ("calibrator", "switcher"):
+        if get(kind):
+            data[kind] = {"name": get(kind), "config": {}}
+        if get(f"{kind}_config"):
+            ref = data.get(kind) or {"name": "kde" if kind == "calibrator" else "peak-window"}
+            ref = {"name": ref, "config": {}} if isinstance(ref, str) else dict(ref)
+            ref["config"] = _json(get(f"{kind}_config"), f"--{kind}-config")
+            data[kind] = ref
     if get("sims"):
         data["simulators"] = _csv(args.sims)
     if get("tasks"):
@@ -116,9 +194,12 @@ def config_from_args(
         ev["thresholds"] = [v if v == "none" else float(v) for v in _csv(args.thresholds)]
     if ex.get("kind") == "ray" and get("address") and ex.get("workers") is None:
         ex["workers"] = 0
+    apply_sets(data, get("set"))
     source = "pipeline settings"
     if getattr(args, "config", None):
         source += f" (--config {args.config} and the command-line flags)"
+    elif get("set"):
+        source += " (the command-line flags and --set)"
     cfg: PipelineConfig = validate_model(PipelineConfig, data, source=source)
     return cfg
 
