@@ -111,7 +111,7 @@ def _nominal_from_demos(
             "demonstrations the ensemble was trained on."
         )
     est = make_estimator(cfg, sim, task, size)
-    got = getattr(est, "checkpoint_hash", None)
+    got = est.checkpoint_hash
     if ro.checkpoint_hash and got != ro.checkpoint_hash:
         raise CalibrationError(
             f"{ro.path}: its rollouts come from checkpoint {ro.checkpoint_hash[:16]}... but the "

@@ -150,10 +150,11 @@ def config_from_args(
     for kind in ("calibrator", "switcher"):
         if get(kind):
             data[kind] = {"name": get(kind), "config": {}}
-        if get(f"{kind}_config"):
+        text = get(f"{kind}_config")
+        if text:
             ref = data.get(kind) or {"name": "kde" if kind == "calibrator" else "peak-window"}
             ref = {"name": ref, "config": {}} if isinstance(ref, str) else dict(ref)
-            ref["config"] = _json(get(f"{kind}_config"), f"--{kind}-config")
+            ref["config"] = _json(str(text), f"--{kind}-config")
             data[kind] = ref
     if get("sims"):
         data["simulators"] = _csv(args.sims)

@@ -44,6 +44,9 @@ class StepOut:
 class Policy(Protocol):
     """What `run_episodes` drives: an ensemble alone, a Shield, or a backup alone."""
 
+    #: seconds spent in the estimator so far (0 for a policy without one)
+    estimator_s: float
+
     def reset(
         self,
         n_envs: int | None = None,
@@ -193,7 +196,7 @@ def reset_slots(env: TaskEnv, seeds_by_slot: dict[int, int]) -> np.ndarray:
     n = env.n_envs
     mask = np.zeros(n, dtype=bool)
     mask[list(seeds_by_slot)] = True
-    if getattr(env, "seeds_per_env", False):
+    if env.seeds_per_env:
         seeds = np.zeros(n, dtype=np.int64)
         for j, s in seeds_by_slot.items():
             seeds[j] = s
@@ -248,7 +251,7 @@ def run_episodes(
     policy.reset(n_envs=n, seeds=first)
     tm.reset_s += time.perf_counter() - t0
     done_count = 0
-    est0 = getattr(policy, "estimator_s", 0.0)
+    est0 = policy.estimator_s
     while any(s.episode >= 0 for s in slots):
         t1 = time.perf_counter()
         state = env.task_state()
@@ -335,7 +338,7 @@ def run_episodes(
         tm.reset_s += t6 - t5
         tm.other_s += (t3 - t2) + (t5 - t4)
         tm.steps += 1
-    tm.estimator_s += getattr(policy, "estimator_s", 0.0) - est0
+    tm.estimator_s += policy.estimator_s - est0
     assert all(r is not None for r in results)
     return [r for r in results if r is not None]
 
