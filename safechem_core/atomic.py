@@ -96,31 +96,31 @@ def check_writable_dir(directory: str | os.PathLike[str], *, option: str = "--ou
 
 def check_inside(path: Path, root: Path, *, option: str = "--out") -> None:
     """Refuse `path` unless it lies inside `root` with no symlinked directory in between."""
-    root_res = root.resolve()
     try:
         rel = path.absolute().relative_to(root.absolute())
     except ValueError:
         rel = None
-    if rel is None or ".." in rel.parts or not path.resolve().is_relative_to(root_res):
+    if rel is not None and ".." not in rel.parts:
+        here = root
+        for part in rel.parts:
+            here = here / part
+            if here.is_symlink():
+                raise ConfigError(
+                    f"{option}: {here} is a symlink (to {os.readlink(here)}); outputs are "
+                    f"written only into real directories inside {root}. Fix: replace the link "
+                    "by a directory or choose another output location."
+                )
+    if rel is None or ".." in rel.parts or not path.resolve().is_relative_to(root.resolve()):
         raise ConfigError(
             f"{option}: {path} is outside the directory {root}. Fix: keep outputs inside it."
         )
-    here = root
-    for part in rel.parts:
-        here = here / part
-        if here.is_symlink():
-            raise ConfigError(
-                f"{option}: {here} is a symlink (to {os.readlink(here)}); outputs are written "
-                f"only into real directories inside {root}. Fix: replace the link by a "
-                "directory or choose another output location."
-            )
 
 
 def _refuse_non_regular(target: Path, option: str) -> None:
     try:
         st = target.lstat()
-    except FileNotFoundError:
-        return
+    except (FileNotFoundError, NotADirectoryError):
+        return  # nothing there (a parent that is a file is reported by the directory check)
     except OSError as exc:
         raise ConfigError(f"{option}: cannot inspect {target} ({exc.strerror}).") from None
     if stat.S_ISREG(st.st_mode):
