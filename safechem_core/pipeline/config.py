@@ -397,6 +397,7 @@ class DetectorMetrics(StrictModel):
     fpr: float | None = Field(None, description="false-alarm rate: successes it fired on")
     fpr_ci: list[float] | None = None
     precision: float | None = None
+    accuracy: float | None = Field(None, description="(TP + TN) / test episodes")
     f1: float | None = None
     f1_fire_always: float | None = Field(
         None, description="F1 of a detector that fires on every episode (the class balance)"

@@ -139,6 +139,7 @@ def score_metrics(
             fpr=fp / n_neg if n_neg else None,
             fpr_ci=_ci(fp, n_neg),
             precision=tp / (tp + fp) if tp + fp else None,
+            accuracy=(tp + n_neg - fp) / failed.size if failed.size else None,
             f1=2 * tp / (2 * tp + fp + fn) if (2 * tp + fp + fn) else 0.0,
             fire_rate=float(fired.mean()) if fired.size else 0.0,
             lead_time_steps=lead.astype(int).tolist(),

@@ -65,6 +65,7 @@ def test_metrics_equal_a_plain_recomputation_from_the_raw_arrays(swept) -> None:
     assert m.tpr == pytest.approx(fired[y].mean()) and m.fpr == pytest.approx(fired[~y].mean())
     tp, fp, fn = (fired & y).sum(), (fired & ~y).sum(), (~fired & y).sum()
     assert m.f1 == pytest.approx(2 * tp / (2 * tp + fp + fn))
+    assert m.accuracy == pytest.approx((fired == y).mean())
     assert m.f1_fire_always == pytest.approx(2 * y.sum() / (2 * y.sum() + (~y).sum()))
 
 
