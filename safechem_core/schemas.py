@@ -479,8 +479,8 @@ class EnvelopeConfig(StrictModel):
 
     The limits themselves are the robot's (its description); these fields only say which robot
     and how much margin. The defaults were checked against the in-tree FSM backup in MuJoCo and
-    PyBullet (docs/envelope.md): it commands at most 0.65 x the velocity limits, 20 rad/s^2 and
-    0.07 s of servo lead.
+    PyBullet and the demonstrator in MuJoCo (docs/envelope.md): they command at most 0.91 x the
+    velocity limits, 47 rad/s^2 and 0.09 s of servo lead.
     """
 
     robot: str | None = Field(
@@ -504,11 +504,12 @@ class EnvelopeConfig(StrictModel):
         "period (from the previous command)",
     )
     tracking_lag_s: float = Field(
-        0.1,
+        0.15,
         ge=0.0,
         le=1.0,
         description="how far a position target may lead the measured joints, in seconds at "
-        "the velocity limit, on top of one period (the FP3 servo's kv / kp = 0.1 s lag)",
+        "the velocity limit, on top of one period (the FP3 servo's kv / kp = 0.1 s lag, plus "
+        "half again: the demonstrator leads by up to 0.09 s)",
     )
     acceleration_limit_rad_s2: float = Field(
         FR3_JOINT_ACC_LIMIT_RAD_S2,
@@ -516,11 +517,12 @@ class EnvelopeConfig(StrictModel):
         description="joint acceleration limit (rad/s^2), FR3 datasheet value",
     )
     acceleration_scale: float = Field(
-        3.0,
+        7.0,
         gt=0.0,
         le=20.0,
         description="multiple of the acceleration limit the command sequence may show (the "
-        "servo smooths the target; the FSM backup's min-jerk commands reach 2x the limit)",
+        "servo smooths the target; the FSM backup's min-jerk commands reach 2x the limit, the "
+        "demonstrator the learned policies imitate 4.7x)",
     )
     sensor_tolerance_rad: float = Field(
         0.05,
@@ -538,6 +540,17 @@ class EnvelopeConfig(StrictModel):
     )
 
 
+#: default time budget of each component call (s): 5 control periods of 20 ms, the bridge
+#: receiver's hold timeout: a call slower than that is one the robot would hold through anyway.
+#: One period would be the real-time figure; on a shared machine in simulation it turns CPU
+#: contention into spurious faults (a robot deployment sets tighter budgets).
+DEFAULT_BUDGET_S = 5 * CONTROL_DT_S
+#: the backup's default (s): 50 periods. It plans (IK) when it enters a phase, for every env that
+#: enters it at once; an overrun holds the env for the rest of the episode, so in simulation the
+#: default must only catch a hang, not a slow plan (a robot deployment sets it below a period)
+DEFAULT_BACKUP_BUDGET_S = 50 * CONTROL_DT_S
+
+
 class ShieldConfig(StrictModel):
     """Runtime settings of the `Shield`."""
 
@@ -546,15 +559,16 @@ class ShieldConfig(StrictModel):
         None, description="monitored action components (default: the thresholds' components)"
     )
     step_budget_s: float | None = Field(
-        CONTROL_DT_S,
+        DEFAULT_BUDGET_S,
         gt=0.0,
-        description="estimator time budget per step (s; default one 20 ms control period); "
-        "an overrun hands over. None: no watchdog (never on a robot)",
+        description="estimator time budget per step (s; default 5 control periods = the bridge "
+        "receiver's hold timeout); an overrun hands over. None: no watchdog (never on a robot)",
     )
     backup_budget_s: float | None = Field(
-        CONTROL_DT_S,
+        DEFAULT_BACKUP_BUDGET_S,
         gt=0.0,
-        description="backup time budget per step (s; default one control period); an overrun "
+        description="backup time budget per step (s; default 50 control periods: the FSM's "
+        "IK planning for a batch of envs takes that long on a loaded machine); an overrun "
         "holds. None: no watchdog (never on a robot)",
     )
     first_call_budget_s: float = Field(

@@ -25,7 +25,7 @@ from .errors import ConfigError
 from .interfaces import BackupController, Switcher, TaskState, UncertaintyEstimator
 from .layout import ACTION_DIM, OBS_DIM
 from .schemas import ShieldConfig, Thresholds
-from .shield_guard import Watchdog, check_backup, check_decision, check_estimator, guarded_call
+from .shield_guard import Guard, check_backup, check_decision, check_estimator
 
 log = logging.getLogger("safechem.shield")
 
@@ -51,7 +51,8 @@ class ShieldInfo:
         estimator_time_s: wall time of this step's estimator call (0 if skipped).
         member_actions: `(M, n, 8)` the estimator's member actions, when it ran.
         envelope: per env, what the envelope did this step: None (the command passed), or
-            ``"learned rejected: <limit>"``, ``"backup clamped: <limit>"``, ``"hold: <why>"``.
+            ``"learned rejected: <limit>"``, ``"backup clamped: <limit>"``, ``"hold: <why>"``
+            (several joined by ``"; "`` in that order).
         hold_reason: per env, why it holds this step (None when it does not).
         command_valid: `(n,)` bool; False where no safe reference existed (no plausible
             reading and no earlier command): the action is the home pose and must not be sent
@@ -140,7 +141,7 @@ class Shield:
         declared = backup.robot if isinstance(backup.robot, str) else "fp3"
         self.limits = resolve_limits(self.config.envelope, declared)
         self.envelope = Envelope(self.limits)
-        self._dogs: dict[str, Watchdog] = {}
+        self._guard_calls = Guard()
         self.n_envs = 0
         self.reset(1)
 
@@ -188,10 +189,8 @@ class Shield:
         self._guard("backup.reset", lambda: self.backup.reset(mask=m))
 
     def close(self) -> None:
-        """Stop the watchdog threads, if any were started."""
-        for dog in self._dogs.values():
-            dog.close()
-        self._dogs = {}
+        """Stop the watchdog thread, if one was started."""
+        self._guard_calls.close()
 
     def _guard(self, what: str, fn: Any) -> None:
         try:
@@ -356,7 +355,7 @@ class Shield:
             if res.unrecoverable[i] is not None:
                 self._unrecoverable[i] = res.unrecoverable[i]
             if why[i] is not None:
-                notes[i] = f"backup clamped: {why[i]}"
+                notes[i] = _join(notes[i], f"backup clamped: {why[i]}")
                 level = logging.DEBUG if self._clamp_logged[i] else logging.WARNING
                 log.log(level, "env %d: backup command clamped into the envelope: %s", i, why[i])
                 self._clamp_logged[i] = True
@@ -378,7 +377,7 @@ class Shield:
             action[holding] = held[holding]
             for i in np.flatnonzero(holding):
                 phase[i] = "hold"
-                notes[i] = notes[i] or f"hold: {hold_reason[i]}"
+                notes[i] = _join(notes[i], f"hold: {hold_reason[i]}")
         gate = self.envelope.verify(action, meas)
         late = np.array([g is not None for g in gate], dtype=bool)
         if late.any():  # cannot happen by construction; if it does, it must not leave
@@ -388,7 +387,7 @@ class Shield:
                 )
                 self._safe_stop(np.arange(self.n_envs) == i, f"final envelope gate: {gate[i]}")
                 hold_reason[i] = f"final envelope gate: {gate[i]}"
-                notes[i] = f"hold: {hold_reason[i]}"
+                notes[i] = _join(notes[i], f"hold: {hold_reason[i]}")
                 phase[i] = "hold"
             held, v2 = self.envelope.hold(meas, late)
             action[late] = held[late]
@@ -448,12 +447,7 @@ class Shield:
         if budget is not None and self._first_call.get(what):
             budget = max(budget, self.config.first_call_budget_s)
         self._first_call[what] = False
-        dog = None
-        if budget is not None:
-            dog = self._dogs.get(what)
-            if dog is None:
-                dog = self._dogs[what] = Watchdog(what)
-        return guarded_call(what, fn, budget, dog)
+        return self._guard_calls.call(what, fn, budget)
 
     def _latches(self) -> bool:
         return bool(getattr(self.switcher, "latch", True))
@@ -494,6 +488,11 @@ class Shield:
         for i in np.flatnonzero(envs):
             self._fault_one(int(i), reason)
         self._enter_backup(envs)
+
+
+def _join(earlier: str | None, note: str) -> str:
+    """Several envelope notes of one step, in order (e.g. learned rejected; backup clamped)."""
+    return f"{earlier}; {note}" if earlier else note
 
 
 def _rows(obs: Any, state: Any) -> int | None:

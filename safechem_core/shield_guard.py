@@ -21,15 +21,18 @@ from .envelope import real_array
 from .interfaces import BackupOutput, EstimatorOutput, SwitchDecision
 from .layout import ACTION_DIM
 
-__all__ = ["Guarded", "Watchdog", "check_backup", "check_decision", "check_estimator"]
+__all__ = ["Guard", "Guarded", "Watchdog", "check_backup", "check_decision", "check_estimator"]
 
 
 class Watchdog:
-    """One daemon worker thread that runs a component's calls, so a step can stop waiting.
+    """One daemon worker thread that runs the components' calls, so a step can stop waiting.
 
     A daemon thread (not a ThreadPoolExecutor's) so that a component hung for good can never
-    keep the process from exiting. `pending` is the call still running after an overrun: the
-    component is not called again until it returns (it may not be reentrant).
+    keep the process from exiting. One thread serves the estimator and the backup alike, so
+    every library they use (CasADi, MuJoCo, torch) is always called from the same thread, as
+    an inline call would be: two components that each use a library that is not thread-safe
+    crashed the process (a segfault) when each ran on a thread of its own. `blocked_by` is a
+    call that overran and may still be running: the Shield then moves to a fresh worker.
     """
 
     def __init__(self, name: str) -> None:
@@ -40,7 +43,12 @@ class Watchdog:
             target=self._work, name=f"safechem-{name}-watchdog", daemon=True
         )
         self._thread.start()
-        self.pending: cf.Future[Any] | None = None
+        self.blocked_by: cf.Future[Any] | None = None
+
+    @property
+    def blocked(self) -> bool:
+        """A call that overran is still running on this worker."""
+        return self.blocked_by is not None and not self.blocked_by.done()
 
     def _work(self) -> None:
         while (job := self._jobs.get()) is not None:
@@ -69,6 +77,39 @@ class Guarded:
     problem: str | None
 
 
+class Guard:
+    """Runs the components' calls under their budgets on one shared `Watchdog` (never raises).
+
+    A component whose call overran is not called again until that call returns (it may not be
+    reentrant); the others move to a fresh worker while the old one is blocked.
+    """
+
+    def __init__(self) -> None:
+        self._dog: Watchdog | None = None
+        self._pending: dict[str, cf.Future[Any]] = {}
+
+    def call(self, what: str, fn: Callable[[], Any], budget_s: float | None) -> Guarded:
+        """Run `fn` (inline when `budget_s` is None, else on the worker with the budget)."""
+        if budget_s is None:
+            return guarded_call(what, fn, None, None)
+        pending = self._pending.get(what)
+        if pending is not None and not pending.done():
+            return Guarded(None, 0.0, f"{what} still running from an earlier overrun (hung)")
+        if self._dog is None or self._dog.blocked:
+            if self._dog is not None:
+                self._dog.close()  # its thread ends once the hung call returns
+            self._dog = Watchdog("shield")
+        out = guarded_call(what, fn, budget_s, self._dog)
+        if self._dog.blocked_by is not None and not self._dog.blocked_by.done():
+            self._pending[what] = self._dog.blocked_by
+        return out
+
+    def close(self) -> None:
+        if self._dog is not None:
+            self._dog.close()
+            self._dog = None
+
+
 def guarded_call(
     what: str, fn: Callable[[], Any], budget_s: float | None, dog: Watchdog | None
 ) -> Guarded:
@@ -81,13 +122,11 @@ def guarded_call(
             return Guarded(
                 None, time.perf_counter() - t0, f"{what} raised {type(exc).__name__}: {exc}"
             )
-    if dog.pending is not None and not dog.pending.done():
-        return Guarded(None, 0.0, f"{what} still running from an earlier overrun (hung)")
     future = dog.submit(fn)
     try:
         out = future.result(timeout=budget_s)
     except cf.TimeoutError:
-        dog.pending = future
+        dog.blocked_by = future
         elapsed = time.perf_counter() - t0
         return Guarded(
             None,
@@ -96,7 +135,6 @@ def guarded_call(
         )
     except Exception as exc:
         return Guarded(None, time.perf_counter() - t0, f"{what} raised {type(exc).__name__}: {exc}")
-    dog.pending = None
     return Guarded(out, time.perf_counter() - t0, None)
 
 

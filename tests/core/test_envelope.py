@@ -42,7 +42,8 @@ def test_config_errors_name_the_field() -> None:
         EnvelopeConfig(position_margin_rad=0.5)
     with pytest.raises(ValueError, match="extra"):
         EnvelopeConfig(speed=1.0)  # type: ignore[call-arg]
-    assert ShieldConfig().step_budget_s == CONTROL_DT_S == ShieldConfig().backup_budget_s
+    assert ShieldConfig().step_budget_s == 5 * CONTROL_DT_S
+    assert ShieldConfig().backup_budget_s == 50 * CONTROL_DT_S
 
 
 @pytest.mark.parametrize(
@@ -68,8 +69,9 @@ def test_reach_and_acceleration_rules() -> None:
     meas = measured(env, q)
     a = cmd(q)
     # the previous command led the arm; one more step keeps the velocity rule but not the reach
-    env.commit(cmd(q + 0.12 * VMAX - 0.5 * STEP), np.ones(1, bool), np.zeros(1, bool))
-    (why,) = env.check(cmd(q + 0.12 * VMAX + 0.4 * STEP), meas, np.ones(1, bool))
+    lead = env.limits.lead_s  # dt + tracking_lag_s
+    env.commit(cmd(q + lead * VMAX - 0.5 * STEP), np.ones(1, bool), np.zeros(1, bool))
+    (why,) = env.check(cmd(q + lead * VMAX + 0.4 * STEP), meas, np.ones(1, bool))
     assert why is not None and why.startswith("reach limit: joint 1")
     env = envelope()
     meas = measured(env, q)

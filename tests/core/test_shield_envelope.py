@@ -244,11 +244,11 @@ def test_a_hung_estimator_is_cut_off_by_default(release: threading.Event) -> Non
         release.wait(10.0)
         return good_output(toward(obs[:, 9:16], GOAL))
 
-    sh = shield(hang, first_call_budget_s=0.05)  # the default step budget is one period
+    sh = shield(hang, first_call_budget_s=0.05)  # the default budget: 5 periods, 100 ms
     _, infos, _ = loop(sh, steps=2)
     sh.close()
     assert "estimator overran its step budget" in str(infos[0].fault[0])
-    assert "> 50.0 ms" in str(infos[0].fault[0])
+    assert "> 100.0 ms" in str(infos[0].fault[0])
 
 
 @pytest.mark.parametrize("n_step", [1, 5])
