@@ -18,6 +18,7 @@ import re
 import secrets
 import stat
 from collections.abc import Iterable, Iterator
+from glob import escape as glob_escape
 from pathlib import Path
 from typing import IO, Any
 
@@ -62,7 +63,20 @@ def check_output_file(
     if root is not None:
         check_inside(parent, Path(root), option=option)
     check_writable_dir(parent, option=option)
+    _clean_own_temps(target)
     return target
+
+
+def _clean_own_temps(target: Path) -> None:
+    """Remove temporary files of `target` left by dead writers (only ours: the exact name with
+    a pid, so another program's files beside it are never touched)."""
+    for p in target.parent.glob(f".{glob_escape(target.name)}.*.tmp"):
+        m = _TEMP_RE.match(p.name)
+        if m and m.group("name") == target.name and m.group("pid") is not None:
+            pid = int(m.group("pid"))
+            if pid != os.getpid() and not _alive(pid) and p.is_file() and not p.is_symlink():
+                with contextlib.suppress(FileNotFoundError):
+                    p.unlink()
 
 
 def check_writable_dir(directory: str | os.PathLike[str], *, option: str = "--out") -> Path:

@@ -131,3 +131,14 @@ def test_stale_temporary_files_are_removed_live_ones_kept(tmp_path: Path) -> Non
     removed = clean_stale_temps(tmp_path, recursive=True)
     assert sorted(removed) == sorted(stale)
     assert all(p.exists() for p in keep) and not any(p.exists() for p in stale)
+
+
+def test_output_check_removes_only_its_own_dead_temporaries(tmp_path: Path) -> None:
+    dead = 2**22 + 99
+    own = tmp_path / f".th.json.{dead}.0123456789ab.tmp"
+    other = tmp_path / ".th.json.abcd_123.tmp"  # no pid: maybe another program's, kept
+    live = tmp_path / f".th.json.{os.getpid()}.0123456789ab.tmp"
+    for p in (own, other, live):
+        p.write_text("partial")
+    check_output_file(tmp_path / "th.json")
+    assert not own.exists() and other.exists() and live.exists()
