@@ -50,7 +50,9 @@ def resolve_factory(ref: str, field: str = "factory") -> Callable[..., Any]:
     return obj
 
 
-def _make_member(policy: Any, cfg: PolicyCallSettings, *, sampled: bool, what: str) -> Any:
+def _make_member(
+    policy: Any, cfg: PolicyCallSettings, *, sampled: bool, deterministic: bool, what: str
+) -> Any:
     if cfg.interface == "lerobot":
         assert cfg.observation_keys is not None  # the config validator ensures it
         return LeRobotMember(
@@ -58,9 +60,12 @@ def _make_member(policy: Any, cfg: PolicyCallSettings, *, sampled: bool, what: s
             observation_keys=cfg.observation_keys,
             call=cfg.lerobot_call,
             device=cfg.device,
+            deterministic=deterministic,
             what=what,
         )
-    return Member(policy, device=cfg.device, sampled=sampled, what=what)
+    return Member(
+        policy, device=cfg.device, sampled=sampled, deterministic=deterministic, what=what
+    )
 
 
 def _parameter_digest(policies: Sequence[Any]) -> str | None:
@@ -179,7 +184,7 @@ class PolicyEnsemble(PolicyEstimator):
         self.config = cfg.model_copy(update={"n_members": len(policies)})
         super().__init__(self.config, len(policies))
         self.members = [
-            _make_member(p, self.config, sampled=False, what=f"member {i}")
+            _make_member(p, self.config, sampled=False, deterministic=True, what=f"member {i}")
             for i, p in enumerate(policies)
         ]
         self.checkpoint_hash = self._identity(policies, "ensemble")
@@ -228,7 +233,10 @@ class SampledPolicy(PolicyEstimator):
                 "sample_with='noise' passes the noise as an argument, which a LeRobot-shaped "
                 "policy does not take. Fix: use sample_with='torch_rng'"
             )
-        self.member = _make_member(policy, self.config, sampled=sampled, what="the policy")
+        # the module's train / eval mode is left as given: MC dropout is a sampled policy too
+        self.member = _make_member(
+            policy, self.config, sampled=sampled, deterministic=False, what="the policy"
+        )
         self.streams = EnvStreams(self.config.seed, self.config.stream_key)
         self.checkpoint_hash = self._identity([policy], "sampled")
 

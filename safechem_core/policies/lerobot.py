@@ -52,6 +52,7 @@ class LeRobotMember:
         observation_keys: batch key -> observation blocks.
         call: ``"predict_action_chunk"`` or ``"select_action"``.
         device: where the batch tensors go.
+        deterministic: put the policy in eval mode (False: leave its mode as given).
         what: how errors name it.
     """
 
@@ -64,6 +65,7 @@ class LeRobotMember:
         observation_keys: dict[str, list[str]],
         call: str,
         device: str = "cpu",
+        deterministic: bool = True,
         what: str,
     ) -> None:
         missing = [m for m in ("reset", call) if not callable(getattr(policy, m, None))]
@@ -81,7 +83,7 @@ class LeRobotMember:
         self.torch = True
         self.owns_state = False
         self.name = str(getattr(policy, "name", type(policy).__name__))
-        if hasattr(policy, "eval"):
+        if deterministic and hasattr(policy, "eval"):
             policy.eval()
         self._copies: list[Any] = []
         self.n_rows = 0

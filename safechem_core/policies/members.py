@@ -79,10 +79,21 @@ class Member:
         policy: the user's policy.
         device: torch device of a module's inputs.
         sampled: the policy takes ``noise`` after the observation.
+        deterministic: put a torch module in eval mode (an ensemble member: dropout or
+            batch-norm statistics would make it non-deterministic); False leaves its mode as
+            the user set it (a sampled policy: MC dropout stays on in train mode).
         what: how errors name it (``"member 2"``).
     """
 
-    def __init__(self, policy: Any, *, device: str = "cpu", sampled: bool = False, what: str):
+    def __init__(
+        self,
+        policy: Any,
+        *,
+        device: str = "cpu",
+        sampled: bool = False,
+        deterministic: bool = True,
+        what: str,
+    ) -> None:
         if not callable(policy):
             raise ConfigError(
                 f"{what} is a {type(policy).__name__}, not callable. Fix: pass a function "
@@ -93,8 +104,8 @@ class Member:
         self.sampled = sampled
         self.torch = is_torch_module(policy)
         self.device = device
-        if self.torch:
-            policy.eval()  # dropout / batch-norm statistics would make members non-deterministic
+        if self.torch and deterministic:
+            policy.eval()
         self.functional = callable(getattr(policy, "initial_state", None))
         reset = getattr(policy, "reset", None)
         self.owns_state = (

@@ -91,6 +91,20 @@ class GlobalRngPolicy(torch.nn.Module):
         return self.lin(obs) + 0.05 * torch.randn(obs.shape[0], ACTION_DIM)
 
 
+class DropoutPolicy(torch.nn.Module):
+    """MC dropout: left in train mode, every call draws new masks from torch's generator."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        torch.manual_seed(9)
+        self.net = torch.nn.Sequential(
+            torch.nn.Linear(OBS_DIM, 32), torch.nn.Dropout(0.2), torch.nn.Linear(32, ACTION_DIM)
+        )
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(obs)
+
+
 class FakeConfig:
     """Stands in for a LeRobot config class."""
 

@@ -54,6 +54,9 @@ SAMPLED = {
     "torch global generator": lambda: SampledPolicy(
         pd.GlobalRngPolicy(), SampledPolicyConfig(n_samples=5, sample_with="torch_rng")
     ),
+    "MC dropout (train mode kept)": lambda: SampledPolicy(
+        pd.DropoutPolicy().train(), SampledPolicyConfig(n_samples=5, sample_with="torch_rng")
+    ),
     "lerobot, sampled chunks": lambda: SampledPolicy(
         pd.noisy_lerobot(),
         SampledPolicyConfig(n_samples=4, sample_with="torch_rng", **LEROBOT),
@@ -173,6 +176,15 @@ def test_sampled_streams_do_not_depend_on_the_slot_or_batch_size() -> None:
         a, b = batched.predict(o), alone.predict(o[2:3])
         np.testing.assert_allclose(a.member_actions[:, 2], b.member_actions[:, 0], atol=1e-6)
     assert np.all(a.sigma2 > 0)
+
+
+def test_mc_dropout_samples_disagree_and_ensemble_members_are_put_in_eval_mode() -> None:
+    est = SAMPLED["MC dropout (train mode kept)"]()
+    est.reset(n_envs=2)
+    assert est.predict(_obs(1, 2)[0] + 1.0).sigma2.max() > 0
+    members = [pd.DropoutPolicy().train() for _ in range(2)]
+    PolicyEnsemble(members)
+    assert not any(m.training for m in members)
 
 
 def test_sampled_policy_leaves_torchs_global_generator_alone() -> None:
