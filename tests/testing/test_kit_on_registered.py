@@ -29,6 +29,8 @@ COVERED_ELSEWHERE: dict[tuple[str, str], str] = {
         "estimator",
         "bc-rnn-ensemble",
     ): "tests/ensemble/test_checkpoint.py (needs a trained checkpoint)",
+    ("estimator", "policy-ensemble"): "tests/policies/test_policy_adapters.py (needs a policy)",
+    ("estimator", "sampled-policy"): "tests/policies/test_policy_adapters.py (needs a policy)",
     ("simulator", "mujoco"): "tests/mujoco/test_mujoco_env.py (every task)",
     ("simulator", "pybullet"): "tests/pybullet/test_pybullet_env.py (every task)",
     ("backup", "fsm"): "tests/fsm/test_fsm_sim.py (every task)",
