@@ -135,3 +135,23 @@ def test_shield_wrapper_needs_the_task_state() -> None:
 
     with pytest.raises(ConfigError, match="state_fn"):
         sgym.ShieldWrapper(Bare(), _shield())
+
+
+def test_shield_vector_wrapper_restarts_the_shield_of_autoreset_envs() -> None:
+    envs = gym.wrappers.vector.RecordEpisodeStatistics(
+        sgym.ShieldVectorWrapper(
+            gym.make_vec("safechem/Toy-v0", num_envs=3, max_episode_steps=5), _shield()
+        )
+    )
+    inner = envs.env
+    envs.reset(seed=0)
+    steps = []
+    for _ in range(8):
+        *_, info = envs.step(envs.action_space.sample())
+        steps.append(inner.last_shield_info.step.copy())
+        assert info["_shield_source"].all() and set(info["shield_source"]) <= {
+            "learned", "backup", "hold",
+        }  # fmt: skip
+    # the Shield's step counter of every env: 0..4, the autoreset step 5, then 0 again
+    assert [int(s[0]) for s in steps] == [0, 1, 2, 3, 4, 5, 0, 1]
+    envs.close()

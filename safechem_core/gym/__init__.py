@@ -24,7 +24,7 @@ import gymnasium as gym
 
 from ..gym_view import gym_env
 from .vector import TaskVectorEnv, make_vector
-from .wrapper import ShieldWrapper
+from .wrapper import ShieldVectorWrapper, ShieldWrapper
 
 #: id -> (task, default simulator)
 ENV_IDS: dict[str, tuple[str, str]] = {
@@ -58,6 +58,7 @@ register_envs()
 
 __all__ = [
     "ENV_IDS",
+    "ShieldVectorWrapper",
     "ShieldWrapper",
     "TaskVectorEnv",
     "make_single",

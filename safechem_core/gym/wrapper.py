@@ -48,8 +48,8 @@ def _scalar_info(info: Any) -> dict[str, Any]:
     return out
 
 
-def _unwrapped_state(env: gym.Env) -> TaskState:
-    state: TaskState = env.unwrapped.task_state()  # type: ignore[attr-defined]
+def _unwrapped_state(env: Any) -> TaskState:
+    state: TaskState = env.unwrapped.task_state()
     return state
 
 
@@ -126,3 +126,84 @@ class ShieldWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def close(self) -> None:
         self.shield.close()
         super().close()
+
+
+class ShieldVectorWrapper(gym.vector.VectorWrapper):
+    """Runs `shield` over every env of a vector env (one batched Shield step per step).
+
+    The vector env must use next-step autoreset (`TaskVectorEnv` does): an env that ended is
+    reset by the following step, after which its Shield state (switch, window, backup phase)
+    is reset too. The task state comes from ``env.unwrapped.task_state()`` (`TaskVectorEnv`
+    has it) or `state_fn`, a `TaskState` with ``n_envs = num_envs``. `agent_action` as for
+    `ShieldWrapper`, per env. `infos` gain ``shield_source`` (object array: ``"learned"`` /
+    ``"backup"`` / ``"hold"``) and ``shield_switched`` (bool), each with its ``_key`` mask;
+    the complete `ShieldInfo` of the last step is `last_shield_info`.
+    """
+
+    def __init__(
+        self,
+        env: Any,
+        shield: Any,
+        *,
+        agent_action: bool = False,
+        state_fn: Callable[[Any], TaskState] | None = None,
+    ) -> None:
+        super().__init__(env)
+        if state_fn is None and not callable(getattr(env.unwrapped, "task_state", None)):
+            raise ConfigError(
+                f"ShieldVectorWrapper: {type(env.unwrapped).__name__} has no task_state(). "
+                "Fix: pass state_fn=lambda envs: TaskState(...) for all envs"
+            )
+        mode = env.metadata.get("autoreset_mode")
+        if mode is not None and getattr(mode, "value", mode) != "NextStep":
+            raise ConfigError(
+                f"ShieldVectorWrapper: autoreset_mode={mode}; it follows next-step autoreset "
+                "only. Fix: build the vector env with AutoresetMode.NEXT_STEP"
+            )
+        self.shield = shield
+        self.agent_action = bool(agent_action)
+        self._state_fn = state_fn or _unwrapped_state
+        self._obs: np.ndarray | None = None
+        self._ended = np.zeros(env.num_envs, dtype=bool)
+        self.last_shield_info: Any = None
+
+    def reset(
+        self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        mask = None if options is None else options.get("reset_mask")
+        obs, infos = self.env.reset(seed=seed, options=options)  # type: ignore[arg-type]
+        if mask is None or self._obs is None:
+            self.shield.reset(n_envs=self.num_envs)
+            self._ended[:] = False
+        else:
+            self.shield.reset(mask=np.asarray(mask, dtype=bool))
+            self._ended[np.asarray(mask, dtype=bool)] = False
+        self._obs = np.asarray(obs, dtype=np.float64)
+        return obs, infos
+
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        if self._obs is None:
+            raise gym.error.ResetNeeded("ShieldVectorWrapper.step() before reset()")
+        shielded, record = self.shield.step(self._obs, self._state_fn(self.env))
+        self.last_shield_info = record
+        executed = np.array(shielded, dtype=np.float64)
+        if self.agent_action:
+            learned = np.array([s == "learned" for s in record.source])
+            executed[learned] = np.asarray(actions, dtype=np.float64)[learned]
+        obs, reward, terminated, truncated, infos = self.env.step(executed)
+        if self._ended.any():  # these envs were just autoreset: a new episode for the Shield
+            self.shield.reset(mask=self._ended.copy())
+        self._ended = np.asarray(terminated, bool) | np.asarray(truncated, bool)
+        self._obs = np.asarray(obs, dtype=np.float64)
+        infos = dict(infos)
+        infos["shield_source"] = np.array(record.source, dtype=object)
+        infos["shield_switched"] = record.switched.copy()
+        infos["_shield_source"] = np.ones(self.num_envs, dtype=bool)
+        infos["_shield_switched"] = np.ones(self.num_envs, dtype=bool)
+        return obs, reward, terminated, truncated, infos
+
+    def close(self, **kwargs: Any) -> None:
+        self.shield.close()
+        super().close(**kwargs)

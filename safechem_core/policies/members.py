@@ -10,7 +10,8 @@ policy. Three kinds of plain policy are told apart by what they define:
   `state` is an array / tensor or a tuple / list / dict of them, each with the rows on axis
   0; the adapter re-initialises the rows of envs that reset;
 * recurrent, policy-held state: ``policy.reset(n_envs=None, mask=None)`` with the estimator
-  convention; it is then always called on every row.
+  convention; it is then always called on every row. A bare ``reset()`` is called when every
+  env restarts; a partial reset is then an error naming the fix (it cannot restart one env).
 
 LeRobot-shaped policies go through `safechem_core.policies.lerobot.LeRobotMember`.
 """
@@ -113,6 +114,8 @@ class Member:
             and callable(reset)
             and "mask" in inspect.signature(reset).parameters
         )
+        # a bare reset() (no mask) restarts the whole batch: honoured at full resets only
+        self.batch_reset = not self.functional and not self.owns_state and callable(reset)
         self._state: Any = None
         self.n_rows = 0
 
@@ -124,10 +127,21 @@ class Member:
                 self._state = self.policy.initial_state(self.n_rows)
             elif self.owns_state:
                 self.policy.reset(n_envs=self.n_rows)
+            elif self.batch_reset:
+                self.policy.reset()
             return
         m = np.asarray(mask, dtype=bool)
         if not m.any():
             return
+        if self.batch_reset:
+            if not m.all():
+                raise ConfigError(
+                    f"{self.what} has reset() without a mask, which restarts every env, but "
+                    f"only envs {np.flatnonzero(m).tolist()} of {len(m)} start a new episode. "
+                    "Fix: give it reset(n_envs=None, mask=None), or initial_state(n) with the "
+                    "state as an argument (or use interface='lerobot' for LeRobot policies)"
+                )
+            self.policy.reset()
         if self.functional:
             rows = np.flatnonzero(m)
             fresh = self.policy.initial_state(len(rows))

@@ -206,6 +206,25 @@ def test_thresholds_bind_to_the_parameters() -> None:
     assert PolicyEnsemble([pd.linear_member(i) for i in range(2)]).checkpoint_hash is None
 
 
+def test_a_bare_reset_is_called_but_cannot_restart_one_env() -> None:
+    class Bare:
+        resets = 0
+
+        def reset(self) -> None:
+            self.resets += 1
+
+        def __call__(self, obs: np.ndarray) -> np.ndarray:
+            return obs[:, :8]
+
+    members = [Bare(), Bare()]
+    est = PolicyEnsemble(members)
+    est.reset(n_envs=2)
+    est.reset(mask=np.array([True, True]))
+    assert members[0].resets == 2
+    with pytest.raises(ConfigError, match="reset\\(\\) without a mask"):
+        est.reset(mask=np.array([True, False]))
+
+
 def test_errors_name_the_fix() -> None:
     with pytest.raises(ConfigError, match="M >= 2"):
         PolicyEnsemble([pd.linear_member(0)])
