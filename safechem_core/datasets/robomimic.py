@@ -308,6 +308,14 @@ def _check_finite(path: Path, name: str, key: str, value: np.ndarray) -> None:
         )
 
 
+def check_finite(dataset: RobomimicDataset) -> None:
+    """Raise `DatasetError` unless every obs and action of `dataset` is finite (for datasets
+    built in memory; `read_robomimic` checks files as it reads them)."""
+    for ep in dataset.episodes:
+        _check_finite(dataset.path, ep.name, "actions", np.asarray(ep.actions))
+        _check_finite(dataset.path, ep.name, "obs", np.asarray(ep.obs))
+
+
 def check_robomimic(
     path: str | os.PathLike[str],
     obs_keys: Mapping[str, str | Sequence[str]] | None = None,

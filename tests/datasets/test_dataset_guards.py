@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import safechem_core.datasets.robomimic as rm
-from safechem_core.datasets import Episode, read_robomimic, write_robomimic
+from safechem_core.datasets import Episode, check_finite, read_robomimic, write_robomimic
 from safechem_core.errors import DatasetError
 
 
@@ -43,3 +43,11 @@ def test_demo_count_bound_is_in_the_message(
     with pytest.raises(DatasetError, match="4 demos exceed the bound 3"):
         read_robomimic(path)
     assert len(read_robomimic(path, demos=["demo_0", "demo_1"]).episodes) == 2
+
+
+def test_in_memory_datasets_are_checked_too(tmp_path: Path) -> None:
+    ds = read_robomimic(_file(tmp_path))
+    check_finite(ds)
+    ds.episodes[1].actions[0, 7] = np.nan
+    with pytest.raises(DatasetError, match=r"demo 'demo_1' actions\[0, 7\] = nan"):
+        check_finite(ds)
