@@ -390,8 +390,16 @@ class PluginHost:
         return (cands[0] if cands else None), []
 
     def _qualified(self, entry: _Entry) -> str:
-        info = self._info(entry)
-        return f"{entry.registration.name}@{info.distribution or info.name}"
+        """``name@distribution``, or ``name@plugin`` where the distribution does not tell
+        the registrations of that name apart (two plugins of one distribution)."""
+        info, reg = self._info(entry), entry.registration
+        same = [
+            e
+            for e in self._entries.get((reg.kind, reg.name), [])
+            if self._info(e).distribution == info.distribution
+        ]
+        pick = info.distribution if info.distribution and len(same) == 1 else info.name
+        return f"{reg.name}@{pick}"
 
     def registrations(self, kind: str | None = None) -> list[Registration]:
         """Every registration (ok and failed), sorted by kind and name."""

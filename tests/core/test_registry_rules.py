@@ -90,6 +90,15 @@ def test_two_plugins_one_name_is_an_error_naming_both(host: PluginHost) -> None:
     assert host.problems() == []
 
 
+def test_two_plugins_of_one_distribution_are_picked_by_plugin_name(host: PluginHost) -> None:
+    host.register_plugin(EchoA(), name="echo-a", distribution="same-dist")
+    host.register_plugin(EchoB(), name="echo-b", distribution="same-dist")
+    assert {"echo@echo-a", "echo@echo-b"} <= set(host.available("switcher"))
+    with pytest.raises(PluginError, match="'echo@echo-a'"):
+        host.create("switcher", "echo")
+    assert isinstance(host.create("switcher", "echo@echo-b"), Fake)
+
+
 def test_misspelled_and_unmarked_hooks_are_reported(host: PluginHost) -> None:
     host.register_plugin(Misspelt(), name="typo")
     host.register_plugin(Unmarked(), name="nomark")
