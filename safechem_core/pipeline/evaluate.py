@@ -215,6 +215,11 @@ def _policy(cfg: PipelineConfig, spec: dict[str, Any], backup: Any) -> tuple[Any
         th,
         quantile=float(spec["threshold"]) if mode in ("hybrid", "random") else _any_q(th),
         components=list(spec["components"]),
+        # simulated time is not wall time: a wall-clock budget would make a cell's result
+        # depend on the machine's load (a rerun must give the same report); a robot's loop
+        # keeps the Shield's default budgets
+        step_budget_s=None,
+        backup_budget_s=None,
     )
     if mode == "random":
         return TriggerPolicy(shield, switcher), window, n_peaks
