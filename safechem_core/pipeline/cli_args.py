@@ -206,11 +206,14 @@ def config_from_args(
 
 
 class Bar:
-    """A tqdm progress bar when enabled, else silent; callable with an executor outcome."""
+    """A tqdm progress bar when enabled and stderr is a terminal, else silent (a bar written
+    into a pipe or a log file is noise); callable with an executor outcome."""
 
     def __init__(self, total: int, desc: str, enabled: bool = True) -> None:
+        import sys
+
         self._bar = None
-        if enabled and total > 0:
+        if enabled and total > 0 and sys.stderr.isatty():
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, desc=desc, leave=False, dynamic_ncols=True)
