@@ -277,11 +277,14 @@ class SampledPolicy(PolicyEstimator):
         import torch
 
         samples = []
+        dev = torch.device(self.config.device)
+        # a CUDA policy draws from the device's generator: fork (and restore) that one too
+        devices = [dev.index or 0] if dev.type == "cuda" else []
         for j, e in enumerate(envs):
             seed = int(self.streams.generator(int(e), obs[j]).integers(2**63 - 1))
             # the policy draws from torch's global generator: seed it from this env's stream
             # and restore it afterwards, so the user's other torch code sees no difference
-            with torch.random.fork_rng(devices=[]):
+            with torch.random.fork_rng(devices=devices):
                 torch.manual_seed(seed)
                 samples.append(self.member(np.repeat(obs[j : j + 1], k, axis=0), self._rows(e)))
         return np.stack(samples, axis=1)
