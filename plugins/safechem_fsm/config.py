@@ -79,18 +79,19 @@ class FsmDemoConfig(FsmConfig):
     close_steps: int = Field(8, ge=1)
     release_steps: int = Field(6, ge=1)
     speed_factor: float = Field(1.0, gt=0.0, le=2.0, description="scales speed / precise_speed")
-    # The spreads below are narrow on purpose: each is drawn once per episode and is not in
-    # the observation, so a policy cloned from the demos cannot infer it. With the earlier
-    # spreads (yaw +-20 deg, pitch +-8 deg, stand-off +-3 cm, heights +-4 / 3 cm, a random
-    # hand flip) the grasp posture at one object position varied 0.03-0.41 rad per joint and
-    # the ensemble's members averaged incompatible postures (docs/results/policy_recipe.md).
-    speed_jitter: float = Field(0.05, ge=0.0, lt=1.0, description="relative speed spread")
-    yaw_deg: float = Field(5.0, ge=0.0, le=45.0, description="approach azimuth spread (+-)")
-    pitch_jitter_deg: float = Field(2.0, ge=0.0, le=25.0, description="approach pitch spread")
-    height_jitter_m: float = Field(0.01, ge=0.0, le=0.1, description="approach height spread")
-    grasp_jitter_m: float = Field(0.002, ge=0.0, le=0.02, description="grasp point spread")
-    standoff_jitter_m: float = Field(0.01, ge=0.0, le=0.08, description="pre-grasp spread")
-    carry_jitter_m: float = Field(0.01, ge=0.0, le=0.1, description="carry height spread")
+    # The spreads below are drawn once per episode and are not in the observation. Narrowing
+    # them (yaw +-5 deg, pitch +-2 deg, stand-off / heights +-1 cm, speed +-5 %) lowered the
+    # grasp-posture spread at one object position from 0.04-0.37 to 0.03-0.11 rad per joint
+    # but the quick ensemble then lifted the vial in 3-10 of 48 episodes instead of 39
+    # (docs/results/policy_recipe.md): the diversity covers the states a learned policy
+    # drifts into. The hand flip, a binary choice behind 0.37 rad of the spread, is off.
+    speed_jitter: float = Field(0.15, ge=0.0, lt=1.0, description="relative speed spread")
+    yaw_deg: float = Field(20.0, ge=0.0, le=45.0, description="approach azimuth spread (+-)")
+    pitch_jitter_deg: float = Field(8.0, ge=0.0, le=25.0, description="approach pitch spread")
+    height_jitter_m: float = Field(0.04, ge=0.0, le=0.1, description="approach height spread")
+    grasp_jitter_m: float = Field(0.006, ge=0.0, le=0.02, description="grasp point spread")
+    standoff_jitter_m: float = Field(0.03, ge=0.0, le=0.08, description="pre-grasp spread")
+    carry_jitter_m: float = Field(0.03, ge=0.0, le=0.1, description="carry height spread")
     hand_flip: bool = Field(
         False,
         description="side grasps: draw the hand's 180-degree flip about the approach axis at "

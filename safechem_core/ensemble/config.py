@@ -80,6 +80,15 @@ class BcRnnTrainConfig(StrictModel):
         "The gripper width is absolute in all. The joint frames need the 29-D layout "
         "observations",
     )
+    vel_gain_scale: float = Field(
+        1.0,
+        gt=0.0,
+        le=1.0,
+        description="joint_delta_vel: the reference's velocity gain is this fraction of the "
+        "fitted one. Below kv/kp over the fitted gain (about 0.85 on the FP3) the part of the "
+        "command that follows the measured velocity leaves the servo positive damping; with "
+        "features that omit the velocity it is the only such part",
+    )
     features: FeatureSet = Field(
         "raw",
         description="the observation features the members read (safechem_core.ensemble."
@@ -130,19 +139,26 @@ class BcRnnTrainConfig(StrictModel):
 #: machine one torch thread trained ~8x faster than two (bench/bench_ensemble.py: threads fight
 #: the other tenants), so the CPU presets pin num_threads=1.
 PRESETS: dict[str, dict[str, Any]] = {
-    # a few hundred demos train in a couple of minutes on 2 CPU cores. joint_delta: on MuJoCo
-    # lift (450 fsm-demo demos) the members then grasp and lift the vial in 43 of 48 rollouts,
-    # 3 of 48 with absolute targets (docs/results/pipeline_demo.md, bench/bench_quick_recipe.py)
+    # a few hundred demos train in a few minutes on 2 CPU cores. joint_delta: on MuJoCo lift
+    # (450 fsm-demo demos) the members then grasp and lift the vial in 43 of 48 rollouts,
+    # 3 of 48 with absolute targets (docs/results/pipeline_demo.md). The 37-D relative
+    # features, half-demo subsets, 3,000 steps per member on a cosine schedule with clipped
+    # gradients: docs/results/policy_recipe.md (what each bought, measured by rollouts)
     "quick": {
         "n_members": 5,
         "action_frame": "joint_delta",
+        "features": "rel_rot6d_v1",
         "hidden_dim": 64,
         "n_modes": 5,
         "lr": 1e-3,
-        "epochs": 20,
-        "steps_per_epoch": 40,
+        "lr_schedule": "cosine",
+        "max_grad_norm": 1.0,
+        "epochs": 60,
+        "steps_per_epoch": 50,
         "batch_size": 64,
+        "subset_fraction": 0.5,
         "num_threads": 1,
+        "valid_every": 10,
     },
     # 15 members so that the paper's sizes 1/5/10/15 can be evaluated; 15 x 1500 steps x
     # 1600 samples took ~11-13 min per task on the shared 2-core machine (~45 s a member,

@@ -148,25 +148,34 @@ def velocity_gain_learned(
     return out
 
 
-def grasp_posture_spread(episodes: Sequence[Episode], closing_m: float = 0.07) -> np.ndarray:
-    """`(7,)` per joint, the spread (std, rad) of the grasp posture that the object position
-    does not explain.
+def grasp_posture_spread(
+    episodes: Sequence[Episode],
+    radius_m: float = 0.02,
+    min_neighbours: int = 6,
+    closing_m: float = 0.07,
+) -> np.ndarray:
+    """`(7,)` per joint, the spread (std, rad) of the grasp posture at one object position.
 
     The grasp posture is the joint position at each demo's first step whose gripper command
-    is below `closing_m` (the hand starts to close); its linear regression on the object
-    position at that step (with intercept) leaves residuals whose std is what a fixed object
-    position would still see. Demos that never close the hand are skipped.
+    is below `closing_m` (the hand starts to close). For every demo with at least
+    `min_neighbours` demos (itself included) whose object stood within `radius_m` (xy) of its
+    own at that step, the std over those neighbours; the mean over such demos. What is left
+    is what the object position does not decide: the demonstrator's per-episode style.
     """
     postures, positions = [], []
     for ep in episodes:
         closing = np.flatnonzero(ep.actions[:, 7] < min(closing_m, GRIPPER_OPEN_M))
         if closing.size:
             postures.append(ep.obs[closing[0], JOINT_POS])
-            positions.append(ep.obs[closing[0], OBJECT_POS])
-    if len(postures) < 5:
-        raise ValueError(f"only {len(postures)} demos close the hand: too few for a spread")
-    y = np.asarray(postures)
-    x = np.column_stack([np.asarray(positions), np.ones(len(positions))])
-    coef, *_ = np.linalg.lstsq(x, y, rcond=None)
-    out: np.ndarray = (y - x @ coef).std(axis=0, ddof=x.shape[1])
+            positions.append(ep.obs[closing[0], OBJECT_POS][:2])
+    y, xy = np.asarray(postures), np.asarray(positions)
+    if len(y) < min_neighbours:
+        raise ValueError(f"only {len(y)} demos close the hand: too few for a spread")
+    dist = np.linalg.norm(xy[:, None] - xy[None], axis=-1)
+    spreads = [
+        y[row <= radius_m].std(axis=0) for row in dist if (row <= radius_m).sum() >= min_neighbours
+    ]
+    if not spreads:
+        raise ValueError(f"no demo has {min_neighbours} neighbours within {radius_m} m")
+    out: np.ndarray = np.mean(spreads, axis=0)
     return out

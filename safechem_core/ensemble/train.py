@@ -150,7 +150,11 @@ def train_ensemble(
     threads_before = torch.get_num_threads()
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
-    gain = velocity_gain(train_eps) if config.action_frame == "joint_delta_vel" else None
+    gain = (
+        config.vel_gain_scale * velocity_gain(train_eps)
+        if config.action_frame == "joint_delta_vel"
+        else None
+    )
     # the action frame reads the 29-D joint columns, so it comes before the features
     learn_train = with_features(
         in_action_frame(train_eps, config.action_frame, gain), config.features

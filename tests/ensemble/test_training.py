@@ -18,6 +18,8 @@ from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  
 from safechem_core.ensemble.checkpoint import load_checkpoint  # noqa: E402
 
 TINY = {
+    "features": "raw",  # these tests check the mechanics on the raw observation
+    "valid_every": 1,
     "hidden_dim": 8,
     "n_modes": 2,
     "n_members": 3,
@@ -135,7 +137,13 @@ def _r2(pred: np.ndarray, truth: np.ndarray) -> float:
 def test_quick_ensemble_learns_a_smooth_policy_and_is_unsure_far_away(tmp_path: Path) -> None:
     path, eps = write_synthetic(tmp_path / "smooth.hdf5", n_demos=400, length=25, n_valid=20)
     cfg = train_config(
-        "quick", epochs=8, steps_per_epoch=40, lr=3e-3, num_threads=1, action_frame="absolute"
+        "quick",
+        epochs=8,
+        steps_per_epoch=40,
+        lr=3e-3,
+        num_threads=1,
+        action_frame="absolute",
+        features="raw",  # the synthetic policy reads the raw observation (its quaternion too)
     )
     res = train_ensemble(path, cfg, tmp_path / "smooth.pt")
     est = BcRnnEnsemble.load(res.checkpoint, device="cpu")
