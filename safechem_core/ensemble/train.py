@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from ..atomic import atomic_open, write_json
-from ..datasets.robomimic import Episode, RobomimicDataset, read_robomimic
+from ..datasets.robomimic import Episode, RobomimicDataset, check_finite, read_robomimic
 from ..errors import ConfigError, DatasetError
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint
@@ -137,8 +137,10 @@ def train_ensemble(
     ds = (
         dataset
         if isinstance(dataset, RobomimicDataset)
-        else read_robomimic(dataset, config.obs_keys)
+        else read_robomimic(dataset, config.obs_keys)  # checks finiteness as it reads
     )
+    if isinstance(dataset, RobomimicDataset):
+        check_finite(ds)  # NaN / inf would train NaN weights without a word
     train_eps, valid_eps = _split(ds, config)
     device = resolve_device(config.device)
     strategy = choose_strategy(config, device)

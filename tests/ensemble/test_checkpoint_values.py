@@ -99,3 +99,23 @@ def test_identity_is_structured_and_keys_like_before() -> None:
     )
     old.check_checkpoint(part.identity)
     assert EstimatorIdentity.model_validate(part.identity.model_dump()) == part.identity
+
+
+def test_training_refuses_an_in_memory_dataset_with_nan(tmp_path: Path) -> None:
+    import numpy as np
+
+    from safechem_core.datasets import Episode, RobomimicDataset
+    from safechem_core.ensemble.config import train_config
+    from safechem_core.ensemble.train import train_ensemble
+    from safechem_core.errors import DatasetError
+
+    rng = np.random.default_rng(0)
+    eps = [
+        Episode(f"demo_{i}", rng.normal(size=(6, 29)), rng.normal(size=(6, 8))) for i in range(4)
+    ]
+    eps[2].obs[1, 3] = np.inf
+    ds = RobomimicDataset(path=tmp_path / "mem.hdf5", episodes=eps, env_args={}, masks={})
+    cfg = train_config("quick", n_members=2, hidden_dim=8, n_modes=2, seq_length=4)
+    with pytest.raises(DatasetError, match=r"demo 'demo_2' obs\[1, 3\] = inf"):
+        train_ensemble(ds, cfg, tmp_path / "out.pt", progress=False)
+    assert not (tmp_path / "out.pt").exists()
