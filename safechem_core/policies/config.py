@@ -128,7 +128,9 @@ class PolicyEnsembleConfig(PolicyCallSettings, _FactorySettings):
     returns member `index` (e.g. loads its checkpoint).
     """
 
-    n_members: int = Field(5, ge=2, le=256, description="ensemble size M")
+    n_members: int = Field(
+        5, ge=1, le=256, description="ensemble size M (1: zero variance, the size-1 baseline)"
+    )
 
 
 class SampledPolicyConfig(PolicyCallSettings, _FactorySettings):
@@ -142,7 +144,9 @@ class SampledPolicyConfig(PolicyCallSettings, _FactorySettings):
     policy).
     """
 
-    n_samples: int = Field(8, ge=2, le=1024, description="samples per step K (the members)")
+    n_samples: int = Field(
+        8, ge=1, le=1024, description="samples per step K, the members (1: zero variance)"
+    )
     seed: int = Field(0, ge=0, description="base seed of every env's random stream")
     sample_with: SampleWith = Field("noise", description="'noise' or 'torch_rng'")
     noise_shape: list[int] = Field(

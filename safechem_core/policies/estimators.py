@@ -170,17 +170,19 @@ class PolicyEnsemble(PolicyEstimator):
     """M deterministic policies (callables, torch modules, LeRobot-shaped) as an ensemble.
 
     Args:
-        policies: the M >= 2 members, each called on the whole batch of envs.
+        policies: the M members, each called on the whole batch of envs (M = 1 has zero
+            variance: the pipeline's size-1 baseline; the shield never switches on it).
         config: `PolicyEnsembleConfig` (how they are called; `factory` is unused here).
     """
 
     def __init__(self, policies: Sequence[Any], config: PolicyEnsembleConfig | None = None) -> None:
-        cfg = config or PolicyEnsembleConfig(n_members=max(2, len(policies)))
-        if len(policies) < 2:
+        if len(policies) < 1:
             raise ConfigError(
-                f"PolicyEnsemble got {len(policies)} policies; the variance needs M >= 2. "
-                "Fix: pass more members, or sample one stochastic policy with SampledPolicy"
+                "PolicyEnsemble got no policies. Fix: pass M >= 2 members (M = 1 has zero "
+                "variance: the shield then never switches on uncertainty), or sample one "
+                "stochastic policy with SampledPolicy"
             )
+        cfg = config or PolicyEnsembleConfig(n_members=len(policies))
         self.config = cfg.model_copy(update={"n_members": len(policies)})
         super().__init__(self.config, len(policies))
         self.members = [

@@ -226,8 +226,10 @@ def test_a_bare_reset_is_called_but_cannot_restart_one_env() -> None:
 
 
 def test_errors_name_the_fix() -> None:
-    with pytest.raises(ConfigError, match="M >= 2"):
-        PolicyEnsemble([pd.linear_member(0)])
+    with pytest.raises(ConfigError, match="no policies"):
+        PolicyEnsemble([])
+    single = PolicyEnsemble([pd.linear_member(0)])  # the size-1 baseline: zero variance
+    assert not single.predict(np.ones((2, 29))).sigma2.any()
     with pytest.raises(ValueError, match="observation_keys"):
         PolicyEnsembleConfig(interface="lerobot")
     with pytest.raises(ValueError, match="unknown or no blocks"):
