@@ -7,6 +7,7 @@ from typing import Any
 from ..errors import ConfigError
 from ..interfaces import BackupController, Switcher, TaskEnv, UncertaintyEstimator
 from ..plugins import get_host
+from ..schemas import StrictModel
 from .config import PipelineConfig
 
 
@@ -14,14 +15,41 @@ def size_field(cfg: PipelineConfig) -> str:
     """The estimator config field that sets the ensemble size (first k members)."""
     if cfg.size_field is not None:
         return cfg.size_field
-    fields = get_host().config_model("estimator", cfg.estimator.name).model_fields
-    for name in ("members", "n_members"):
+    fields = estimator_model(cfg.estimator.name).model_fields
+    for name in SIZE_FIELDS:
         if name in fields:
             return name
     raise ConfigError(
-        f"estimator {cfg.estimator.name!r} has no 'members' or 'n_members' config field, so "
-        "the sweep cannot choose its ensemble size. Fix: set size_field in the pipeline config."
+        f"estimator {cfg.estimator.name!r} has none of the config fields {list(SIZE_FIELDS)}, "
+        "so the sweep cannot choose its ensemble size. Fix: set size_field in the pipeline "
+        "config."
     )
+
+
+#: the config fields that set an estimator's size, in the order they are looked for (the
+#: ensemble's first k members, a policy ensemble's members, a sampled policy's samples)
+SIZE_FIELDS: tuple[str, ...] = ("members", "n_members", "n_samples")
+
+
+def estimator_model(name: str) -> type[StrictModel]:
+    """The config model of a registered estimator, or of ``"module:attribute"`` (a class with
+    a `config_model` attribute, built as ``cls(config_model(**config))``)."""
+    if ":" not in name:
+        return get_host().config_model("estimator", name)
+    model = getattr(_estimator_class(name), "config_model", None)
+    if not (isinstance(model, type) and issubclass(model, StrictModel)):
+        raise ConfigError(
+            f"estimator.name={name!r} has no `config_model` (a StrictModel subclass) to "
+            "validate its config. Fix: give the class a config_model class attribute, or "
+            "register it as a plugin."
+        )
+    return model
+
+
+def _estimator_class(name: str) -> Any:
+    from ..policies import resolve_factory
+
+    return resolve_factory(name, "estimator.name")
 
 
 def make_env(cfg: PipelineConfig, simulator: str, task: str, n_envs: int) -> TaskEnv:
@@ -44,9 +72,14 @@ def make_estimator(
     cfg: PipelineConfig, simulator: str, task: str, size: int
 ) -> UncertaintyEstimator:
     """The first `size` members of the configured ensemble."""
-    est: UncertaintyEstimator = get_host().create(
-        "estimator", cfg.estimator.name, **estimator_config(cfg, simulator, task, size)
-    )
+    conf = estimator_config(cfg, simulator, task, size)
+    if ":" in cfg.estimator.name:  # the user's own class by import path
+        from ..schemas import validate_model
+
+        model = validate_model(estimator_model(cfg.estimator.name), conf, source="estimator")
+        est: UncertaintyEstimator = _estimator_class(cfg.estimator.name)(model)
+        return est
+    est = get_host().create("estimator", cfg.estimator.name, **conf)
     return est
 
 
