@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConformanceError, SafechemError
+from ..errors import CalibrationError, ConformanceError
 from ..interfaces import ThresholdCalibrator
 from ..schemas import Thresholds
 from ._checks import expect_array, fail
@@ -25,12 +25,14 @@ HASH = "conformance-check-hash"
 
 
 def _samples() -> list[np.ndarray]:
-    """Three ragged, strictly positive components (variance-like scales)."""
+    """Four ragged, strictly positive components (variance-like scales): four, not three, so
+    that a theta stored transposed, (A, Q) instead of (Q, A), has the wrong shape."""
     rng = np.random.default_rng(2718)
     return [
         rng.lognormal(-4.0, 0.8, 700),
         rng.gamma(2.0, 0.02, 450),
         np.concatenate([rng.lognormal(-5.0, 0.3, 400), rng.lognormal(-2.5, 0.4, 100)]),
+        rng.lognormal(-3.0, 0.5, 550),
     ]
 
 
@@ -214,13 +216,19 @@ def _check_rejects_bad_input(cal: Any) -> None:
     for what, bad in cases.items():
         try:
             cal.calibrate(bad, QUANTILES)
-        except (SafechemError, ValueError) as exc:
+        except CalibrationError as exc:
             if not str(exc):
                 fail(
                     cal,
                     f"{what} raised an error with no message",
                     "say which component is bad and why",
                 )
+        except Exception as exc:  # the contract names the type: callers catch exactly it
+            fail(
+                cal,
+                f"{what} raised {type(exc).__name__} ({exc}), not a CalibrationError",
+                "raise safechem_core.errors.CalibrationError naming the component and count",
+            )
         else:
             fail(
                 cal,

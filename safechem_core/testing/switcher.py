@@ -322,6 +322,39 @@ def _check_per_env_reset(sw: Any, make: Callable[[], Any], theta: np.ndarray) ->
                 )
 
 
+def _check_reset_mask_clears_the_switch(sw: Any, theta: np.ndarray, n_envs: int, n: int) -> None:
+    """A masked reset is a fresh episode: a switched env that is reset must start unswitched
+    (a latch kept across reset(mask) would hand the next episode to the backup at step 0)."""
+    if n_envs < 2:
+        return
+    a = theta.size
+    bad = np.full((n, n_envs, a), 10.0) * theta
+    obs = _obs_like(bad, theta) if sw.needs_obs else None
+    out = _run(sw, bad, theta, obs)
+    if not np.all(out[-1].switch):
+        return  # _check_sustained_high reports this
+    mask = np.zeros(n_envs, dtype=bool)
+    mask[0] = True
+    sw.reset(mask=mask)
+    quiet = np.full((n_envs, a), 0.1) * theta
+    q_obs = _obs_for(np.ones((1, n_envs), dtype=bool))[0] if sw.needs_obs else None
+    d = _update(sw, quiet, theta, q_obs)
+    if bool(d.switch[0]):
+        fail(
+            sw,
+            "env 0 was switched, reset(mask=[True, False, ...]) and fed one quiet step, yet it "
+            "is still switched",
+            "reset(mask) must clear the masked envs' switch, latch and history (it starts a "
+            "new episode)",
+        )
+    if _setting(sw, "latch") and not bool(d.switch[1]):
+        fail(
+            sw,
+            "env 1 (not in the reset mask) lost its latched switch when env 0 was reset",
+            "reset(mask) must leave the other envs untouched",
+        )
+
+
 def _check_nan_conservative(sw: Any, theta: np.ndarray, n: int) -> None:
     seq = np.full((n, 1, theta.size), np.nan)
     try:
@@ -467,6 +500,7 @@ def check_switcher(
     _check_latch(sw, theta, n)
     _check_flags_follow_settings(sw, theta, n_envs)
     _check_per_env_reset(sw, make, theta)
+    _check_reset_mask_clears_the_switch(sw, theta, n_envs, n)
     _check_nan_conservative(sw, theta, n)
     _check_obs_required(sw, theta)
     _check_bad_shapes(sw, theta)

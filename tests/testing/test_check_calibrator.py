@@ -150,9 +150,26 @@ class NeedsEpisodesNotBool(KdeCalibrator):
     needs_episodes = "yes"  # type: ignore[assignment]
 
 
+class Transposed(Tweak):
+    """theta stored (A, Q): invisible when Q == A, which is why the kit uses four components."""
+
+    def alter(self, rec, samples):
+        return {"theta": np.asarray(rec.theta).T.tolist()}
+
+
+class RaisesValueError(KdeCalibrator):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+        cols = as_components(samples)
+        if any(np.any(np.asarray(c) < 0) for c in cols):
+            raise ValueError("negative")
+        return super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+
+
 @pytest.mark.parametrize(
     ("double", "match"),
     [
+        (Transposed, r"theta has shape \(4, 3\), expected \(3, 4\)"),
+        (RaisesValueError, "negative samples raised ValueError .*not a CalibrationError"),
         (OldSignature, "calibrate\\(\\) does not take the components= and episodes= keywords"),
         (StepScoreClaimsWindow, r"at q=0\.9 a peak-window switcher .* fired on 0\.\d+ of 1000"),
         (UnseededSplit, "a fresh instance on the same episodes gave different thresholds"),

@@ -174,10 +174,22 @@ class NeedsObsNotBool(PeakWindowSwitcher):
     needs_obs = 1  # type: ignore[assignment]
 
 
+class KeepsLatchAfterMaskReset(PeakWindowSwitcher):
+    """Forgets the window of a reset env but not that it switched (the next episode would
+    start on the backup)."""
+
+    def reset(self, n_envs=None, mask=None):  # type: ignore[no-untyped-def]
+        keep = self._switched.copy() if mask is not None else None
+        super().reset(n_envs=n_envs, mask=mask)
+        if keep is not None:
+            self._switched |= keep
+
+
 @pytest.mark.parametrize(
     ("double", "match"),
     [
         (NotASwitcher, "NotASwitcher: is not a Switcher"),
+        (KeepsLatchAfterMaskReset, r"reset\(mask=\[True, False, ...\]\) .* still switched"),
         (NoResetNeeded, r"update\(\) before any reset\(\) was accepted"),
         (IntFlags, "flagged has dtype int8, expected kind 'b'"),
         (AlwaysSwitch, "variances far below theta gave flags/counts/switch at step 0"),
