@@ -84,7 +84,8 @@ class FsmDemoConfig(FsmConfig):
     # grasp-posture spread at one object position from 0.04-0.37 to 0.03-0.11 rad per joint
     # but the quick ensemble then lifted the vial in 3-10 of 48 episodes instead of 39
     # (docs/results/policy_recipe.md): the diversity covers the states a learned policy
-    # drifts into. The hand flip, a binary choice behind 0.37 rad of the spread, is off.
+    # drifts into. The hand flip, a binary choice, is off (on lift it moved no joint's spread
+    # measurably: the hand is symmetric and the grasp plan takes the nearer orientation).
     speed_jitter: float = Field(0.15, ge=0.0, lt=1.0, description="relative speed spread")
     yaw_deg: float = Field(20.0, ge=0.0, le=45.0, description="approach azimuth spread (+-)")
     pitch_jitter_deg: float = Field(8.0, ge=0.0, le=25.0, description="approach pitch spread")

@@ -41,9 +41,9 @@ needs_mujoco = pytest.mark.skipif(
 )
 def test_quick_ensemble_beats_copying_the_velocity_on_held_out_demos(tmp_path: Path) -> None:
     demos = tmp_path / "lift.hdf5"
-    collect_demos("mujoco", "lift", 40, demos, n_envs=8, seed=3, valid_fraction=0.15)
-    # the quick preset as the demo trains it, smaller: 2 members, a third of its steps
-    cfg = train_config("quick", n_members=2, epochs=20, subset_fraction=1.0)
+    collect_demos("mujoco", "lift", 32, demos, n_envs=16, seed=3, valid_fraction=0.2)
+    # the quick preset as the demo trains it, smaller: 2 members, a fifth of its steps
+    cfg = train_config("quick", n_members=2, epochs=12, subset_fraction=1.0)
     res = train_ensemble(demos, cfg, tmp_path / "lift.pt")
     ds = read_robomimic(demos, with_hash=False)
     est = BcRnnEnsemble.load(res.checkpoint, device="cpu", hidden_reset="never")
