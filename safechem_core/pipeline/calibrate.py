@@ -242,30 +242,7 @@ def calibrate_rollouts(
     )
     th_path = out / "thresholds.json"
     thresholds.save(th_path)
-    names = list(best.settings)
-    rows = [
-        [
-            *(c.settings.get(n) for n in names),
-            c.detection_rate,
-            c.false_alarm_rate,
-            c.f1,
-            c.lead_time_steps,
-            c.lead_time_violation_steps,
-            c.pre_emptive_fraction,
-        ]
-        for c in cells
-    ]
-    head = [
-        *names,
-        "detection_rate",
-        "false_alarm_rate",
-        "F1",
-        "lead_time_steps",
-        "lead_time_violation_steps",
-        "pre_emptive_fraction",
-    ]
-    write_text(out / "grid.csv", csv_table(head, rows))
-    write_text(out / "grid.md", markdown_table(head, rows, bold_row=cells.index(best)))
+    write_grid(cells, best, out)
     report = CalibrationReport(
         simulator=str(ro.attrs.get("simulator", "")),
         task=str(ro.attrs.get("task", "")),
@@ -301,6 +278,34 @@ def calibrate_rollouts(
         label = "success + demos (teacher-forced)" if from_demos else "success"
         density_figure(episodes, thresholds, comps, out / "density.png", nominal_label=label)
     return report
+
+
+def write_grid(cells: list[GridCell], best: GridCell, out: Path) -> None:
+    """grid.csv and grid.md (the chosen cell in bold), a row per cell."""
+    names = list(best.settings)
+    head = [
+        *names,
+        "detection_rate",
+        "false_alarm_rate",
+        "F1",
+        "lead_time_steps",
+        "lead_time_violation_steps",
+        "pre_emptive_fraction",
+    ]
+    rows = [
+        [
+            *(c.settings.get(n) for n in names),
+            c.detection_rate,
+            c.false_alarm_rate,
+            c.f1,
+            c.lead_time_steps,
+            c.lead_time_violation_steps,
+            c.pre_emptive_fraction,
+        ]
+        for c in cells
+    ]
+    write_text(out / "grid.csv", csv_table(head, rows))
+    write_text(out / "grid.md", markdown_table(head, rows, bold_row=cells.index(best)))
 
 
 def _rollout_obs(ro: RolloutSet) -> list[np.ndarray]:

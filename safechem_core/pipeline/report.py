@@ -103,6 +103,46 @@ def _training(root: Path) -> list[str]:
     return parts
 
 
+def _calibration(root: Path) -> list[str]:
+    """Per calibrated (simulator, task, size): the grid, θ and the density figure."""
+    parts = []
+    for cal in sorted((root / "calibration").glob("*/*/m*")):
+        label = "/".join(cal.relative_to(root / "calibration").parts)
+        err = cal / "calibration_error.txt"
+        if err.exists():
+            parts.append(
+                f'<h3>{html.escape(label)}</h3><p class="warn">not calibrated: '
+                + html.escape(err.read_text(encoding="utf-8"))
+                + "</p>"
+            )
+        if (cal / "grid.md").exists():
+            info = json.loads((cal / "calibration.json").read_text(encoding="utf-8"))
+            chosen = info.get("settings") or {"window": info["window"], "n_peaks": info["n_peaks"]}
+            settings = ", ".join(f"{k}={v}" for k, v in chosen.items()) or "its config as given"
+            parts.append(
+                f"<h3>{html.escape(label)}: {html.escape(info.get('switcher', 'peak-window'))} "
+                f"{html.escape(settings)} (F1 {info['chosen_f1']:.3f} on calibration; "
+                f"{info['n_success']} successful / {info['n_failed']} failed "
+                "rollouts)</h3>"
+            )
+            parts.append(_md_table_to_html((cal / "grid.md").read_text(encoding="utf-8")))
+        th = cal / "thresholds.json"
+        if th.exists():
+            t = json.loads(th.read_text(encoding="utf-8"))
+            rows = [
+                "| q | " + " | ".join(f"θ[{c}]" for c in t["components"]) + " |",
+                "|" + "---|" * (len(t["components"]) + 1),
+            ]
+            rows += [
+                f"| {q} | " + " | ".join(f"{v:.3g}" for v in t["theta"][i]) + " |"
+                for i, q in enumerate(t["quantiles"])
+            ]
+            parts.append(_md_table_to_html("\n".join(rows)))
+        if (cal / "density.png").exists():
+            parts.append(_img(cal / "density.png"))
+    return parts
+
+
 def build_report(run: RunDir) -> Path:
     """Write RUN/report.html from whatever stages the run has finished."""
     root = run.root
@@ -146,40 +186,7 @@ def build_report(run: RunDir) -> Path:
     body.append(_section("Evaluation", parts))
     body.append(_section("Does the shield know when? (held-out test episodes)", _detection(ev)))
     body.append(_section("Training", _training(root)))
-    parts = []
-    for cal in sorted((root / "calibration").glob("*/*/m*")):
-        label = "/".join(cal.relative_to(root / "calibration").parts)
-        err = cal / "calibration_error.txt"
-        if err.exists():
-            parts.append(
-                f'<h3>{html.escape(label)}</h3><p class="warn">not calibrated: '
-                + html.escape(err.read_text(encoding="utf-8"))
-                + "</p>"
-            )
-        if (cal / "grid.md").exists():
-            info = json.loads((cal / "calibration.json").read_text(encoding="utf-8"))
-            parts.append(
-                f"<h3>{html.escape(label)}: window={info['window']}, n_peaks="
-                f"{info['n_peaks']} (F1 {info['chosen_f1']:.3f}; "
-                f"{info['n_success']} successful / {info['n_failed']} failed "
-                "rollouts)</h3>"
-            )
-            parts.append(_md_table_to_html((cal / "grid.md").read_text(encoding="utf-8")))
-        th = cal / "thresholds.json"
-        if th.exists():
-            t = json.loads(th.read_text(encoding="utf-8"))
-            rows = [
-                "| q | " + " | ".join(f"θ[{c}]" for c in t["components"]) + " |",
-                "|" + "---|" * (len(t["components"]) + 1),
-            ]
-            rows += [
-                f"| {q} | " + " | ".join(f"{v:.3g}" for v in t["theta"][i]) + " |"
-                for i, q in enumerate(t["quantiles"])
-            ]
-            parts.append(_md_table_to_html("\n".join(rows)))
-        if (cal / "density.png").exists():
-            parts.append(_img(cal / "density.png"))
-    body.append(_section("Calibration (grid search and thresholds)", parts))
+    body.append(_section("Calibration (grid search and thresholds)", _calibration(root)))
     cmp_md = run.compare / "comparison.md"
     if cmp_md.exists():
         body.append(

@@ -186,3 +186,18 @@ def test_conformal_thresholds_and_the_progress_switcher_run_through_the_pipeline
     assert any(r.mode == "hybrid" for r in report.rows)
     assert not [w for w in report.warnings if w.code == "no-detector-metrics"]
     assert any(m.detector.startswith("progress") for m in report.detection)
+
+
+def test_the_html_report_opens_with_the_summary_box(calibrated) -> None:
+    from safechem_core.pipeline.report import build_report
+    from safechem_core.pipeline.stages import stage_evaluate
+
+    run, cfg = calibrated
+    stage_evaluate(run, cfg)
+    page = build_report(run).read_text(encoding="utf-8")
+    box = page.index("Summary: what could undermine this result")
+    assert box < page.index("<h2>Evaluation</h2>")
+    assert page.index("Does the shield know when?") > box
+    for figure in ("roc__toy__toy__m4.png", "timing__toy__toy__m4.png"):
+        assert figure in page
+    assert "random trigger M=4" in page  # the baselines are in the main tables
