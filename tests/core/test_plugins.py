@@ -84,9 +84,9 @@ def test_invalid_registrations_are_listed_and_do_not_break_others(host: PluginHo
     assert "unknown kind 'teleporter'" in errors[("bad", "beam")]
     assert "invalid name" in errors[("bad", "Bad Name")]
     # two plugins registering one name: both listed, the bare name refused, either pickable
-    assert "registered by plugin 'good' (no distribution) and plugin 'bad'" in errors[
-        ("bad", "thing")
-    ]
+    assert (
+        "registered by plugin 'good' (no distribution) and plugin 'bad'" in errors[("bad", "thing")]
+    )
     assert ("good", "thing") in errors
     assert "RuntimeError: boom" in errors[("raising", "raising")]
     assert {"thing@good", "thing@bad"} <= set(host.available("backup"))
