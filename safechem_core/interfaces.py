@@ -9,12 +9,15 @@ from __future__ import annotations
 import abc
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from .errors import RenderUnavailable
 from .layout import ACTION_DIM, CONTROL_DT_S, MONITORED_COMPONENTS, OBS_DIM
+
+if TYPE_CHECKING:
+    from .schemas import EstimatorIdentity
 
 # --------------------------------------------------------------------------------------------
 # records passed between components
@@ -200,6 +203,9 @@ class UncertaintyEstimator(abc.ABC):
     action_dim: int = ACTION_DIM
     #: content hash of the checkpoint the estimator was loaded from (thresholds bind to it)
     checkpoint_hash: str | None = None
+    #: the structured identity thresholds bind to (content hash, members, precision, ...;
+    #: `checkpoint_hash` is its key), None where the estimator has none
+    identity: EstimatorIdentity | None = None
 
     @abc.abstractmethod
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:

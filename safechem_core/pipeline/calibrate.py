@@ -25,7 +25,7 @@ from ..atomic import write_text
 from ..datasets import file_sha256
 from ..errors import CalibrationError
 from ..plugins import get_host
-from ..schemas import Thresholds
+from ..schemas import Thresholds, validate_model
 from ..switching import detect
 from .components import make_switcher
 from .config import CalibrationReport, GridCell, PipelineConfig
@@ -112,6 +112,12 @@ def _nominal_from_demos(
         )
     est = make_estimator(cfg, sim, task, size)
     got = est.checkpoint_hash
+    if ro.estimator is not None and est.identity is not None and est.identity != ro.estimator:
+        raise CalibrationError(
+            f"{ro.path}: its rollouts come from estimator {ro.estimator.key()} but the "
+            f"configured estimator is {est.identity.key()}; thresholds would not match. Fix: "
+            "calibrate with the config the rollouts were made with."
+        )
     if ro.checkpoint_hash and got != ro.checkpoint_hash:
         raise CalibrationError(
             f"{ro.path}: its rollouts come from checkpoint {ro.checkpoint_hash[:16]}... but the "
@@ -233,6 +239,7 @@ def calibrate_rollouts(
     thresholds: Thresholds = calibrator.calibrate(
         samples, tuple(cfg.quantiles), ro.checkpoint_hash, components=comps, episodes=nominal_eps
     )
+    thresholds = _bind(thresholds, ro, samples)
     theta = thresholds.theta_for(cfg.grid.quantile)
     obs = None if from_demos or not make_switcher(cfg).needs_obs else _rollout_obs(ro)
     cells = switcher_grid(cfg, episodes, theta, comps, obs)
@@ -278,6 +285,19 @@ def calibrate_rollouts(
         label = "success + demos (teacher-forced)" if from_demos else "success"
         density_figure(episodes, thresholds, comps, out / "density.png", nominal_label=label)
     return report
+
+
+def _bind(th: Thresholds, ro: RolloutSet, samples: list[np.ndarray]) -> Thresholds:
+    """The thresholds with the rollouts' estimator identity and the range of the positive
+    samples they were fitted on (a θ far outside it is refused when loaded), re-validated."""
+    data = th.model_dump(mode="json")
+    if ro.estimator is not None:
+        data["estimator"] = ro.estimator.model_dump(mode="json")
+    ranges = [[float(c.min()), float(c.max())] if c.size else None for c in samples]
+    if all(r is not None for r in ranges):
+        data["sample_range"] = ranges
+    bound: Thresholds = validate_model(Thresholds, data, source="calibrated thresholds")
+    return bound
 
 
 def write_grid(cells: list[GridCell], best: GridCell, out: Path) -> None:

@@ -167,6 +167,9 @@ class ExecutorSettings(StrictModel):
     address: str | None = Field(None, description="Ray cluster address (None: a local Ray)")
     retries: int = Field(1, ge=0, description="reruns of tasks whose worker died")
     ray_num_cpus: int | None = Field(None, ge=1, description="CPUs of a local Ray")
+    connect_timeout_s: float = Field(
+        30.0, gt=0.0, le=600.0, description="give up on an unreachable Ray address after this"
+    )
 
 
 class PipelineConfig(StrictModel):

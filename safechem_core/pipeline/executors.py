@@ -122,7 +122,7 @@ def _run_ray(
     ray = require("ray", "ray")
     if not ray.is_initialized():
         if settings.address:
-            connect_ray(settings.address)
+            connect_ray(settings.address, settings.connect_timeout_s)
         else:
             ray.init(num_cpus=settings.ray_num_cpus, include_dashboard=False, log_to_driver=False)
     remote = ray.remote(max_retries=0)(_call)
