@@ -578,6 +578,11 @@ class ShieldConfig(StrictModel):
         "initialisation (allocations, kernel selection) happens there",
     )
     disabled: bool = Field(False, description="never switch (the ensemble-alone baseline)")
+    allow_unbound_thresholds: str | None = Field(
+        None,
+        description="a reason to accept thresholds that name no estimator (logged as a "
+        "warning); None: a bound estimator refuses them",
+    )
     envelope: EnvelopeConfig = Field(
         default_factory=EnvelopeConfig, description="the envelope every command passes"
     )

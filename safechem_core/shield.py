@@ -119,7 +119,10 @@ class Shield:
         self.thresholds = thresholds
         action_dim = int(getattr(estimator, "action_dim", ACTION_DIM))
         if thresholds is not None:
-            thresholds.check_checkpoint(getattr(estimator, "checkpoint_hash", None))
+            thresholds.check_checkpoint(
+                estimator.identity or estimator.checkpoint_hash,
+                allow_unbound=self.config.allow_unbound_thresholds,
+            )
             components = self.config.components or thresholds.components
             if list(components) != list(thresholds.components):
                 raise ConfigError(
