@@ -76,6 +76,15 @@ class ReceiverStatus:
     message: str
 
 
+def _fp3_range() -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The envelope's commandable joint range (the FP3's limits minus its margin, rad)."""
+    from ..envelope import resolve_limits
+    from ..schemas import EnvelopeConfig
+
+    lim = resolve_limits(EnvelopeConfig(), "fp3")
+    return tuple(float(v) for v in lim.lower), tuple(float(v) for v in lim.upper)
+
+
 def _fp3_velocity() -> tuple[float, ...]:
     """The FP3 description's joint velocity limits (rad/s): the envelope's, on the robot side."""
     from ..robot import load_description
@@ -119,6 +128,7 @@ class ReceiverCore:
         self.rate_hz = float(rate_hz)
         self.max_step_s = float(max_step_s)
         self.velocity = tuple(velocity_rad_s) if velocity_rad_s is not None else _fp3_velocity()
+        self.lower, self.upper = _fp3_range()
         self._counts: dict[str, int] = dict.fromkeys(
             (
                 "received",
@@ -225,12 +235,15 @@ class ReceiverCore:
         return Verdict(kind, now_s, packet, f"dropped ({kind}): {message}")
 
     def _limit(self, targets: tuple[float, ...], now_s: float) -> tuple[tuple[float, ...], bool]:
-        """The targets moved toward the last ones within the velocity limits (the envelope)."""
+        """The targets inside the envelope's joint range (limits minus margin) and moved toward
+        the last ones within the velocity limits."""
+        inside = tuple(min(max(q, lo), hi) for q, lo, hi in zip(targets, self.lower, self.upper))
         if self._targets is None or self._last_valid_s is None:
-            return targets, False  # the first targets: the robot-side node ramps to them
+            # the first targets: the robot-side node ramps to them
+            return inside, inside != tuple(targets)
         credit = min(max(0.0, now_s - self._last_valid_s), self.max_step_s)
         out = []
-        for q, last, v in zip(targets, self._targets, self.velocity):
+        for q, last, v in zip(inside, self._targets, self.velocity):
             step = v * credit
             out.append(min(max(q, last - step), last + step))
         limited = tuple(out)
@@ -254,7 +267,7 @@ class ReceiverCore:
         msg = f"applied seq={packet.sequence} source={packet.source.label}"
         if limited:
             self._counts["rate_limited"] += 1
-            msg += " (rate-limited to the joint velocity limits)"
+            msg += " (limited to the joint range and velocity limits)"
         if resumed is not None:
             msg += f" (resumed after {resumed * 1e3:.0f} ms; hold began at t={start:.3f} s)"
         return Verdict(APPLIED, now_s, packet, msg, resumed, start, targets, limited)

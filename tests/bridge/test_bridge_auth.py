@@ -167,10 +167,34 @@ def test_old_sessions_stay_refused_after_many_session_changes() -> None:
         assert core.accept(pkt(5, session=session, key=None), t + 0.01).kind == "stale_session"
 
 
+def _envelope_range() -> tuple[tuple[float, ...], tuple[float, ...]]:
+    from safechem_core.envelope import resolve_limits
+    from safechem_core.schemas import EnvelopeConfig
+
+    lim = resolve_limits(EnvelopeConfig(), "fp3")
+    return tuple(lim.lower.tolist()), tuple(lim.upper.tolist())
+
+
+def test_targets_outside_the_joint_range_are_clamped_into_the_envelope() -> None:
+    core = ReceiverCore(0.1)
+    lower, upper = _envelope_range()
+    # the wire format already refuses targets outside the joint limits (100 rad cannot be
+    # encoded or decoded); inside them but within the envelope's margin is clamped, even in
+    # the first packet
+    far = tuple(
+        (hi - 0.005) if i % 2 == 0 else (lo + 0.005)
+        for i, (lo, hi) in enumerate(zip(JOINT_LOWER_RAD, JOINT_UPPER_RAD))
+    )
+    v = core.accept(pkt(0, q=far, key=None), 0.0)
+    assert v.applied and v.rate_limited and v.targets is not None
+    want = [hi if i % 2 == 0 else lo for i, (lo, hi) in enumerate(zip(lower, upper))]
+    np.testing.assert_allclose(v.targets, want)
+    assert all(lo <= q <= hi for q, lo, hi in zip(v.targets, lower, upper))
+
+
 def test_a_full_range_jump_is_rate_limited_to_one_period() -> None:
     core = ReceiverCore(0.1)
-    low = tuple(lo + 0.01 for lo in JOINT_LOWER_RAD)
-    high = tuple(hi - 0.01 for hi in JOINT_UPPER_RAD)
+    low, high = _envelope_range()
     assert core.accept(pkt(0, q=low, key=None), 0.0).applied
     v = core.accept(pkt(1, q=high, key=None), 0.02)
     assert v.applied and v.rate_limited and v.targets is not None
