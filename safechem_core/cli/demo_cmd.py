@@ -47,6 +47,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--address", default=None)
     p.add_argument("--workers", type=int, default=None, help="local workers (default 0)")
     p.add_argument("--no-progress", action="store_true")
+    from ..pipeline.cli_args import add_component_flags
+
+    add_component_flags(p)
     p.set_defaults(func=run)
 
 
@@ -94,6 +97,12 @@ def run(args: argparse.Namespace) -> int:
         executor=args.executor,
         address=args.address,
         workers=args.workers,
+        config=args.config,
+        set=args.set,
+        calibrator=args.calibrator,
+        calibrator_config=args.calibrator_config,
+        switcher=args.switcher,
+        switcher_config=args.switcher_config,
     )
     cfg = config_from_args(ns, base)
     check_counts(cfg)

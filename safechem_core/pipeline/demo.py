@@ -152,7 +152,7 @@ def run_demo(
     t0 = time.perf_counter()
     if before is not None:
         before()
-    run.write_config(cfg)
+    run.write_config(cfg, say)
     n_ro = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
     bar = Bar(n_ro * cfg.rollouts.shards, "rollouts", progress)
     stage_rollouts(run, cfg, say, bar)

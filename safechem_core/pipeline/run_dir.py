@@ -26,11 +26,11 @@ import datetime as dt
 import json
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
-from ..atomic import check_writable_dir, clean_stale_temps, write_json
+from ..atomic import check_writable_dir, clean_stale_temps, write_json, write_text
 from ..datasets import file_sha256
 from ..errors import ConfigError
 from ..schemas import load_model, validate_model
@@ -234,9 +234,27 @@ class RunDir:
 
     # ------------------------------------------------------------------ config + manifest
 
-    def write_config(self, cfg: PipelineConfig) -> None:
-        """Store the resolved config and start (or keep) the manifest."""
-        write_json(self.config_path, cfg.model_dump(mode="json"))
+    def write_config(self, cfg: PipelineConfig, say: Callable[[str], None] | None = None) -> None:
+        """Store the resolved config and start (or keep) the manifest.
+
+        A different ``config.json`` already in the run is never replaced silently: it is kept
+        as ``config.previous.json`` and `say` (when given) tells the user.
+        """
+        new = cfg.model_dump(mode="json")
+        if self.config_path.exists():
+            try:
+                old = json.loads(self.config_path.read_text(encoding="utf-8"))
+            except (OSError, ValueError):
+                old = None
+            if old != new:
+                keep = self.root / "config.previous.json"
+                write_text(keep, self.config_path.read_text(encoding="utf-8", errors="replace"))
+                if say is not None:
+                    say(
+                        f"{self.config_path} differs from this run's settings: it is replaced; "
+                        f"the previous one is kept as {keep}"
+                    )
+        write_json(self.config_path, new)
         man = self.manifest() if self.manifest_path.exists() else None
         h = config_hash(cfg.model_dump(mode="json"))
         if man is None or man.config_hash != h:
