@@ -18,7 +18,8 @@ def test_demo_takes_a_yaml_config_set_overrides_and_a_switcher(tmp_path, capsys)
     cfg.write_text("grid:\n  windows: [10]\n  n_peaks: [2, 4]\n", encoding="utf-8")
     run = tmp_path / "run"
     argv = ["demo", "--sim", "toy", "--out", str(run), *SMALL, "--config", str(cfg),
-            "--switcher-config", '{"burn_in": 2}', "--set", "evaluation.backup_only=false"]  # fmt: skip
+            "--switcher-config", '{"burn_in": 2}',
+            "--set", "evaluation.backup_only=false"]  # fmt: skip
     assert main(argv) == 0
     written = json.loads((run / "config.json").read_text())
     assert written["grid"]["n_peaks"] == [2, 4]
