@@ -36,6 +36,7 @@ needs_mujoco = pytest.mark.skipif(
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
+    raises=AssertionError,  # any other error is a real failure
     reason="the quick recipe's teacher-forced error is still above copy-the-velocity "
     "(docs/results/policy_recipe.md)",
 )
