@@ -524,6 +524,14 @@ class EnvelopeConfig(StrictModel):
         "servo smooths the target; the FSM backup's min-jerk commands reach 2x the limit, the "
         "demonstrator the learned policies imitate 4.7x)",
     )
+    gripper_saturation_m: float = Field(
+        0.005,
+        ge=0.0,
+        le=0.02,
+        description="a learned gripper width at most this far outside 0..0.08 m is saturated "
+        "to the range (recorded), not a fault: a regressed 'fully open' lands a hair above "
+        "0.08 m (measured: 0.0802 m from the quick ensemble); farther outside is a fault",
+    )
     sensor_tolerance_rad: float = Field(
         0.05,
         ge=0.0,

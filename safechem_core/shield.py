@@ -297,6 +297,8 @@ class Shield:
             return sigma2_mon, action, None, call.elapsed_s
         self._fault_envs(res.rows_bad, "estimator returned NaN or inf")
         judged = ~self._switched & ~res.rows_bad
+        for i in self._saturate_gripper(res.action, judged):
+            notes[i] = "learned gripper saturated to 0..0.08 m"
         for i, why in enumerate(self.envelope.check(res.action, meas, judged)):
             if why is not None:
                 notes[i] = f"learned rejected: {why}"
@@ -451,6 +453,17 @@ class Shield:
             budget = max(budget, self.config.first_call_budget_s)
         self._first_call[what] = False
         return self._guard_calls.call(what, fn, budget)
+
+    def _saturate_gripper(self, action: np.ndarray, rows: np.ndarray) -> list[int]:
+        """Clip, in place, learned gripper widths within `gripper_saturation_m` of the range
+        (a saturated 'open' or 'closed', not a fault); the envs it touched."""
+        tol = self.config.envelope.gripper_saturation_m
+        top = self.envelope.limits.gripper_max
+        w = action[:, ACTION_DIM - 1]
+        with np.errstate(invalid="ignore"):
+            near = rows & (((w > top) & (w <= top + tol)) | ((w < 0.0) & (w >= -tol)))
+        action[near, ACTION_DIM - 1] = np.clip(w[near], 0.0, top)
+        return [int(i) for i in np.flatnonzero(near)]
 
     def _latches(self) -> bool:
         return bool(getattr(self.switcher, "latch", True))

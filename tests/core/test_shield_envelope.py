@@ -101,6 +101,24 @@ def test_a_confident_policy_commanding_100_rad_and_5_m_is_a_fault() -> None:
     assert all(inside(a) for a in actions)
 
 
+def test_a_gripper_a_hair_past_open_is_saturated_not_a_fault() -> None:
+    # a regressed "fully open" lands at 0.0802 m; 5 m (above) stays a fault
+    def hair(obs: np.ndarray) -> EstimatorOutput:
+        a = toward(obs[:, 9:16], GOAL)
+        a[0, 7] = 0.0802
+        a[1, 7] = -0.001
+        a[2, 7] = 0.0851  # beyond the 5 mm saturation band
+        return good_output(a)
+
+    actions, infos, _ = loop(shield(hair), steps=3)
+    first = infos[0]
+    assert first.source == ["learned", "learned", "backup"]
+    assert first.envelope[0] == "learned gripper saturated to 0..0.08 m"
+    assert actions[0][0, 7] == pytest.approx(0.08) and actions[0][1, 7] == 0.0
+    assert "gripper limit: width 0.0851 m" in str(first.fault[2])
+    assert all(inside(a) for a in actions)
+
+
 def test_a_backup_outside_the_envelope_is_clamped_and_recorded() -> None:
     def wild(state: TaskState, obs: np.ndarray, mask: np.ndarray) -> BackupOutput:
         a = np.full((state.n_envs, 8), 100.0)
