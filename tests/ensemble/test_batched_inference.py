@@ -188,6 +188,8 @@ def test_invariant_to_member_order(perm_seed: int, n_envs: int) -> None:
     b.reset(n_envs)
     for o in obs:
         x, y = a.predict(o), b.predict(o)
-    np.testing.assert_array_equal(y.member_actions, x.member_actions[perm])
-    np.testing.assert_allclose(y.action, x.action, atol=1e-12)
-    np.testing.assert_allclose(y.sigma2, x.sigma2, atol=1e-12)
+    # float32 GEMMs may round differently by a member's position in the batch (the library
+    # GEMM without AVX-512 differs by ~3e-8): equal to float32 precision, not bit for bit
+    np.testing.assert_allclose(y.member_actions, x.member_actions[perm], rtol=1e-6, atol=1e-7)
+    np.testing.assert_allclose(y.action, x.action, atol=1e-7)
+    np.testing.assert_allclose(y.sigma2, x.sigma2, rtol=1e-4, atol=1e-10)
