@@ -27,11 +27,14 @@ def add_parser(sub: Any) -> None:
         "--policy-config", default="{}", help="JSON config of the policy, e.g. '{\"seed\": 3}'"
     )
     p.add_argument("--max-attempts", type=int, default=None, help="give up after this many")
+    from ..demos import DEFAULT_HOLD_STEPS
+
     p.add_argument(
         "--hold-steps",
         type=int,
-        default=0,
-        help="keep recording this many steps past each success, holding at the goal (default 0)",
+        default=DEFAULT_HOLD_STEPS,
+        help="keep recording this many steps past each success, holding at the goal (default "
+        f"{DEFAULT_HOLD_STEPS}: the demos end at rest, as the library's and the demo's do)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
