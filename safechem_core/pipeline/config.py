@@ -385,6 +385,9 @@ class DetectorMetrics(StrictModel):
     detector: str = Field(description="what was run, e.g. 'peak-window w=10 n_peaks=8'")
     score: str = Field(description="the per-episode score the ROC ranks by")
     calibrator: str | None = Field(None, description="who made θ (None: no θ)")
+    shipped: bool = Field(
+        False, description="the run's own switcher with its θ and chosen cell (not a variant)"
+    )
     settings: dict[str, Any] = Field(default_factory=dict)
     n_test: int
     n_failed: int

@@ -211,6 +211,7 @@ def detectors_for(
         sw = make_switcher(cfg, settings)
         score, first = replay(sw, traces, theta_rec.theta_for(q), comps)
         head = dict(base, threshold=q, settings=settings, calibrator=label)
+        head["shipped"] = burn_in == 0 and label == cfg.calibrator.name
         head["detector"] = f"{name} " + " ".join(f"{k}={v}" for k, v in settings.items())
         head["score"] = "max over steps of the switcher's score (fires at >= 1)"
         if burn_in == 0 and label == cfg.calibrator.name and q == cfg.grid.quantile:
@@ -241,7 +242,7 @@ def detectors_for(
         head = dict(base, threshold=None, detector=ref.name, settings=dict(ref.config))
         head["score"] = "max over steps of stalled time / stall_s"
         out.append(score_metrics(head, traces, events, score, first))
-        shipped = next((m for m in out if m.threshold == q0), None)
+        shipped = next((m for m in out if m.shipped and m.threshold == q0), None)
         out.append(_any_of(cfg, shipped, out[-1], traces, events, theta0, comps, q0))
     if conformal is not None:
         alt = conformal(th)

@@ -128,9 +128,7 @@ def write_detection_figures(
         title = f"{sim}/{task} M={size}: held-out test episodes"
         stem = f"{sim}__{task}__m{size}"
         paths.append(roc_figure(ms, title, out / f"roc__{stem}.png"))
-        shipped = [
-            m for m in ms if m.first_fire_steps and m.calibrator != "conformal" and m.threshold
-        ]
+        shipped = [m for m in ms if m.shipped and m.first_fire_steps]
         ids = [f"{sim}__{task}__ensemble__m{size}__none__g{g}" for g in range(n_groups)]
         traces = test_traces_of(cell_dir, ids)
         if traces is None or not shipped:

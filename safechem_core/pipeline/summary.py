@@ -147,8 +147,7 @@ def detector_checks(detection: list[DetectorMetrics], grid_q: float) -> list[Rep
     """False alarms, AUROC and the fire-always margin of each shipped detector at θ_grid."""
     out = []
     for m in detection:
-        shipped = m.calibrator is not None and m.detector != "signal" and m.threshold == grid_q
-        if not shipped or "burn_in" in m.settings or m.calibrator == "conformal":
+        if not (m.shipped and m.threshold == grid_q):
             continue
         where = f"{m.simulator}/{m.task} M={m.size} θ{grid_q:.2f}"
         if m.fpr is not None:

@@ -137,6 +137,8 @@ def test_the_summary_warns_on_a_run_like_the_old_demo_and_not_on_a_healthy_one(
     assert {"calibration-successes", "false-alarms", "auroc", "fire-always"} <= {
         w.code for w in healthy
     }
+    keys = [(w.code, w.where) for w in healthy]
+    assert len(keys) == len(set(keys)), "each check once per row (variants are not re-checked)"
 
 
 def test_calibration_and_test_seeds_must_be_disjoint() -> None:
