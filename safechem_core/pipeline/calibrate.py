@@ -29,7 +29,7 @@ from ..schemas import Thresholds, validate_model
 from ..switching import detect
 from .components import make_switcher
 from .config import CalibrationReport, GridCell, PipelineConfig
-from .grid import switcher_grid
+from .grid import cell_of, switcher_grid
 from .rollouts import RolloutSet, load_rollouts
 from .tables import csv_table, markdown_table
 
@@ -144,11 +144,10 @@ def grid_search(
     n_peaks: list[int],
     min_components: int = 3,
 ) -> list[GridCell]:
-    """Trajectory-level detection of failed episodes for every (window, n_peaks)."""
+    """Trajectory-level detection of failed episodes for every (window, n_peaks), with the
+    peak-window rule alone (`switching.detect`); the pipeline's grid is `grid.switcher_grid`,
+    which replays whatever switcher the run uses and equals this for peak-window (tested)."""
     sig = rollouts.padded(components)
-    failed = ~rollouts.success
-    violation = np.array([k is not None for k in rollouts.violation_kind], dtype=bool)
-    event = rollouts.length - 1
     cells = []
     for w in windows:
         for k in n_peaks:
@@ -164,29 +163,7 @@ def grid_search(
                 lengths=rollouts.length,
             )
             first = np.asarray(det.first_switch)
-            fired = first >= 0
-            tp = int(np.sum(fired & failed))
-            fp = int(np.sum(fired & ~failed))
-            fn = int(np.sum(~fired & failed))
-            n_pos, n_neg = int(failed.sum()), int((~failed).sum())
-            hit = fired & failed
-            lead = (event - first)[hit]
-            lead_v = (event - first)[hit & violation]
-            cells.append(
-                GridCell(
-                    window=w,
-                    n_peaks=k,
-                    detection_rate=tp / n_pos if n_pos else 0.0,
-                    false_alarm_rate=fp / n_neg if n_neg else 0.0,
-                    f1=2 * tp / (2 * tp + fp + fn) if (2 * tp + fp + fn) else 0.0,
-                    true_positives=tp,
-                    false_positives=fp,
-                    false_negatives=fn,
-                    lead_time_steps=float(lead.mean()) if lead.size else None,
-                    lead_time_violation_steps=float(lead_v.mean()) if lead_v.size else None,
-                    pre_emptive_fraction=float(np.mean(lead > 0)) if lead.size else None,
-                )
-            )
+            cells.append(cell_of(first, rollouts, {"window": w, "n_peaks": k}))
     if not cells:
         raise CalibrationError(
             f"the grid windows={windows} x n_peaks={n_peaks} has no cell with n_peaks <= "

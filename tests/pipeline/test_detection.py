@@ -203,3 +203,21 @@ def test_the_html_report_opens_with_the_summary_box(calibrated) -> None:
     for figure in ("roc__toy__toy__m4.png", "timing__toy__toy__m4.png"):
         assert figure in page
     assert "random trigger M=4" in page  # the baselines are in the main tables
+
+
+def test_the_generic_grid_equals_the_peak_window_rule_on_its_own(calibrated) -> None:
+    from safechem_core.pipeline.calibrate import grid_search
+    from safechem_core.pipeline.grid import switcher_grid
+    from safechem_core.pipeline.rollouts import load_rollouts
+
+    run, cfg = calibrated
+    ro = load_rollouts(run.rollouts("toy", "toy", 4))
+    th = Thresholds.load(run.thresholds("toy", "toy", 4))
+    theta, comps = th.theta_for(0.9), list(th.components)
+    by_rule = grid_search(ro, theta, comps, [4, 10], [1, 2, 8], cfg.grid.min_components)
+    cfg4 = cfg.model_copy(
+        update={"grid": cfg.grid.model_copy(update={"windows": [4, 10], "n_peaks": [1, 2, 8]})}
+    )
+    replayed = switcher_grid(cfg4, ro, theta, comps)
+    assert [c.model_dump() for c in replayed] == [c.model_dump() for c in by_rule]
+    assert len(by_rule) == 5  # n_peaks 8 does not fit a window of 4 (5 steps)
