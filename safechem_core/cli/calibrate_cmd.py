@@ -30,6 +30,9 @@ def add_parser(sub: Any) -> None:
         help="comma-separated component indices (default: 0..6, or all if fewer than 7)",
     )
     p.add_argument("--checkpoint-hash", default=None, help="hash of the estimator checkpoint")
+    from ..pipeline.cli_args import add_component_flags
+
+    add_component_flags(p)  # --config, --set, --calibrator, --switcher (used with --grid)
     p.add_argument(
         "--grid",
         action="store_true",
@@ -38,6 +41,14 @@ def add_parser(sub: Any) -> None:
         "the outputs go beside --out); exits 3 when some size could not be calibrated",
     )
     p.set_defaults(func=run)
+
+
+def _grid_config(args: argparse.Namespace, base: Any) -> Any:
+    """The pipeline config of `calibrate --grid`: the run's (or the defaults), then --config,
+    the component flags and --set."""
+    from ..pipeline.cli_args import config_from_args
+
+    return config_from_args(args, base)
 
 
 def _int_list(text: str, option: str) -> list[int]:
@@ -67,23 +78,36 @@ def _run_grid(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..atomic import check_output_file
+    from ..pipeline.config import PipelineConfig
     from ..pipeline.run_dir import RunDir
     from ..pipeline.stages import calibrate_cli
 
     target = Path(args.rollouts)
     if target.is_dir():
-        with RunDir(target).session(create=False):
-            return calibrate_cli(args.rollouts, args.out, print)
+        run = RunDir(target)
+        with run.session(create=False):
+            cfg = _grid_config(args, run.config())
+            run.write_config(cfg, print)  # a changed config is kept beside, and said
+            return calibrate_cli(args.rollouts, args.out, print, cfg=cfg)
     out = Path(args.out)
     out_dir = out.parent if out.suffix == ".json" else out
     for name in ("thresholds.json", "calibration.json", "grid.md", "grid.csv"):
         check_output_file(out_dir / name, inputs=[target])
-    return calibrate_cli(args.rollouts, args.out, print)
+    return calibrate_cli(args.rollouts, args.out, print, cfg=_grid_config(args, PipelineConfig()))
 
 
 def run(args: argparse.Namespace) -> int:
     if args.grid:
         return _run_grid(args)
+    pipeline_only = [
+        f for f in ("config", "set", "switcher", "switcher_config") if getattr(args, f)
+    ]
+    if pipeline_only:
+        flag = "--" + pipeline_only[0].replace("_", "-")
+        raise ConfigError(
+            f"{flag} sets the pipeline's grid search. Fix: add --grid (or drop {flag}); "
+            "without --grid only the thresholds are computed (--calibrator chooses how)."
+        )
     from ..atomic import check_output_file
     from ..calibration import KdeCalibrator
     from ..calibration.rollouts import load_rollout_variances
@@ -113,8 +137,19 @@ def run(args: argparse.Namespace) -> int:
             "Fix: drop --checkpoint-hash or calibrate on rollouts of that checkpoint."
         )
     ck = ck or data.checkpoint_hash
+    calibrator: Any = KdeCalibrator.from_config(cfg)
+    if args.calibrator:  # a registered calibrator with its own config (--method is the KDE's)
+        from ..pipeline.cli_args import json_arg
+        from ..plugins import get_host
+
+        conf = (
+            json_arg(args.calibrator_config, "--calibrator-config")
+            if args.calibrator_config
+            else {}
+        )
+        calibrator = get_host().create("calibrator", args.calibrator, **conf)
     try:
-        rec = KdeCalibrator.from_config(cfg).calibrate(
+        rec = calibrator.calibrate(
             columns, tuple(quantiles), checkpoint_hash=ck, components=components
         )
     except CalibrationError as exc:

@@ -23,6 +23,11 @@ def _ints(text: str, flag: str) -> list[int]:
         raise ConfigError(f"{flag} {text!r}: expected comma-separated integers, e.g. 1,5") from None
 
 
+def json_arg(text: str, flag: str) -> Any:
+    """JSON text, or ``@file``, parsed; errors name the flag and the fix."""
+    return _json(text, flag)
+
+
 def _json(text: str, flag: str) -> Any:
     where = flag
     if text.startswith("@"):

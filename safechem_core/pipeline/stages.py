@@ -132,7 +132,9 @@ def stage_evaluate(
     return report
 
 
-def calibrate_cli(target: str, out: str, say: Say = print) -> int:
+def calibrate_cli(
+    target: str, out: str, say: Say = print, cfg: PipelineConfig | None = None
+) -> int:
     """`calibrate --grid`: a run directory (every rollouts file) or one rollouts file.
 
     Returns 0, or 3 when some size of a run directory could not be calibrated (its reason is
@@ -141,12 +143,12 @@ def calibrate_cli(target: str, out: str, say: Say = print) -> int:
     missing = 0
     if path.is_dir():
         run = RunDir(path)
-        cfg = run.config()
+        cfg = cfg or run.config()
         reports = stage_calibrate(run, cfg, say)
         missing = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
         missing -= len(reports)
     else:
-        cfg = PipelineConfig()
+        cfg = cfg or PipelineConfig()
         out_dir = Path(out).parent if Path(out).suffix == ".json" else Path(out)
         reports = [calibrate_rollouts(cfg, path, out_dir)]
         say(

@@ -35,3 +35,20 @@ def test_demo_takes_a_yaml_config_set_overrides_and_a_switcher(tmp_path, capsys)
     assert "differs from this run's settings" in out and "config.previous.json" in out
     previous = json.loads((run / "config.previous.json").read_text())
     assert previous == written
+
+
+@pytest.mark.usefixtures("host")
+def test_calibrate_grid_takes_the_config_flags_and_says_when_the_config_changes(
+    tmp_path, capsys
+) -> None:
+    run = tmp_path / "run"
+    assert main(["demo", "--sim", "toy", "--out", str(run), *SMALL]) == 0
+    capsys.readouterr()
+    assert main(["calibrate", str(run), "--grid", "--set", "grid.n_peaks=[2, 3]"]) == 0
+    out = capsys.readouterr().out
+    assert "config.previous.json" in out
+    cal = json.loads((run / "calibration" / "toy" / "toy" / "m5" / "calibration.json").read_text())
+    assert sorted({c["settings"]["n_peaks"] for c in cal["grid"]}) == [2, 3]
+    # a grid flag without --grid is refused, not ignored
+    assert main(["calibrate", str(run), "--switcher", "progress"]) == 2
+    assert "add --grid" in capsys.readouterr().err
