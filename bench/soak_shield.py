@@ -254,7 +254,9 @@ def main() -> int:
     )
     # default budgets: 5 control periods for the estimator, 50 for the backup
     shield = Shield(SoakEstimator(inj, arm), NeverSwitch(), SoakBackup(inj), thr)
-    lat = np.zeros(args.steps, dtype=np.float64)  # touched now: RSS then measures the shield
+    # written now, every page: np.zeros maps zero pages lazily, so filling it step by step
+    # grew the RSS by 8 bytes a step (the +6.9 MiB over 900,000 steps the first soak showed)
+    lat = np.full(args.steps, np.nan, dtype=np.float64)
     sources = {"learned": 0, "backup": 0, "hold": 0}
     notes = {"learned rejected": 0, "backup clamped": 0, "hold": 0, "invalid (home)": 0}
     outside_count = 0
