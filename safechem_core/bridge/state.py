@@ -76,13 +76,19 @@ class ReceiverStatus:
     message: str
 
 
-def _fp3_range() -> tuple[tuple[float, ...], tuple[float, ...]]:
-    """The envelope's commandable joint range (the FP3's limits minus its margin, rad)."""
+def _fp3_envelope() -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+    """The envelope's commandable joint range (the FP3's limits minus its margin, rad) and its
+    acceleration bound of the command sequence (rad/s^2, scaled as the Shield's)."""
     from ..envelope import resolve_limits
     from ..schemas import EnvelopeConfig
 
     lim = resolve_limits(EnvelopeConfig(), "fp3")
-    return tuple(float(v) for v in lim.lower), tuple(float(v) for v in lim.upper)
+    acc = lim.acceleration if lim.acceleration is not None else [math.inf] * len(lim.lower)
+    return (
+        tuple(float(v) for v in lim.lower),
+        tuple(float(v) for v in lim.upper),
+        tuple(float(v) for v in acc),
+    )
 
 
 def _fp3_velocity() -> tuple[float, ...]:
@@ -128,7 +134,8 @@ class ReceiverCore:
         self.rate_hz = float(rate_hz)
         self.max_step_s = float(max_step_s)
         self.velocity = tuple(velocity_rad_s) if velocity_rad_s is not None else _fp3_velocity()
-        self.lower, self.upper = _fp3_range()
+        self.lower, self.upper, self.acceleration = _fp3_envelope()
+        self._rate: tuple[float, ...] | None = None  # rad/s of the last applied change
         self._counts: dict[str, int] = dict.fromkeys(
             (
                 "received",
@@ -242,12 +249,24 @@ class ReceiverCore:
             # the first targets: the robot-side node ramps to them
             return inside, inside != tuple(targets)
         credit = min(max(0.0, now_s - self._last_valid_s), self.max_step_s)
+        rate = self._rate or (0.0,) * len(inside)
         out = []
-        for q, last, v in zip(inside, self._targets, self.velocity):
-            step = v * credit
-            out.append(min(max(q, last - step), last + step))
+        for q, last, v, a, r in zip(inside, self._targets, self.velocity, self.acceleration, rate):
+            d = q - last
+            # speeding up toward the target by at most a * c over the last rate (slowing down,
+            # stopping or turning back are always allowed: never pushed past the target)
+            ahead = max(0.0, r if d >= 0 else -r)
+            step = min(v, ahead + a * credit) * credit
+            out.append(last + min(max(d, -step), step))
         limited = tuple(out)
         return limited, limited != tuple(targets)
+
+    def _rate_of(self, targets: tuple[float, ...], now_s: float) -> tuple[float, ...] | None:
+        """The targets' rate of change since the last applied ones (rad/s), None at the first."""
+        if self._targets is None or self._last_valid_s is None or self._holding:
+            return None
+        dt = now_s - self._last_valid_s
+        return tuple((q - p) / dt for q, p in zip(targets, self._targets)) if dt > 0 else None
 
     def _apply(self, packet: Packet, now_s: float) -> Verdict:
         resumed = start = None
@@ -257,7 +276,9 @@ class ReceiverCore:
             start = self._last_valid_s + self.timeout_s
             self._holding = False
             self._counts["resumes"] += 1
+            self._rate = None  # the robot held still: the ramp starts from rest
         targets, limited = self._limit(packet.joint_targets, now_s)
+        self._rate = self._rate_of(targets, now_s)
         self._last_seq = packet.sequence
         self._last = packet
         self._targets = targets

@@ -192,13 +192,34 @@ def test_targets_outside_the_joint_range_are_clamped_into_the_envelope() -> None
     assert all(lo <= q <= hi for q, lo, hi in zip(v.targets, lower, upper))
 
 
+def test_the_targets_ramp_within_the_acceleration_bound_and_never_overshoot() -> None:
+    core = ReceiverCore(0.1)
+    low, high = _envelope_range()
+    start = np.asarray([(lo + hi) / 2 for lo, hi in zip(low, high)])
+    goal = np.asarray(high)
+    assert core.accept(pkt(0, q=tuple(start), key=None), 0.0).applied
+    acc = np.asarray(core.acceleration)
+    prev, rate = start, np.zeros(7)
+    for i in range(1, 200):  # the upper limit asked for every period
+        q = np.asarray(core.accept(pkt(i, q=tuple(goal), key=None), 0.02 * i).targets)
+        new_rate = (q - prev) / 0.02
+        # speeding up by at most a * dt per period, never above the velocity limit
+        assert np.all(np.abs(new_rate) <= np.maximum(np.abs(rate), 0) + acc * 0.02 + 1e-9)
+        assert np.all(np.abs(new_rate) <= VMAX + 1e-9)
+        assert np.all(q <= goal + 1e-12)  # never pushed past what was asked
+        prev, rate = q, new_rate
+    np.testing.assert_allclose(prev, goal)  # and it gets there
+
+
 def test_a_full_range_jump_is_rate_limited_to_one_period() -> None:
     core = ReceiverCore(0.1)
     low, high = _envelope_range()
     assert core.accept(pkt(0, q=low, key=None), 0.0).applied
     v = core.accept(pkt(1, q=high, key=None), 0.02)
     assert v.applied and v.rate_limited and v.targets is not None
-    np.testing.assert_allclose(np.subtract(v.targets, low), VMAX * 0.02)
+    # from rest the envelope's acceleration bound (a c, then c) or the velocity bound binds
+    acc = np.asarray(core.acceleration)
+    np.testing.assert_allclose(np.subtract(v.targets, low), np.minimum(VMAX, acc * 0.02) * 0.02)
     assert core.status(0.03).joint_targets == v.targets
     assert core.counters().rate_limited == 1
 
