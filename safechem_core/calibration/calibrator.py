@@ -10,7 +10,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..interfaces import ThresholdCalibrator
-from ..schemas import CalibratorConfig, Thresholds, validate_model
+from ..schemas import THETA_MAX, CalibratorConfig, Thresholds, validate_model
 from .kde import DEFAULT_QUANTILES, as_components, kde_fit
 
 
@@ -76,6 +76,13 @@ class KdeCalibrator(ThresholdCalibrator):
                 f"component {comps[i]}: theta at q={qs[r]} is {theta[r, i]} (the samples' "
                 "spread overflows the KDE). Fix: check the samples for extreme values, or "
                 "calibrate on variances of a sane scale."
+            )
+        if np.any(theta > THETA_MAX):
+            r, i = np.argwhere(theta > THETA_MAX)[0]
+            raise CalibrationError(
+                f"component {comps[i]}: theta at q={qs[r]} is {theta[r, i]:.6g}, above "
+                f"{THETA_MAX:g} (no variance of actions inside the envelope reaches it). Fix: "
+                "calibrate on the ensemble's variances (rad^2), not on values of another scale."
             )
         if np.any(theta < 0.0):
             r, i = np.argwhere(theta < 0.0)[0]

@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import CalibrationError
 from ..interfaces import ThresholdCalibrator
-from ..schemas import ConformalCalibratorConfig, FalseAlarmBound, Thresholds
+from ..schemas import THETA_MAX, ConformalCalibratorConfig, FalseAlarmBound, Thresholds
 from .kde import DEFAULT_QUANTILES, validate_quantiles
 
 #: theta = tau * s * (1 + _ROUND_UP): a crossing then implies a ratio strictly above tau
@@ -112,6 +112,13 @@ class ConformalCalibrator(ThresholdCalibrator):
         scores = np.array([self.score(e, scales) for e in conf])
         tau = [_conformal_quantile(scores, q, len(eps), cfg.fit_fraction) for q in qs]
         theta = [(max(t, float(np.finfo(float).tiny)) * scales * (1 + _ROUND_UP)) for t in tau]
+        big = [(q, i) for q, row in zip(qs, theta) for i, v in enumerate(row) if v > THETA_MAX]
+        if big:
+            raise CalibrationError(
+                f"component {comps[big[0][1]]}: theta at q={big[0][0]} exceeds {THETA_MAX:g} "
+                "(no variance of actions inside the envelope reaches it). Fix: calibrate on "
+                "the ensemble's variances (rad^2), not on values of another scale."
+            )
         bound = FalseAlarmBound(
             alpha=[1.0 - q for q in qs],
             min_components=cfg.min_components,

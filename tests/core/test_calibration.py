@@ -216,3 +216,13 @@ def test_calibrator_errors_name_the_action_component() -> None:
         cal.calibrate([np.array([1e-3, 1.0, 2.0])], quantiles=(0.01, 0.5))
     with pytest.raises(ConfigError, match="method"):
         safechem_core.create("calibrator", "kde", method="fast")
+
+
+def test_a_theta_above_the_cap_is_a_calibration_error_naming_the_component() -> None:
+    # found by the reliability property test: samples [1, 442] gave theta 1000.18 at q = 0.99,
+    # which the Thresholds record refuses; the calibrator must say so in its own error type
+    import safechem_core
+    from safechem_core.errors import CalibrationError
+
+    with pytest.raises(CalibrationError, match="component 0: theta at q=0.99 is .* above 1000"):
+        safechem_core.create("calibrator", "kde").calibrate([np.array([1.0, 442.0])])
