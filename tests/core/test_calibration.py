@@ -224,5 +224,5 @@ def test_a_theta_above_the_cap_is_a_calibration_error_naming_the_component() -> 
     import safechem_core
     from safechem_core.errors import CalibrationError
 
-    with pytest.raises(CalibrationError, match="component 0: theta at q=0.99 is .* above 1000"):
+    with pytest.raises(CalibrationError, match=r"component 0: theta at q=0\.99 is .* above 1000"):
         safechem_core.create("calibrator", "kde").calibrate([np.array([1.0, 442.0])])
