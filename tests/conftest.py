@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 
 import pytest
+from hypothesis import settings
 
 from safechem_core.plugins import PluginHost, set_host
+
+# CI runs the property tests on a fixed sequence of examples (a submission's verdict must not
+# depend on which random examples a run drew); a developer's run explores new ones each time
+settings.register_profile("ci", derandomize=True)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 @pytest.fixture
