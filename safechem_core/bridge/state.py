@@ -242,8 +242,9 @@ class ReceiverCore:
         return Verdict(kind, now_s, packet, f"dropped ({kind}): {message}")
 
     def _limit(self, targets: tuple[float, ...], now_s: float) -> tuple[tuple[float, ...], bool]:
-        """The targets inside the envelope's joint range (limits minus margin) and moved toward
-        the last ones within the velocity limits."""
+        """The targets inside the envelope's joint range (limits minus margin), moved toward
+        the last ones within the velocity limits and speeding up within the acceleration
+        bound (the Shield's envelope, on the robot side)."""
         inside = tuple(min(max(q, lo), hi) for q, lo, hi in zip(targets, self.lower, self.upper))
         if self._targets is None or self._last_valid_s is None:
             # the first targets: the robot-side node ramps to them
