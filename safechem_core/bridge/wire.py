@@ -58,7 +58,7 @@ MAC_SIZE = hashlib.sha256().digest_size  # 32
 PACKET_SIZE_AUTH = BODY_SIZE + MAC_SIZE  # 124
 
 #: FP3 joint position limits (rad) that spec/BRIDGE.md fixes for wire version 1: the
-#: conservative set of the Franka FP3 datasheet, as gathered in /work/shared/facts/FP3.md
+#: conservative set of the Franka FP3 datasheet (Franka Robotics, FP3 product manual)
 #: ("Limits"). A receiver that wants tighter limits checks them itself.
 SPEC_JOINT_LOWER_RAD: tuple[float, ...] = (
     -2.7437,
