@@ -160,19 +160,25 @@ PRESETS: dict[str, dict[str, Any]] = {
         "num_threads": 1,
         "valid_every": 10,
     },
-    # 15 members so that the paper's sizes 1/5/10/15 can be evaluated; 15 x 1500 steps x
-    # 1600 samples took ~11-13 min per task on the shared 2-core machine (~45 s a member,
-    # one thread); on MuJoCo lift it succeeds alone in 45-55 % of the episodes (M >= 5),
-    # pick_place and insertion not at all (docs/results/cpu_run/); joint_delta as for quick
+    # 15 members so that the paper's sizes 1/5/10/15 can be evaluated. Until 2026-12-17: raw
+    # 29-D features, constant lr, 25 % subsets, 1,500 steps (~45 s a member on the shared
+    # 2-core machine, one thread): lift alone 45-55 %, pick_place and insertion 0 %
+    # (docs/results/cpu_run/). Now the quick preset's measured changes (features, cosine
+    # schedule, clipped gradients, half-demo subsets: docs/results/policy_recipe.md) with
+    # 3,000 steps; remade in docs/results/cpu_run_v2/
     "cpu": {
         "n_members": 15,
         "action_frame": "joint_delta",
+        "features": "rel_rot6d_v1",
         "hidden_dim": 128,
         "n_modes": 5,
         "lr": 1e-3,
-        "epochs": 30,
+        "lr_schedule": "cosine",
+        "max_grad_norm": 1.0,
+        "epochs": 60,
         "steps_per_epoch": 50,
         "batch_size": 100,
+        "subset_fraction": 0.5,
         "num_threads": 1,
         "valid_every": 5,
     },
