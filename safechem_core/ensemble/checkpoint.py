@@ -1,5 +1,5 @@
 """The ensemble checkpoint: one torch file holding every member, the normalisation, the config
-and the dataset's identity, with a content hash (DESIGN.md section 5).
+and the dataset's identity, with a content hash (`spec/SPEC.md`, "Files on disk").
 
 On disk it is a dict of primitives and tensors only, so `torch.load(weights_only=True)` reads it::
 
