@@ -16,7 +16,7 @@ from .features import FeatureSet
 
 Strategy = Literal["auto", "sequential", "grouped", "processes"]
 ActionMode = Literal["best_mode", "mixture_mean"]
-ActionFrame = Literal["absolute", "joint_delta", "joint_delta_vel"]
+ActionFrame = Literal["absolute", "joint_delta", "joint_delta_vel", "command_delta"]
 LrSchedule = Literal["constant", "cosine"]
 
 
@@ -77,6 +77,11 @@ class BcRnnTrainConfig(StrictModel):
         "the least-squares gain of target - joint_pos on the joint velocity over the training "
         "demos (about kv/kp of the servos plus their lag; stored in the checkpoint): the "
         "members learn only what copying the velocity does not already give. "
+        "'command_delta': target minus the previous executed command (how far the servo's "
+        "set-point moves this step; the members also read previous command - joint position, "
+        "7 features appended; the estimator keeps each env's last command): copying the "
+        "velocity then moves the set-point on at the speed it has instead of feeding the "
+        "velocity back into a position error. "
         "The gripper width is absolute in all. The joint frames need the 29-D layout "
         "observations",
     )

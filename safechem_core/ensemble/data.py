@@ -15,9 +15,38 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..datasets.robomimic import Episode
+from ..demos import STATE_COLUMNS
 from ..errors import DatasetError
-from ..layout import JOINT_POS, JOINT_VEL, OBS_DIM
+from ..layout import JOINT_POS, JOINT_VEL, N_JOINTS, OBS_DIM
 from .features import features
+
+
+def _executed_columns() -> slice:
+    start = 0
+    for key, width in STATE_COLUMNS:
+        if key == "executed_action":
+            return slice(start, start + N_JOINTS)
+        start += width
+    raise AssertionError("STATE_COLUMNS has no executed_action block")
+
+
+_EXECUTED = _executed_columns()
+
+
+def previous_commands(ep: Episode) -> np.ndarray:
+    """`(T, 7)` the joint command the servos held when each step was observed: the command
+    executed at the step before (``states``' executed_action column, where the demonstrator
+    added noise to it; the recorded action otherwise), and at step 0 the joint positions
+    (an env starts holding its initial posture)."""
+    executed = (
+        ep.states[:, _EXECUTED]
+        if ep.states is not None and ep.states.ndim == 2 and ep.states.shape[1] >= _EXECUTED.stop
+        else ep.actions[:, :N_JOINTS]
+    )
+    out = np.empty((ep.length, N_JOINTS))
+    out[0] = ep.obs[0, JOINT_POS]
+    out[1:] = executed[:-1]
+    return out
 
 
 def velocity_gain(episodes: Sequence[Episode]) -> np.ndarray:
@@ -43,6 +72,11 @@ def joint_reference(obs: np.ndarray, frame: str, vel_gain: np.ndarray | None) ->
     x = np.asarray(obs, dtype=np.float64)
     if frame == "absolute":
         return np.zeros((*x.shape[:-1], 7))
+    if frame == "command_delta":
+        raise ValueError(
+            "action_frame='command_delta' is relative to the previous command, which the "
+            "observation does not hold (data.previous_commands, the estimator's own state)"
+        )
     ref = x[..., JOINT_POS]
     if frame == "joint_delta_vel":
         if vel_gain is None:
@@ -56,6 +90,29 @@ def with_features(episodes: Sequence[Episode], name: str) -> list[Episode]:
     if name == "raw":
         return list(episodes)
     return [dataclasses.replace(ep, obs=features(name, ep.obs)) for ep in episodes]
+
+
+def learning_view(
+    episodes: Sequence[Episode], frame: str, feature_set: str, vel_gain: np.ndarray | None
+) -> list[Episode]:
+    """What the members learn from: the demos' actions in `frame` (`in_action_frame`) and
+    their observations as `feature_set` features, for ``command_delta`` with
+    `command_features` appended (both read the demos' 29-D observations and absolute
+    actions, so they are computed from the demos as recorded)."""
+    labels = in_action_frame(episodes, frame, vel_gain)
+    seen = with_features(episodes, feature_set)
+    if frame == "command_delta":
+        seen = [
+            dataclasses.replace(f, obs=command_features(f.obs, ep.obs, previous_commands(ep)))
+            for f, ep in zip(seen, episodes)
+        ]
+    return [dataclasses.replace(f, actions=lab.actions) for f, lab in zip(seen, labels)]
+
+
+def command_features(feats: np.ndarray, obs: np.ndarray, commands: np.ndarray) -> np.ndarray:
+    """`feats` with the servo's position error ``commands - obs[..., JOINT_POS]`` (7 columns,
+    rad) appended: what a ``command_delta`` member reads besides its feature transform."""
+    return np.concatenate([feats, commands - obs[..., JOINT_POS]], axis=-1)
 
 
 def _check_layout(episodes: Sequence[Episode], frame: str) -> None:
@@ -75,7 +132,8 @@ def in_action_frame(
 
     ``"absolute"``: unchanged. ``"joint_delta"``: the 7 joint targets minus the observed joint
     positions, ``a[:, :7] - obs[:, JOINT_POS]`` (rad). ``"joint_delta_vel"``: minus
-    ``obs[:, JOINT_POS] + vel_gain * obs[:, JOINT_VEL]`` as well (`velocity_gain`). The
+    ``obs[:, JOINT_POS] + vel_gain * obs[:, JOINT_VEL]`` as well (`velocity_gain`).
+    ``"command_delta"``: minus the previous executed command (`previous_commands`). The
     gripper width stays absolute.
     """
     if frame == "absolute":
@@ -84,7 +142,10 @@ def in_action_frame(
     out = []
     for ep in episodes:
         act = np.array(ep.actions, dtype=np.float64, copy=True)
-        act[:, :7] -= joint_reference(ep.obs, frame, vel_gain)
+        if frame == "command_delta":
+            act[:, :7] -= previous_commands(ep)
+        else:
+            act[:, :7] -= joint_reference(ep.obs, frame, vel_gain)
         out.append(dataclasses.replace(ep, actions=act))
     return out
 

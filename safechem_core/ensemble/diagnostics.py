@@ -22,7 +22,7 @@ import numpy as np
 from ..datasets.robomimic import Episode
 from ..layout import GRIPPER_OPEN_M, JOINT_POS, JOINT_VEL, OBJECT_POS
 from ..robot import load_description
-from .data import velocity_gain
+from .data import previous_commands, velocity_gain
 from .estimator import BcRnnEnsemble
 
 
@@ -73,14 +73,18 @@ def teacher_forced_actions(
     """Per demo, the members' actions `(M, T, 8)` on its recorded observations.
 
     All demos run as one batch of envs from a fresh state; a demo that has ended repeats its
-    last observation (those steps are dropped).
+    last observation (those steps are dropped). A ``command_delta`` ensemble is told the
+    command the demonstrator executed at each step (`BcRnnEnsemble.observe_command`).
     """
     n = len(episodes)
     lengths = [ep.length for ep in episodes]
     estimator.reset(n_envs=n)
+    commands = [previous_commands(ep) for ep in episodes]
     steps: list[np.ndarray] = []
     for t in range(max(lengths)):
         obs = np.stack([ep.obs[min(t, ep.length - 1)] for ep in episodes])
+        if t > 0:  # what the demonstrator executed, not what the ensemble would have
+            estimator.observe_command(np.stack([c[min(t, len(c) - 1)] for c in commands]))
         steps.append(estimator.predict(obs).member_actions)
     stacked = np.stack(steps, axis=2)  # (M, N, T, 8)
     return [stacked[:, i, : lengths[i]] for i in range(n)]

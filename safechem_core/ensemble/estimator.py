@@ -5,7 +5,9 @@ GEMM per LSTM layer over the member dimension (`safechem_core.ensemble.kernels`:
 bfloat16 weights; `safechem_core.ensemble.int8`: int8 weights), one for the GMM head, then
 each member's action (the mean of its most likely component, or the mixture mean),
 de-normalised to the env's units (plus the observed joint positions for a checkpoint trained
-with ``action_frame="joint_delta"``, plus the velocity term too for ``"joint_delta_vel"``).
+with ``action_frame="joint_delta"``, plus the velocity term too for ``"joint_delta_vel"``;
+plus each env's previous command for ``"command_delta"``, which the estimator keeps: the
+ensemble's mean action of the step before, or what `observe_command` was told was executed).
 The members read the checkpoint's declared features of the observation
 (`safechem_core.ensemble.features`), computed here exactly as in training. No Python loop
 over members.
@@ -21,12 +23,13 @@ import torch
 
 from ..errors import ConfigError
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
+from ..layout import JOINT_POS, N_JOINTS
 from ..schemas import EstimatorIdentity
 from ..uncertainty import ensemble_variance
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
 from .config import ActionMode, BcRnnEnsembleConfig, Precision
-from .data import joint_reference
+from .data import command_features, joint_reference
 from .features import features
 from .gmm import best_mode_action, inference_columns, mixture_mean_action, split_means_logits
 from .int8 import Int8Stack
@@ -140,6 +143,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self.raw_obs_dim = int(self.meta.get("raw_obs_dim", self.shape.obs_dim))
         self.n_envs = 0
         self._steps = np.zeros(0, dtype=np.int64)  # steps since each env's last reset
+        # command_delta: each env's previous command (NaN: a fresh episode, holding its posture)
+        self._command = np.zeros((0, N_JOINTS))
 
     # ------------------------------------------------------------------ construction
 
@@ -192,15 +197,33 @@ class BcRnnEnsemble(UncertaintyEstimator):
                     "bool per env, or call reset(n_envs=...) first."
                 )
             if m.any():
-                self._stack.reset_envs(torch.as_tensor(np.flatnonzero(m), device=self.device))
-                self._steps[m] = 0
+                self._reset_hidden(m)
+                self._command[m] = np.nan
             return
         n = self.n_envs if n_envs is None else int(n_envs)
         if n < 1:
             raise ValueError(f"n_envs={n_envs}: need at least one env (call reset(n_envs=...)).")
         self._stack.reset(n)
         self._steps = np.zeros(n, dtype=np.int64)
+        self._command = np.full((n, N_JOINTS), np.nan)
         self.n_envs = n
+
+    def _reset_hidden(self, mask: np.ndarray) -> None:
+        """Zero the LSTM state of the envs in `mask` (their episodes go on)."""
+        self._stack.reset_envs(torch.as_tensor(np.flatnonzero(mask), device=self.device))
+        self._steps[mask] = 0
+
+    def observe_command(self, command: np.ndarray) -> None:
+        """Tell a ``command_delta`` ensemble the joint command each env executed this step
+        (`(n_envs, >= 7)`, rad) where it was not the ensemble's mean action (an envelope
+        clamped it, a backup or a replayed demo drove the robot); other frames ignore it."""
+        c = np.asarray(command, dtype=np.float64)
+        if c.ndim != 2 or c.shape[0] != self.n_envs or c.shape[1] < N_JOINTS:
+            raise ValueError(
+                f"command has shape {c.shape}, expected ({self.n_envs}, >= {N_JOINTS}). Fix: "
+                "pass the executed action of every env, joint targets first."
+            )
+        self._command = c[:, :N_JOINTS].copy()
 
     # ------------------------------------------------------------------ inference
 
@@ -237,14 +260,25 @@ class BcRnnEnsemble(UncertaintyEstimator):
         if self.hidden_reset is not None:
             due = self._steps % self.hidden_reset == 0
             if due.any():
-                self.reset(mask=due)
+                self._reset_hidden(due)
+        frame = self.config.action_frame
         feats = features(self.config.features, x)  # the transform the members trained on
+        if frame == "command_delta":
+            fresh = np.isnan(self._command[:, 0])
+            self._command[fresh] = x[fresh, JOINT_POS]
+            ref = self._command
+            feats = command_features(feats, x, ref)
+        elif frame != "absolute":
+            ref = joint_reference(x, frame, self._vel_gain)
         member_actions = self._step(torch.as_tensor(feats, dtype=torch.float32))
         self._steps += 1
         a = member_actions.astype(np.float64)
-        if self.config.action_frame != "absolute":  # the members predict target - reference
-            a[:, :, :7] += joint_reference(x, self.config.action_frame, self._vel_gain)[None]
-        return EstimatorOutput(action=a.mean(axis=0), sigma2=ensemble_variance(a), member_actions=a)
+        if frame != "absolute":  # the members predict target - reference
+            a[:, :, :7] += ref[None]
+        mean = a.mean(axis=0)
+        if frame == "command_delta":
+            self._command = mean[:, :N_JOINTS].copy()
+        return EstimatorOutput(action=mean, sigma2=ensemble_variance(a), member_actions=a)
 
     @torch.inference_mode()
     def _step(self, obs: torch.Tensor) -> np.ndarray:

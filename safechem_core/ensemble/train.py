@@ -26,11 +26,10 @@ from .data import (
     Normaliser,
     SequenceData,
     arrays_sha256,
-    in_action_frame,
+    learning_view,
     member_rng,
     member_subset,
     velocity_gain,
-    with_features,
 )
 from .features import velocity_columns
 from .model import NetShape
@@ -157,13 +156,9 @@ def train_ensemble(
         if config.action_frame == "joint_delta_vel"
         else None
     )
-    # the action frame reads the 29-D joint columns, so it comes before the features
-    learn_train = with_features(
-        in_action_frame(train_eps, config.action_frame, gain), config.features
-    )
-    learn_valid = with_features(
-        in_action_frame(valid_eps, config.action_frame, gain), config.features
-    )
+    frame, feats = config.action_frame, config.features
+    learn_train = learning_view(train_eps, frame, feats, gain)
+    learn_valid = learning_view(valid_eps, frame, feats, gain)
     norm = Normaliser.fit(learn_train, config.std_floor)
     train_data = SequenceData.build(learn_train, norm)
     valid_data = SequenceData.build(learn_valid, norm) if learn_valid else None

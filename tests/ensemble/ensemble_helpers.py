@@ -31,15 +31,23 @@ def make_members(shape: NetShape, n_members: int, seed: int = 0) -> list[MemberN
 
 
 def random_checkpoint(
-    n_members: int = 3, hidden: int = 16, layers: int = 2, modes: int = 3, seed: int = 0
+    n_members: int = 3,
+    hidden: int = 16,
+    layers: int = 2,
+    modes: int = 3,
+    seed: int = 0,
+    obs_dim: int = 29,
 ) -> tuple[EnsembleCheckpoint, list[MemberNet]]:
-    """An untrained ensemble checkpoint with random normalisation, and its member networks."""
-    shape = NetShape(obs_dim=29, action_dim=8, hidden_dim=hidden, n_layers=layers, n_modes=modes)
+    """An untrained ensemble checkpoint with random normalisation, and its member networks
+    (`obs_dim`: the width the members read, 29 for raw observations)."""
+    shape = NetShape(
+        obs_dim=obs_dim, action_dim=8, hidden_dim=hidden, n_layers=layers, n_modes=modes
+    )
     members = make_members(shape, n_members, seed)
     tensors = stack_members(members)
     rng = np.random.default_rng(seed)
-    tensors["obs_mean"] = torch.as_tensor(rng.normal(size=29), dtype=torch.float32)
-    tensors["obs_std"] = torch.as_tensor(rng.uniform(0.5, 2.0, size=29), dtype=torch.float32)
+    tensors["obs_mean"] = torch.as_tensor(rng.normal(size=obs_dim), dtype=torch.float32)
+    tensors["obs_std"] = torch.as_tensor(rng.uniform(0.5, 2.0, size=obs_dim), dtype=torch.float32)
     tensors["act_mean"] = torch.as_tensor(rng.normal(size=8), dtype=torch.float32)
     tensors["act_std"] = torch.as_tensor(rng.uniform(0.1, 1.0, size=8), dtype=torch.float32)
     cfg = train_config(
@@ -51,7 +59,12 @@ def random_checkpoint(
         action_frame="absolute",
         features="raw",
     )
-    meta = {"obs_dim": 29, "action_dim": 8, "n_members": n_members, "dataset": {"path": "none"}}
+    meta = {
+        "obs_dim": obs_dim,
+        "action_dim": 8,
+        "n_members": n_members,
+        "dataset": {"path": "none"},
+    }
     return EnsembleCheckpoint(config=cfg, tensors=tensors, meta=meta), members
 
 
