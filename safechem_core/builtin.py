@@ -29,7 +29,7 @@ class ToyEstimatorConfig(StrictModel):
 
 
 def _toy_estimator(cfg: ToyEstimatorConfig) -> Any:
-    from .testing.doubles import ToyEstimator
+    from .toy.estimator import ToyEstimator
 
     return ToyEstimator(
         cfg.n_members, spread=lambda obs, step: cfg.spread + 0.0 * step, seed=cfg.seed
@@ -38,6 +38,13 @@ def _toy_estimator(cfg: ToyEstimatorConfig) -> Any:
 
 @hookimpl
 def safechem_register(register: RegisterFn) -> None:
+    _register_detectors(register)
+    _register_estimators(register)
+    _register_toys(register)
+
+
+def _register_detectors(register: RegisterFn) -> None:
+    """The calibrators and the switchers."""
     register(
         kind="calibrator",
         name="kde",
@@ -80,6 +87,10 @@ def safechem_register(register: RegisterFn) -> None:
         config=CombinedSwitcherConfig,
         description="switch when all of the listed switchers vote to at the same step",
     )
+
+
+def _register_estimators(register: RegisterFn) -> None:
+    """The learned ensemble and the adapters for a user's own policies."""
     register(
         kind="estimator",
         name="bc-rnn-ensemble",
@@ -102,12 +113,17 @@ def safechem_register(register: RegisterFn) -> None:
         config=SampledPolicyConfig,
         description="your one stochastic policy sampled K times per step, per-env streams",
     )
-    # reference doubles: the whole Shield loop without a physics engine
-    toy = "reference double without physics (safechem_core.testing)"
+
+
+def _register_toys(register: RegisterFn) -> None:
+    """The reference doubles (`safechem_core.toy`): the whole loop without a physics engine."""
+    from .toy.risky import RiskyToyConfig  # numpy + pydantic only
+
+    toy = "reference double without physics (safechem_core.toy)"
     register(
         kind="simulator",
         name="toy",
-        factory="safechem_core.testing.doubles:ToyTaskEnv.from_config",
+        factory="safechem_core.toy.task:ToyTaskEnv.from_config",
         config=SimulatorConfig,
         description=f"kinematic carry task; {toy}",
     )
@@ -124,18 +140,16 @@ def safechem_register(register: RegisterFn) -> None:
         factory="safechem_core.builtin:_toy_backup",
         description=f"state-inferred phases for the toy task; {toy}",
     )
-    from .pipeline.toy import RiskyToyConfig  # numpy + pydantic only
-
     register(
         kind="estimator",
         name="toy-risky",
-        factory="safechem_core.pipeline.toy:RiskyToyEstimator.from_config",
+        factory="safechem_core.toy.risky:RiskyToyEstimator.from_config",
         config=RiskyToyConfig,
         description=f"toy ensemble that drops in a seeded share of episodes; {toy}",
     )
 
 
 def _toy_backup(cfg: object) -> Any:
-    from .testing.doubles import ToyBackup
+    from .toy.backup import ToyBackup
 
     return ToyBackup()

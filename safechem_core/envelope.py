@@ -141,10 +141,10 @@ def resolve_limits(config: EnvelopeConfig, declared: str = "fp3") -> EnvelopeLim
 
 
 def _toy_limits(config: EnvelopeConfig) -> EnvelopeLimits:
-    # The toy robot of safechem_core.testing: +-TOY_LIMIT on every joint; its simulator
+    # The toy robot of safechem_core.toy: +-TOY_LIMIT on every joint; its simulator
     # rate-limits the joints itself, so its commands are far targets and carry no velocity,
     # reach or acceleration bound here (the FP3 envelope is the one that matters on a robot).
-    from .testing.doubles import TOY_LIMIT
+    from .toy.task import TOY_LIMIT
 
     margin = config.position_margin_rad or 0.0
     lo, hi = np.full(NJ, -TOY_LIMIT), np.full(NJ, TOY_LIMIT)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from typing import Any
 
 from ..errors import CalibrationError, ConfigError
@@ -30,7 +31,7 @@ def add_parser(sub: Any) -> None:
         help="comma-separated component indices (default: 0..6, or all if fewer than 7)",
     )
     p.add_argument("--checkpoint-hash", default=None, help="hash of the estimator checkpoint")
-    from ..pipeline.cli_args import add_component_flags
+    from .config_flags import add_component_flags
 
     add_component_flags(p)  # --config, --set, --calibrator, --switcher (used with --grid)
     p.add_argument(
@@ -46,7 +47,7 @@ def add_parser(sub: Any) -> None:
 def _grid_config(args: argparse.Namespace, base: Any) -> Any:
     """The pipeline config of `calibrate --grid`: the run's (or the defaults), then --config,
     the component flags and --set."""
-    from ..pipeline.cli_args import config_from_args
+    from .config_flags import config_from_args
 
     return config_from_args(args, base)
 
@@ -74,13 +75,59 @@ def _float_list(text: str, option: str) -> list[float]:
     return values
 
 
+def calibrate_cli(
+    target: str, out: str, say: Callable[[str], None] = print, cfg: Any = None
+) -> int:
+    """`calibrate --grid`: a run directory (every rollouts file) or one rollouts file.
+
+    Returns 0, or 3 when some size of a run directory could not be calibrated (its reason is
+    in ``calibration_error.txt``; the hybrid rows of that size will be reported ``n/c``)."""
+    from pathlib import Path
+
+    from ..pipeline.calibrate import calibrate_rollouts
+    from ..pipeline.config import PipelineConfig
+    from ..pipeline.run_dir import RunDir
+    from ..pipeline.stages import stage_calibrate
+
+    path = Path(target)
+    missing = 0
+    if path.is_dir():
+        run = RunDir(path)
+        cfg = cfg or run.config()
+        reports = stage_calibrate(run, cfg, say)
+        missing = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
+        missing -= len(reports)
+    else:
+        cfg = cfg or PipelineConfig()
+        out_dir = Path(out).parent if Path(out).suffix == ".json" else Path(out)
+        reports = [calibrate_rollouts(cfg, path, out_dir)]
+        say(
+            f"wrote {out_dir / 'thresholds.json'} (window={reports[0].window}, "
+            f"n_peaks={reports[0].n_peaks}) and the grid in {out_dir}"
+        )
+    for rep in reports:
+        say(
+            (Path(target) / rep.thresholds).parent.joinpath("grid.md").read_text(encoding="utf-8")
+            if path.is_dir()
+            else ""
+        )
+    if missing:
+        say(
+            f"{missing} (simulator, task, size) could not be calibrated: see their "
+            "calibration_error.txt. Fix: more rollouts (successful ones are what the "
+            "thresholds are fitted on), a better-trained ensemble, or nominal.source 'auto' "
+            "with the demonstrations (spec/CALIBRATION.md, section 3.1)."
+        )
+        return 3
+    return 0
+
+
 def _run_grid(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from ..atomic import check_output_file
     from ..pipeline.config import PipelineConfig
     from ..pipeline.run_dir import RunDir
-    from ..pipeline.stages import calibrate_cli
 
     target = Path(args.rollouts)
     if target.is_dir():
@@ -109,7 +156,6 @@ def run(args: argparse.Namespace) -> int:
             "without --grid only the thresholds are computed (--calibrator chooses how)."
         )
     from ..atomic import check_output_file
-    from ..calibration import KdeCalibrator
     from ..calibration.rollouts import load_rollout_variances
     from ..schemas import CalibratorConfig, Thresholds, validate_model
 
@@ -119,15 +165,7 @@ def run(args: argparse.Namespace) -> int:
     )
     check_output_file(args.out, inputs=[args.rollouts])  # before the work, never the input
     data = load_rollout_variances(args.rollouts)
-    if args.components is None:
-        components = list(MONITORED_COMPONENTS[: data.n_components])
-    else:
-        components = _int_list(args.components, "--components")
-        if not components or len(set(components)) != len(components):
-            raise ConfigError(
-                f"--components {args.components!r} must list distinct indices. Fix: e.g. "
-                "--components 0,1,2,3,4,5,6"
-            )
+    components = _components(args.components, data.n_components)
     columns = data.columns(components)
     ck = args.checkpoint_hash
     if ck and data.checkpoint_hash and ck != data.checkpoint_hash:
@@ -137,17 +175,7 @@ def run(args: argparse.Namespace) -> int:
             "Fix: drop --checkpoint-hash or calibrate on rollouts of that checkpoint."
         )
     ck = ck or data.checkpoint_hash
-    calibrator: Any = KdeCalibrator.from_config(cfg)
-    if args.calibrator:  # a registered calibrator with its own config (--method is the KDE's)
-        from ..pipeline.cli_args import json_arg
-        from ..plugins import get_host
-
-        conf = (
-            json_arg(args.calibrator_config, "--calibrator-config")
-            if args.calibrator_config
-            else {}
-        )
-        calibrator = get_host().create("calibrator", args.calibrator, **conf)
+    calibrator = _calibrator(args, cfg)
     try:
         rec = calibrator.calibrate(
             columns, tuple(quantiles), checkpoint_hash=ck, components=components
@@ -177,6 +205,39 @@ def run(args: argparse.Namespace) -> int:
         f"{data.n_episodes} episodes ({rec.method}); checkpoint "
         f"{(ck or 'unknown')[:16]}"
     )
+    _print_thresholds(rec)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _components(text: str | None, n_components: int) -> list[int]:
+    """--components, or the monitored components the rollouts have."""
+    if text is None:
+        return list(MONITORED_COMPONENTS[:n_components])
+    components = _int_list(text, "--components")
+    if not components or len(set(components)) != len(components):
+        raise ConfigError(
+            f"--components {text!r} must list distinct indices. Fix: e.g. "
+            "--components 0,1,2,3,4,5,6"
+        )
+    return components
+
+
+def _calibrator(args: argparse.Namespace, cfg: Any) -> Any:
+    """The KDE from --method / --n-bins, or a registered --calibrator with its own config."""
+    from ..calibration import KdeCalibrator
+
+    if not args.calibrator:
+        return KdeCalibrator.from_config(cfg)
+    from ..plugins import get_host
+    from .config_flags import json_arg
+
+    conf = json_arg(args.calibrator_config, "--calibrator-config") if args.calibrator_config else {}
+    return get_host().create("calibrator", args.calibrator, **conf)
+
+
+def _print_thresholds(rec: Any) -> None:
+    """One row per component: samples, bandwidth and theta per quantile."""
     header = ["component", "n", "bandwidth"] + [f"theta@{q:g}" for q in rec.quantiles]
     print("  ".join(f"{h:>12}" for h in header))
     for i, comp in enumerate(rec.components):
@@ -184,5 +245,3 @@ def run(args: argparse.Namespace) -> int:
         row = [str(comp), str(rec.n_samples[i]), bw]
         row += [f"{rec.theta[r][i]:.6g}" for r in range(len(rec.quantiles))]
         print("  ".join(f"{v:>12}" for v in row))
-    print(f"wrote {args.out}")
-    return 0

@@ -47,14 +47,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--address", default=None)
     p.add_argument("--workers", type=int, default=None, help="local workers (default 0)")
     p.add_argument("--no-progress", action="store_true")
-    from ..pipeline.cli_args import add_component_flags
+    from .config_flags import add_component_flags
 
     add_component_flags(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..pipeline.cli_args import config_from_args
     from ..pipeline.demo import (
         DemoSizes,
         demo_dir,
@@ -65,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
         toy_config,
     )
     from ..pipeline.rollouts import check_counts
+    from .config_flags import config_from_args
 
     if args.demos > MAX_DEMOS:
         raise ConfigError(

@@ -7,7 +7,7 @@ from typing import Any
 
 
 def add_parser(sub: Any) -> None:
-    from ..pipeline.cli_args import add_config_flags
+    from .config_flags import add_config_flags
 
     p = sub.add_parser(
         "evaluate",
@@ -25,11 +25,12 @@ def add_parser(sub: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..pipeline.cli_args import Bar, config_from_args
     from ..pipeline.evaluate import cell_specs
+    from ..pipeline.progress_bar import Bar
     from ..pipeline.rollouts import check_counts
     from ..pipeline.run_dir import RunDir
     from ..pipeline.stages import stage_evaluate, thresholds_of
+    from .config_flags import config_from_args
 
     rd = RunDir(args.run_dir)
     cfg = config_from_args(args, rd.config())

@@ -7,7 +7,7 @@ from typing import Any
 
 
 def add_parser(sub: Any) -> None:
-    from ..pipeline.cli_args import add_config_flags
+    from .config_flags import add_config_flags
 
     p = sub.add_parser(
         "rollouts",
@@ -26,10 +26,11 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from ..pipeline.cli_args import Bar, config_from_args
+    from ..pipeline.progress_bar import Bar
     from ..pipeline.rollouts import check_counts
     from ..pipeline.run_dir import RunDir
     from ..pipeline.stages import stage_rollouts
+    from .config_flags import config_from_args
 
     rd = RunDir(Path(args.out))
     base = rd.config() if rd.config_path.exists() and not args.config else None

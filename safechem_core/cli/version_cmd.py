@@ -3,39 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import importlib.metadata as md
 import json
-import platform
 from typing import Any
 
-_PACKAGES = (
-    "numpy",
-    "scipy",
-    "pydantic",
-    "pluggy",
-    "h5py",
-    "torch",
-    "mujoco",
-    "pybullet",
-    "casadi",
-    "gymnasium",
-)
+from ..versions import versions
 
-
-def versions() -> dict[str, str | None]:
-    """Installed versions (None when absent), read from metadata without importing anything."""
-    from .. import __version__
-
-    out: dict[str, str | None] = {
-        "safechem-shield": __version__,
-        "python": platform.python_version(),
-    }
-    for name in _PACKAGES:
-        try:
-            out[name] = md.version(name)
-        except md.PackageNotFoundError:
-            out[name] = None
-    return out
+__all__ = ["add_parser", "run", "versions"]
 
 
 def add_parser(sub: Any) -> None:

@@ -147,7 +147,7 @@ def run_demo(
     before: Callable[[], None] | None = None,
 ) -> EvaluationReport:
     """rollouts -> calibrate -> evaluate -> report on `run` (after `before`, e.g. training)."""
-    from .cli_args import Bar
+    from .progress_bar import Bar
 
     t0 = time.perf_counter()
     if before is not None:

@@ -75,7 +75,7 @@ def versions() -> dict[str, str | None]:
     """Package versions (the `version` command's, plus the pipeline's optional ones)."""
     import importlib.metadata as md
 
-    from ..cli.version_cmd import versions as core_versions
+    from ..versions import versions as core_versions
 
     out = core_versions()
     for name in ("matplotlib", "ray"):

@@ -6,8 +6,8 @@ import argparse
 
 import pytest
 
+from safechem_core.cli.config_flags import add_config_flags, config_from_args
 from safechem_core.errors import ConfigError
-from safechem_core.pipeline.cli_args import add_config_flags, config_from_args
 
 
 def _parse(*argv: str) -> argparse.Namespace:

@@ -122,7 +122,8 @@ def test_a_killed_worker_is_resumed_or_reported(host, tmp_path, retries, small_c
 
 
 def test_sizes_without_thresholds_are_reported_not_dropped(tmp_path, host, small_config) -> None:
-    from safechem_core.pipeline.stages import calibrate_cli, stage_evaluate
+    from safechem_core.cli.calibrate_cmd import calibrate_cli
+    from safechem_core.pipeline.stages import stage_evaluate
 
     data = small_config().model_dump(mode="json")
     data["estimator"] = {"name": "toy-risky", "config": {"risk": 1.0}}  # every episode drops

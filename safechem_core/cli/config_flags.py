@@ -8,8 +8,8 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from ..pipeline.config import PipelineConfig
 from ..schemas import validate_model
-from .config import PipelineConfig
 
 
 def _csv(text: str) -> list[str]:
@@ -208,25 +208,3 @@ def config_from_args(
         source += " (the command-line flags and --set)"
     cfg: PipelineConfig = validate_model(PipelineConfig, data, source=source)
     return cfg
-
-
-class Bar:
-    """A tqdm progress bar when enabled and stderr is a terminal, else silent (a bar written
-    into a pipe or a log file is noise); callable with an executor outcome."""
-
-    def __init__(self, total: int, desc: str, enabled: bool = True) -> None:
-        import sys
-
-        self._bar = None
-        if enabled and total > 0 and sys.stderr.isatty():
-            from tqdm import tqdm
-
-            self._bar = tqdm(total=total, desc=desc, leave=False, dynamic_ncols=True)
-
-    def __call__(self, _outcome: Any = None) -> None:
-        if self._bar is not None:
-            self._bar.update(1)
-
-    def close(self) -> None:
-        if self._bar is not None:
-            self._bar.close()

@@ -1,0 +1,58 @@
+"""The toy ensemble: the toy expert plus fixed per-member offsets (registered as ``toy``)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ..interfaces import EstimatorOutput, UncertaintyEstimator
+from ..layout import ACTION_DIM, OBS_DIM
+from ..uncertainty import ensemble_variance
+from .task import toy_expert
+
+
+class ToyEstimator(UncertaintyEstimator):
+    """A fake ensemble: the toy expert plus a per-member offset scaled by `spread(obs, step)`.
+
+    Args:
+        n_members: ensemble size M.
+        spread: callable `(obs (n, 29), step (n,)) -> (n,)` scale of the members' disagreement
+            (rad); default a small constant 1e-3.
+        seed: seeds the members' fixed offset directions.
+    """
+
+    def __init__(
+        self,
+        n_members: int = 5,
+        spread: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
+        seed: int = 0,
+    ) -> None:
+        self.n_members = n_members
+        self._spread = spread or (lambda obs, step: np.full(obs.shape[0], 1e-3))
+        offsets = np.random.default_rng(seed).standard_normal((n_members, ACTION_DIM))
+        offsets[:, 7] = 0.0  # the gripper channel is not perturbed
+        self._offsets = offsets - offsets.mean(axis=0)  # the mean action stays the expert's
+        self._step = np.zeros(0, dtype=np.int64)
+
+    def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
+        if n_envs is not None:
+            self._step = np.zeros(n_envs, dtype=np.int64)
+        elif mask is not None:
+            self._step[np.asarray(mask, dtype=bool)] = 0
+        else:
+            self._step[:] = 0
+
+    def predict(self, obs: np.ndarray) -> EstimatorOutput:
+        obs = np.asarray(obs, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != OBS_DIM:
+            raise ValueError(f"obs has shape {obs.shape}, expected (n_envs, {OBS_DIM})")
+        if self._step.shape[0] != obs.shape[0]:
+            self.reset(n_envs=obs.shape[0])
+        expert, _ = toy_expert(obs)
+        scale = np.asarray(self._spread(obs, self._step.copy()), dtype=np.float64)
+        members = expert[None] + self._offsets[:, None, :] * scale[None, :, None]
+        self._step += 1
+        return EstimatorOutput(
+            action=members.mean(axis=0), sigma2=ensemble_variance(members), member_actions=members
+        )
