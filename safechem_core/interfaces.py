@@ -1,4 +1,4 @@
-"""The abstract interfaces every component implements (DESIGN.md section 4).
+"""The abstract interfaces every component implements (docs/architecture.md, "Interfaces").
 
 All of them are batched over environments: the leading dimension of every array is `n_envs`.
 Arrays are numpy, float64 unless stated. Units: m, rad, s, N, N·m.

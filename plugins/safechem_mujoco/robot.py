@@ -17,12 +17,12 @@ Body frames are the description's modified-DH link frames, so MuJoCo's poses equ
   pad geoms ``pad_left`` / ``pad_right``.
 
 Pads use a contact time constant of 2 physics steps (set ``spec.option.timestep`` before
-calling `add_fp3`). Every moving body has ``gravcomp = 1`` (DESIGN.md §7: holding joint
-targets must mean the same pose in every engine). Robot geoms use ``contype = 2,
-conaffinity = 1``: they collide with anything of the default ``contype = conaffinity = 1``
-(floor, lab objects) but never with each other. The position servos need an implicit
-integrator: `add_fp3` sets ``implicitfast`` unless
-the spec already uses an implicit one.
+calling `add_fp3`). Every moving body has ``gravcomp = 1`` (docs/architecture.md, "Two
+engines, one robot": holding joint targets must mean the same pose in every engine). Robot geoms
+use ``contype = 2, conaffinity = 1``: they collide with anything of the default
+``contype = conaffinity = 1`` (floor, lab objects) but never with each other. The position
+servos need an implicit integrator: `add_fp3` sets ``implicitfast`` unless the spec already
+uses an implicit one.
 """
 
 from __future__ import annotations

@@ -112,10 +112,11 @@ class PybulletRobot:
     def apply_gravity_compensation(self) -> None:
         """Push each arm link up with its weight at its COM, for the next `stepSimulation` only.
 
-        The counterpart of MuJoCo's body ``gravcomp = 1`` (DESIGN.md §7): gravity no longer
-        eats into the motors' torque limits, so a far target is reached in the same time in
-        both engines. PyBullet clears external forces after each step: call this before every
-        ``stepSimulation`` (or use `step`). No-op when ``gravity_compensation`` is False.
+        The counterpart of MuJoCo's body ``gravcomp = 1`` (docs/architecture.md, "Two engines,
+        one robot"): gravity no longer eats into the motors' torque limits, so a far target is
+        reached in the same time in both engines. PyBullet clears external forces after each
+        step: call this before every ``stepSimulation`` (or use `step`). No-op when
+        ``gravity_compensation`` is False.
         """
         if not self.gravity_compensation:
             return

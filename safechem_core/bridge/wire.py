@@ -90,7 +90,7 @@ def _fp3_limits() -> tuple[tuple[float, ...], tuple[float, ...]]:
 
 
 JOINT_LOWER_RAD, JOINT_UPPER_RAD = _fp3_limits()
-#: Franka Hand opening width (m): each finger 0..0.04 m, coupled (facts/FP3.md, "Gripper")
+#: Franka Hand opening width (m): each finger 0..0.04 m, coupled (Franka Hand datasheet)
 GRIPPER_MIN_M = 0.0
 GRIPPER_MAX_M = 0.08
 

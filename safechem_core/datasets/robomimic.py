@@ -1,4 +1,4 @@
-"""Reading and writing demonstrations in robomimic's HDF5 layout (DESIGN.md section 5).
+"""Reading and writing demonstrations in robomimic's HDF5 layout (spec/SPEC.md, "Files on disk").
 
 The layout (after robomimic's dataset documentation)::
 

@@ -27,7 +27,7 @@ def test_default_is_the_fp3_shipped_in_the_package() -> None:
 
 
 def test_fp3_figures() -> None:
-    # shared/facts/FP3.md, typed in again
+    # Franka's FR3 / FP3 datasheet (DH table, limits), typed in again
     d = load_description()
     assert d.dh_a == (0.0, 0.0, 0.0, 0.0825, -0.0825, 0.0, 0.088)
     assert d.dh_d == (0.333, 0.0, 0.316, 0.0, 0.384, 0.0, 0.0)

@@ -37,7 +37,7 @@ def _trans(x: float, y: float, z: float) -> np.ndarray:
 
 def reference_frames(q: np.ndarray) -> list[np.ndarray]:
     """Joint 1..7 frames, flange, TCP for one configuration (7,)."""
-    # Franka's table (shared/facts/FP3.md), typed in again rather than read from the description
+    # Franka's DH table (FR3 / FP3 datasheet), typed in again rather than read from the description
     a = [0, 0, 0, 0.0825, -0.0825, 0, 0.088]
     d = [0.333, 0, 0.316, 0, 0.384, 0, 0]
     alpha = [0, -np.pi / 2, np.pi / 2, np.pi / 2, -np.pi / 2, np.pi / 2, np.pi / 2]
