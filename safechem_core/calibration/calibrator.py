@@ -8,29 +8,43 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import CalibrationError
+from ..errors import CalibrationError, ConfigError
 from ..interfaces import ThresholdCalibrator
-from ..schemas import THETA_MAX, CalibratorConfig, Thresholds, validate_model
+from ..schemas import THETA_MAX, CalibratorConfig, Thresholds
 from .kde import DEFAULT_QUANTILES, as_components, kde_fit
 
 
 class KdeCalibrator(ThresholdCalibrator):
     """Gaussian KDE (Scott's bandwidth) quantile thresholds per component (paper Eq. 6).
 
+    The settings are `CalibratorConfig`'s: `method` (``"exact"`` root-finds the exact KDE CDF,
+    ``"binned"`` uses an FFT on a grid) and `n_bins` (the binned method's minimum grid size).
+
     Args:
-        method: ``"exact"`` (root-finds the exact KDE CDF) or ``"binned"`` (FFT on a grid).
-        n_bins: minimum grid size of the binned method.
+        config: the validated settings (default: `CalibratorConfig()`); by name:
+            ``create("calibrator", "kde", method="binned")``.
+
+    Raises:
+        ConfigError: `config` is not a `CalibratorConfig`.
     """
 
-    def __init__(self, method: str = "exact", n_bins: int = 4096) -> None:
-        self.config: CalibratorConfig = validate_model(
-            CalibratorConfig, {"method": method, "n_bins": n_bins}, source="KdeCalibrator"
-        )
+    def __init__(self, config: CalibratorConfig | None = None) -> None:
+        if config is not None and not isinstance(config, CalibratorConfig):
+            raise ConfigError(
+                f"KdeCalibrator: config is {config!r} ({type(config).__name__}), not a "
+                "CalibratorConfig. Fix: KdeCalibrator(CalibratorConfig(method='binned')) or "
+                "create('calibrator', 'kde', method='binned')."
+            )
+        self.config: CalibratorConfig = config if config is not None else CalibratorConfig()
 
     @classmethod
     def from_config(cls, cfg: CalibratorConfig) -> KdeCalibrator:
-        """The plugin factory: ``create("calibrator", "kde", method="binned")``."""
-        return cls(method=cfg.method, n_bins=cfg.n_bins)
+        """The same as ``KdeCalibrator(cfg)``; kept because the core's registration
+        (`safechem_core.builtin`) and `safechem-shield calibrate` still name it."""
+        return cls(cfg)
+
+    def __repr__(self) -> str:
+        return f"KdeCalibrator({self.config!r})"
 
     def calibrate(
         self,

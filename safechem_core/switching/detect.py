@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..errors import ConfigError
+from ..schemas import SwitcherConfig
 from .switcher import PeakWindowSwitcher
 
 
@@ -34,19 +36,19 @@ class Detection:
 def detect(
     sigma2: np.ndarray,
     theta: np.ndarray,
-    window: int = 10,
-    n_peaks: int = 8,
-    min_components: int = 3,
-    latch: bool = True,
+    config: SwitcherConfig | None = None,
+    *,
     lengths: np.ndarray | None = None,
-    burn_in: int = 0,
+    **settings: Any,
 ) -> Detection:
     """Run `PeakWindowSwitcher` over whole episodes.
 
     Args:
         sigma2: `(T, A)` one episode or `(E, T, A)` a batch (one vectorised update per step).
         theta: `(A,)` thresholds.
-        window, n_peaks, min_components, latch, burn_in: as `PeakWindowSwitcher`.
+        config: the switcher's settings; or instead `settings` by name (``window=9``,
+            ``n_peaks``, ``min_components``, ``latch``, ``burn_in``: `SwitcherConfig`'s fields
+            and defaults).
         lengths: `(E,)` true episode lengths of a padded batch; steps at or after an episode's
             length are not part of it (flags, counts and switch are False / 0 there).
 
@@ -60,7 +62,7 @@ def detect(
     if s.ndim != 3:
         raise ConfigError(f"sigma2 must have shape (T, A) or (E, T, A); got {np.shape(sigma2)}")
     n_ep, horizon, n_comp = s.shape
-    sw = PeakWindowSwitcher(window, n_peaks, min_components, latch, burn_in)
+    sw = PeakWindowSwitcher(config, **settings)
     sw.reset(n_ep)
     flagged = np.zeros((n_ep, horizon, n_comp), dtype=bool)
     counts = np.zeros((n_ep, horizon, n_comp), dtype=np.int64)

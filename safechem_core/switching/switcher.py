@@ -8,7 +8,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..interfaces import SwitchDecision, Switcher
-from ..schemas import SwitcherConfig, validate_model
+from ..schemas import SwitcherConfig
+from ._settings import settings_model
 from .window import CrossingWindow
 
 
@@ -26,38 +27,27 @@ class PeakWindowSwitcher(Switcher):
     components divided by `n_peaks`: at least `min_components` components are flagged exactly
     when it is >= 1.
 
+    The settings are `SwitcherConfig`'s (their meaning, bounds and the paper's values are its
+    field descriptions): `window` (w: the window holds w + 1 steps), `n_peaks`,
+    `min_components`, `latch` (stay switched until `reset`) and `burn_in` (steps at the start
+    of each episode whose sigma2 counts as below threshold, NaN included: the members start
+    from a zero recurrent state and disagree most at the first steps; a non-finite variance
+    is still a fault for the Shield).
+
     Args:
-        window: w >= 0; the window holds w + 1 steps (paper: 10, 9 for insertion).
-        n_peaks: crossings in the window that flag a component, 1 <= n_peaks <= window + 1
-            (paper: 8).
-        min_components: flagged components that trigger the switch (paper: "more than two",
-            i.e. 3).
-        latch: stay switched until `reset`.
-        burn_in: steps at the start of each episode whose sigma2 counts as below threshold,
-            NaN included (the members start from a zero recurrent state and disagree most at
-            the first steps; a non-finite variance is still a fault for the Shield).
+        config: the validated settings (default: `SwitcherConfig()`, the paper's).
+        **fields: instead of `config`, its fields by name (``PeakWindowSwitcher(window=9)``),
+            validated into a `SwitcherConfig`; the defaults are the model's.
+
+    Raises:
+        ConfigError: `config` is not a `SwitcherConfig`, both are given, or a field is invalid.
     """
 
     grid_settings: ClassVar[tuple[str, ...]] = ("window", "n_peaks")
 
-    def __init__(
-        self,
-        window: int = 10,
-        n_peaks: int = 8,
-        min_components: int = 3,
-        latch: bool = True,
-        burn_in: int = 0,
-    ) -> None:
-        self.config: SwitcherConfig = validate_model(
-            SwitcherConfig,
-            {
-                "window": window,
-                "n_peaks": n_peaks,
-                "min_components": min_components,
-                "latch": latch,
-                "burn_in": burn_in,
-            },
-            source="PeakWindowSwitcher",
+    def __init__(self, config: SwitcherConfig | None = None, **fields: Any) -> None:
+        self.config: SwitcherConfig = settings_model(
+            SwitcherConfig, config, fields, "PeakWindowSwitcher"
         )
         self._ready = False
         self._n_envs: int | None = None
@@ -68,8 +58,9 @@ class PeakWindowSwitcher(Switcher):
 
     @classmethod
     def from_config(cls, cfg: SwitcherConfig) -> PeakWindowSwitcher:
-        """The plugin factory: ``create("switcher", "peak-window", window=9)``."""
-        return cls(cfg.window, cfg.n_peaks, cfg.min_components, cfg.latch, cfg.burn_in)
+        """The same as ``PeakWindowSwitcher(cfg)``; kept because the core's registration
+        (`safechem_core.builtin`) still names it as the factory."""
+        return cls(cfg)
 
     # ------------------------------------------------------------------ settings and state
 

@@ -107,10 +107,10 @@ def _check_bound(cal: Any, rec: Thresholds) -> None:
         det = detect(
             padded,
             np.asarray(rec.theta[r]),
-            window,
-            1,
-            fa.min_components,
             lengths=lengths,
+            window=window,
+            n_peaks=1,
+            min_components=fa.min_components,
             burn_in=fa.burn_in,
         )
         rate, alpha = float(np.mean(np.asarray(det.first_switch) >= 0)), fa.alpha[r]

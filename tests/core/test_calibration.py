@@ -12,7 +12,7 @@ from scipy.stats import gaussian_kde
 import safechem_core
 from safechem_core.calibration import KdeCalibrator, kde_cdf, kde_fit, kde_thresholds
 from safechem_core.errors import CalibrationError, ConfigError
-from safechem_core.schemas import Thresholds
+from safechem_core.schemas import CalibratorConfig, Thresholds
 
 QS = (0.90, 0.95, 0.99)
 
@@ -202,6 +202,14 @@ def test_registered_calibrator_returns_thresholds(ragged) -> None:
     np.testing.assert_allclose(rec.bandwidths, ref_h, rtol=1e-12)
     assert rec.n_samples == [int(np.count_nonzero(c > 0)) for c in cols]
     np.testing.assert_allclose(rec.theta_for(0.95), ref_theta[1], rtol=1e-4)
+
+
+def test_the_calibrator_takes_its_config_model() -> None:
+    cfg = CalibratorConfig(method="binned", n_bins=8192)
+    assert KdeCalibrator(cfg).config is cfg and KdeCalibrator.from_config(cfg).config is cfg
+    assert KdeCalibrator().config == CalibratorConfig()
+    with pytest.raises(ConfigError, match=r"config is 'binned' \(str\), not a CalibratorConfig"):
+        KdeCalibrator("binned")  # type: ignore[arg-type]  # the old keyword settings
 
 
 def test_calibrator_errors_name_the_action_component() -> None:

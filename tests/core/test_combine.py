@@ -130,7 +130,11 @@ def test_a_child_without_a_score_votes_with_its_switch() -> None:
         @staticmethod
         @safechem_core.hookspecs.hookimpl
         def safechem_register(register: Any) -> None:
-            register(kind="switcher", name="no-score-test", factory=lambda cfg: NoScore(0, 1, 1))
+            register(
+                kind="switcher",
+                name="no-score-test",
+                factory=lambda cfg: NoScore(window=0, n_peaks=1, min_components=1),
+            )
 
     host.register_plugin(Plugin, name="no-score-test")
     try:

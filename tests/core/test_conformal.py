@@ -54,7 +54,8 @@ def pool() -> list[np.ndarray]:
 
 def fires(ep: np.ndarray, theta: np.ndarray, window: int, k: int, burn_in: int) -> bool:
     """A peak-window switcher with n_peaks = 1 (the most sensitive) on one episode."""
-    return int(detect(ep, theta, window, 1, k, burn_in=burn_in).first_switch) >= 0
+    det = detect(ep, theta, window=window, n_peaks=1, min_components=k, burn_in=burn_in)
+    return int(det.first_switch) >= 0
 
 
 @pytest.mark.parametrize(

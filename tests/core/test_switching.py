@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 import safechem_core
 from safechem_core.errors import ConfigError
+from safechem_core.schemas import SwitcherConfig
 from safechem_core.switching import PeakWindowSwitcher, detect
 
 
@@ -84,7 +85,11 @@ def test_equals_reference_loop_on_random_sequences() -> None:
         ref_counts, ref_flagged, ref_switch, ref_first, ref_score = reference(
             sigma2, theta, resets, window, n_peaks, min_components, latch, burn_in
         )
-        sw = PeakWindowSwitcher(window, n_peaks, min_components, latch, burn_in)
+        cfg = SwitcherConfig(
+            window=window, n_peaks=n_peaks, min_components=min_components, latch=latch,
+            burn_in=burn_in,
+        )  # fmt: skip
+        sw = PeakWindowSwitcher(cfg)
         sw.reset(sigma2.shape[1])
         for t in range(sigma2.shape[0]):
             if resets[t].any():
@@ -135,7 +140,10 @@ def test_detect_equals_reference(case) -> None:
         latch,
         burn_in,
     )
-    det = detect(sigma2, theta, window, n_peaks, min_components, latch, burn_in=burn_in)
+    cfg = SwitcherConfig(
+        window=window, n_peaks=n_peaks, min_components=min_components, latch=latch, burn_in=burn_in
+    )
+    det = detect(sigma2, theta, cfg)
     np.testing.assert_array_equal(det.counts, ref_counts[:, 0])
     np.testing.assert_array_equal(det.flagged, ref_flagged[:, 0])
     np.testing.assert_array_equal(det.switch, ref_switch[:, 0])
@@ -162,10 +170,11 @@ def test_burn_in_edges(burn_in: int, window: int, horizon: int, data) -> None:
         assert d.score is not None and (d.score[0] >= 1.0) == (t >= burn_in)
     want_first = burn_in if horizon > burn_in else -1
     assert sw.switch_step.tolist() == [want_first]
-    assert (
-        detect(np.full((horizon, 1), value), np.ones(1), window, 1, 1, burn_in=burn_in).first_switch
-        == want_first
-    )
+    det = detect(
+        np.full((horizon, 1), value), np.ones(1), window=window, n_peaks=1, min_components=1,
+        burn_in=burn_in,
+    )  # fmt: skip
+    assert det.first_switch == want_first
 
 
 def test_burn_in_restarts_with_each_episode() -> None:
@@ -275,3 +284,18 @@ def test_input_errors_are_clear() -> None:
         sw.update(np.zeros((1, 2)), np.ones(2))
     with pytest.raises(ConfigError, match="n_peaks=5 can never be reached"):
         PeakWindowSwitcher(window=3, n_peaks=5)
+
+
+def test_the_config_model_is_the_one_source_of_the_settings() -> None:
+    cfg = SwitcherConfig(window=4, n_peaks=2, burn_in=1)
+    assert PeakWindowSwitcher(cfg).config is cfg
+    assert PeakWindowSwitcher().config == SwitcherConfig()  # the model's defaults, no others
+    assert PeakWindowSwitcher(window=4, n_peaks=2, burn_in=1).config == cfg
+    assert PeakWindowSwitcher.from_config(cfg).config is cfg
+    assert safechem_core.create("switcher", "peak-window", window=4, n_peaks=2).window == 4
+    with pytest.raises(ConfigError, match=r"config is 10 \(int\), not a SwitcherConfig.*window="):
+        PeakWindowSwitcher(10)  # type: ignore[arg-type]  # the old positional window
+    with pytest.raises(ConfigError, match=r"got a config and the fields \['window'\]"):
+        PeakWindowSwitcher(cfg, window=3)
+    with pytest.raises(ConfigError, match="window"):
+        PeakWindowSwitcher(windw=3)  # a typo is an error, not a default
