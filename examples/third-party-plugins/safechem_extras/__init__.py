@@ -1,0 +1,1 @@
+"""safechem-extras: a split-conformal quantile calibrator and a hysteresis switcher."""
