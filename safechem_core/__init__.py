@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+from . import logs as _logs
 from .errors import (
     CalibrationError,
     CheckpointError,
@@ -34,6 +35,9 @@ from .plugins import available, create
 from .schemas import Thresholds
 
 __version__ = "0.1.0"
+
+# a worker process follows the level of the command that started it (safechem_core.logs)
+_logs.apply_level_from_env()
 
 if TYPE_CHECKING:
     from .shield import Shield

@@ -8,10 +8,15 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
+import os
 import sys
 from collections.abc import Callable, Sequence
 
 from ..errors import SafechemError
+from ..logs import LEVEL_ENV, LEVEL_NAMES
+from .exit_codes import EXIT_CODES, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
+from .logs import command_logging, level_for
 
 #: subcommand modules, in --help order
 COMMANDS: list[str] = [
@@ -30,9 +35,31 @@ COMMANDS: list[str] = [
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .. import __version__
+
     parser = argparse.ArgumentParser(
         prog="safechem-shield",
         description="An uncertainty-aware safety shield for learned manipulation policies.",
+        epilog=EXIT_CODES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"safechem-shield {__version__}")
+    # distinct dests: a subcommand's own --quiet (bridge-listen) must not overwrite these
+    parser.add_argument(
+        "-q",
+        "--quiet",
+        dest="log_quiet",
+        action="count",
+        default=0,
+        help="log less: warnings off (-qq: errors off too)",
+    )
+    parser.add_argument(
+        "-v",
+        "--verbose",
+        dest="log_verbose",
+        action="count",
+        default=0,
+        help="log more: -v info, -vv debug",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for module in COMMANDS:
@@ -48,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _unavailable(name: str, exc: ImportError) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         print(f"safechem-shield {name}: unavailable: {exc}", file=sys.stderr)
-        return 2
+        return EXIT_ERROR
 
     return run
 
@@ -59,15 +86,25 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
-        return 0
-    try:
-        return int(args.func(args) or 0)
-    except SafechemError as exc:
-        print(f"safechem-shield {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        return EXIT_OK
+    with command_logging(_log_level(args)):
+        try:
+            return int(args.func(args) or EXIT_OK)
+        except SafechemError as exc:
+            print(f"safechem-shield {args.command}: error: {exc}", file=sys.stderr)
+            return EXIT_ERROR
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return EXIT_INTERRUPTED
+
+
+def _log_level(args: argparse.Namespace) -> int:
+    """-q / -v when given, else ``SAFECHEM_LOG_LEVEL`` when set to a level name, else WARNING."""
+    if args.log_quiet or args.log_verbose:
+        return level_for(args.log_quiet, args.log_verbose)
+    name = os.environ.get(LEVEL_ENV, "").strip().upper()
+    level: int = getattr(logging, name) if name in LEVEL_NAMES else logging.WARNING
+    return level
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,6 +8,7 @@ from typing import Any
 
 from ..errors import CalibrationError, ConfigError
 from ..layout import MONITORED_COMPONENTS
+from .exit_codes import EXIT_INCOMPLETE, EXIT_OK
 
 
 def add_parser(sub: Any) -> None:
@@ -118,8 +119,8 @@ def calibrate_cli(
             "thresholds are fitted on), a better-trained ensemble, or nominal.source 'auto' "
             "with the demonstrations (spec/CALIBRATION.md, section 3.1)."
         )
-        return 3
-    return 0
+        return EXIT_INCOMPLETE
+    return EXIT_OK
 
 
 def _run_grid(args: argparse.Namespace) -> int:

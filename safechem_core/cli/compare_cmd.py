@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from .exit_codes import EXIT_INCOMPLETE, EXIT_OK
+
 
 def add_parser(sub: Any) -> None:
     from .config_flags import add_config_flags
@@ -36,4 +38,4 @@ def run(args: argparse.Namespace) -> int:
     with rd.session(create=False):
         report = run_compare(rd, cfg, args.source, sims)
     print((rd.compare / "comparison.md").read_text(encoding="utf-8"))
-    return 0 if report.complete else 3
+    return EXIT_OK if report.complete else EXIT_INCOMPLETE

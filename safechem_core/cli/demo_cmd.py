@@ -8,6 +8,7 @@ from typing import Any, get_args
 from ..datasets import MAX_DEMOS
 from ..ensemble.config import Precision
 from ..errors import ConfigError
+from .exit_codes import EXIT_INCOMPLETE, EXIT_OK
 
 
 def add_parser(sub: Any) -> None:
@@ -109,4 +110,4 @@ def run(args: argparse.Namespace) -> int:
     with rd.session():  # checked and locked before the demos and the training start
         report = run_demo(rd, cfg, progress=not args.no_progress, before=before)
         print(summary_table(rd))
-    return 0 if report.complete else 3
+    return EXIT_OK if report.complete else EXIT_INCOMPLETE

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from .exit_codes import EXIT_INCOMPLETE, EXIT_OK
+
 
 def add_parser(sub: Any) -> None:
     from .config_flags import add_config_flags
@@ -42,4 +44,4 @@ def run(args: argparse.Namespace) -> int:
         bar.close()
     print((rd.evaluation / "tables" / "success.md").read_text(encoding="utf-8"))
     print((rd.evaluation / "tables" / "violations.md").read_text(encoding="utf-8"))
-    return 0 if report.complete else 3
+    return EXIT_OK if report.complete else EXIT_INCOMPLETE

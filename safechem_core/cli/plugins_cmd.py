@@ -14,9 +14,10 @@ from typing import Any
 
 from ..errors import ConfigError
 from ..plugins import get_host
+from .exit_codes import EXIT_CHECK_FAILED
 
 #: exit status of `plugins --check` when something is broken
-CHECK_FAILED = 1
+CHECK_FAILED = EXIT_CHECK_FAILED
 
 
 def add_parser(sub: Any) -> None:
