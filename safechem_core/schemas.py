@@ -211,6 +211,9 @@ class EstimatorIdentity(StrictModel):
         None, description="the training sequence length (the default hidden_reset)"
     )
     features: str | None = Field(None, description="the observation features the members read")
+    chunk_decay: float | None = Field(
+        None, description="temporal ensembling of action chunks (None: one action per step)"
+    )
 
     @model_validator(mode="after")
     def _members_fit(self) -> EstimatorIdentity:
@@ -227,6 +230,8 @@ class EstimatorIdentity(StrictModel):
         suffix += "" if self.precision == "float32" else f"+{self.precision}"
         if self.hidden_reset != self.seq_length:
             suffix += f"+hidden_reset={self.hidden_reset or 'never'}"
+        if self.chunk_decay is not None:
+            suffix += f"+chunk_decay={self.chunk_decay:g}"
         return self.content_hash + suffix
 
     def differences(self, other: EstimatorIdentity) -> list[str]:

@@ -94,6 +94,15 @@ class BcRnnTrainConfig(StrictModel):
         "command that follows the measured velocity leaves the servo positive damping; with "
         "features that omit the velocity it is the only such part",
     )
+    chunk_length: int = Field(
+        1,
+        ge=1,
+        le=64,
+        description="targets each member predicts per step: the next chunk_length actions, "
+        "each relative to the reference of the step that predicts them (action chunks as in "
+        "ACT, Zhao et al. 2023); the estimator executes them with temporal ensembling "
+        "(BcRnnEnsembleConfig.chunk_decay). 1: one target per step, robomimic's BC-RNN",
+    )
     features: FeatureSet = Field(
         "raw",
         description="the observation features the members read (safechem_core.ensemble."
@@ -225,6 +234,15 @@ class BcRnnEnsembleConfig(StrictModel):
         "robomimic's rollouts do (every training sequence length), 'never' carries it forever",
     )
     num_threads: int | None = Field(None, ge=1, description="torch CPU threads (None: leave)")
+    chunk_decay: float = Field(
+        0.01,
+        ge=0.0,
+        le=1.0,
+        description="action chunks (chunk_length > 1): the executed action is the weighted "
+        "mean of every prediction made for this step, the one made a steps before weighing "
+        "exp(chunk_decay * a), older ones more (ACT's temporal ensembling, w_i = exp(-m i) "
+        "with w_0 the oldest and m = 0.01, Zhao et al. 2023); ignored for chunk_length 1",
+    )
     precision: Precision = Field(
         "float32",
         description="'float32' (exact: equals each member's own nn.LSTM to 1e-5) or 'bfloat16' "

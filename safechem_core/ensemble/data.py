@@ -93,13 +93,17 @@ def with_features(episodes: Sequence[Episode], name: str) -> list[Episode]:
 
 
 def learning_view(
-    episodes: Sequence[Episode], frame: str, feature_set: str, vel_gain: np.ndarray | None
+    episodes: Sequence[Episode],
+    frame: str,
+    feature_set: str,
+    vel_gain: np.ndarray | None,
+    chunk_length: int = 1,
 ) -> list[Episode]:
-    """What the members learn from: the demos' actions in `frame` (`in_action_frame`) and
-    their observations as `feature_set` features, for ``command_delta`` with
-    `command_features` appended (both read the demos' 29-D observations and absolute
-    actions, so they are computed from the demos as recorded)."""
-    labels = in_action_frame(episodes, frame, vel_gain)
+    """What the members learn from: the demos' actions in `frame` (`in_action_frame`, in
+    chunks of `chunk_length`) and their observations as `feature_set` features, for
+    ``command_delta`` with `command_features` appended (both read the demos' 29-D
+    observations and absolute actions, so they are computed from the demos as recorded)."""
+    labels = in_action_frame(episodes, frame, vel_gain, chunk_length)
     seen = with_features(episodes, feature_set)
     if frame == "command_delta":
         seen = [
@@ -125,8 +129,30 @@ def _check_layout(episodes: Sequence[Episode], frame: str) -> None:
             )
 
 
+def frame_reference(ep: Episode, frame: str, vel_gain: np.ndarray | None) -> np.ndarray:
+    """`(T, 7)` what a demo's joint labels are relative to in `frame` (`joint_reference`;
+    ``command_delta``: `previous_commands`)."""
+    if frame == "command_delta":
+        return previous_commands(ep)
+    return joint_reference(ep.obs, frame, vel_gain)
+
+
+def chunk_labels(actions: np.ndarray, reference: np.ndarray, chunk_length: int) -> np.ndarray:
+    """`(T, chunk_length * 8)`: at step t the actions t .. t + chunk_length - 1 (the last one
+    repeated past the demo's end: it ends at rest at the goal), their joint targets minus
+    `reference[t]`, the gripper widths absolute, concatenated in time order."""
+    t_len = actions.shape[0]
+    idx = np.minimum(np.arange(t_len)[:, None] + np.arange(chunk_length)[None], t_len - 1)
+    lab = np.array(actions[idx], dtype=np.float64)  # (T, k, 8)
+    lab[..., :N_JOINTS] -= reference[:, None, :]
+    return lab.reshape(t_len, -1)
+
+
 def in_action_frame(
-    episodes: Sequence[Episode], frame: str, vel_gain: np.ndarray | None = None
+    episodes: Sequence[Episode],
+    frame: str,
+    vel_gain: np.ndarray | None = None,
+    chunk_length: int = 1,
 ) -> list[Episode]:
     """The demos with the actions the members learn (`BcRnnTrainConfig.action_frame`).
 
@@ -134,19 +160,17 @@ def in_action_frame(
     positions, ``a[:, :7] - obs[:, JOINT_POS]`` (rad). ``"joint_delta_vel"``: minus
     ``obs[:, JOINT_POS] + vel_gain * obs[:, JOINT_VEL]`` as well (`velocity_gain`).
     ``"command_delta"``: minus the previous executed command (`previous_commands`). The
-    gripper width stays absolute.
+    gripper width stays absolute. With `chunk_length` > 1 each step's label is the chunk of
+    the next actions, all relative to that step's reference (`chunk_labels`).
     """
-    if frame == "absolute":
+    if frame == "absolute" and chunk_length == 1:
         return list(episodes)
-    _check_layout(episodes, frame)
+    if frame != "absolute":
+        _check_layout(episodes, frame)
     out = []
     for ep in episodes:
-        act = np.array(ep.actions, dtype=np.float64, copy=True)
-        if frame == "command_delta":
-            act[:, :7] -= previous_commands(ep)
-        else:
-            act[:, :7] -= joint_reference(ep.obs, frame, vel_gain)
-        out.append(dataclasses.replace(ep, actions=act))
+        ref = frame_reference(ep, frame, vel_gain)
+        out.append(dataclasses.replace(ep, actions=chunk_labels(ep.actions, ref, chunk_length)))
     return out
 
 

@@ -8,6 +8,10 @@ de-normalised to the env's units (plus the observed joint positions for a checkp
 with ``action_frame="joint_delta"``, plus the velocity term too for ``"joint_delta_vel"``;
 plus each env's previous command for ``"command_delta"``, which the estimator keeps: the
 ensemble's mean action of the step before, or what `observe_command` was told was executed).
+A checkpoint trained on action chunks (``chunk_length`` k > 1) predicts the next k actions per
+step; each member executes the temporal ensemble of every prediction made for the step (ACT's
+weights, `BcRnnEnsembleConfig.chunk_decay`), and the variance is taken on those executed
+actions.
 The members read the checkpoint's declared features of the observation
 (`safechem_core.ensemble.features`), computed here exactly as in training. No Python loop
 over members.
@@ -79,6 +83,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
         action_mode: ActionMode = "best_mode",
         hidden_reset: int | str = "seq_length",
         precision: Precision = "float32",
+        chunk_decay: float = 0.01,
     ) -> None:
         total = checkpoint.n_members
         k = total if members is None else int(members)
@@ -101,7 +106,11 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self.config = checkpoint.config
         self.meta = checkpoint.meta
         self.n_members = k
-        self.action_dim = self.shape.action_dim
+        self.chunk_length = int(checkpoint.config.chunk_length)
+        self.action_dim = self.shape.action_dim // self.chunk_length
+        self.chunk_decay = float(chunk_decay)
+        # the weight of a prediction made a steps before the step it is executed at
+        self._chunk_weights = np.exp(self.chunk_decay * np.arange(self.chunk_length))
         self.action_mode: ActionMode = action_mode
         if hidden_reset == "seq_length":
             self.hidden_reset: int | None = checkpoint.config.seq_length
@@ -119,6 +128,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             hidden_reset=self.hidden_reset,
             seq_length=checkpoint.config.seq_length,
             features=str(checkpoint.config.features),
+            chunk_decay=self.chunk_decay if self.chunk_length > 1 else None,
         )
         self.checkpoint_hash = self.identity.key()
         t = checkpoint.tensors
@@ -145,6 +155,10 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self._steps = np.zeros(0, dtype=np.int64)  # steps since each env's last reset
         # command_delta: each env's previous command (NaN: a fresh episode, holding its posture)
         self._command = np.zeros((0, N_JOINTS))
+        # action chunks: per member and env, the weighted sum of the predictions made so far
+        # for each of the next chunk_length steps, and the weights' sums
+        self._ahead = np.zeros((k, 0, self.chunk_length, self.action_dim))
+        self._ahead_w = np.zeros((0, self.chunk_length))
 
     # ------------------------------------------------------------------ construction
 
@@ -158,6 +172,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
         action_mode: ActionMode = "best_mode",
         hidden_reset: int | str = "seq_length",
         precision: Precision = "float32",
+        chunk_decay: float = 0.01,
     ) -> BcRnnEnsemble:
         """Load a checkpoint file (verified; a bad file is a `CheckpointError`)."""
         ckpt, digest = load_checkpoint(path)
@@ -169,6 +184,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             action_mode=action_mode,
             hidden_reset=hidden_reset,
             precision=precision,
+            chunk_decay=chunk_decay,
         )
 
     @classmethod
@@ -183,6 +199,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             action_mode=config.action_mode,
             hidden_reset=config.hidden_reset,
             precision=config.precision,
+            chunk_decay=config.chunk_decay,
         )
 
     # ------------------------------------------------------------------ state
@@ -199,6 +216,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
             if m.any():
                 self._reset_hidden(m)
                 self._command[m] = np.nan
+                self._ahead[:, m] = 0.0
+                self._ahead_w[m] = 0.0
             return
         n = self.n_envs if n_envs is None else int(n_envs)
         if n < 1:
@@ -206,6 +225,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self._stack.reset(n)
         self._steps = np.zeros(n, dtype=np.int64)
         self._command = np.full((n, N_JOINTS), np.nan)
+        self._ahead = np.zeros((self.n_members, n, self.chunk_length, self.action_dim))
+        self._ahead_w = np.zeros((n, self.chunk_length))
         self.n_envs = n
 
     def _reset_hidden(self, mask: np.ndarray) -> None:
@@ -272,13 +293,29 @@ class BcRnnEnsemble(UncertaintyEstimator):
             ref = joint_reference(x, frame, self._vel_gain)
         member_actions = self._step(torch.as_tensor(feats, dtype=torch.float32))
         self._steps += 1
-        a = member_actions.astype(np.float64)
+        chunk = member_actions.astype(np.float64).reshape(
+            self.n_members, x.shape[0], self.chunk_length, self.action_dim
+        )
         if frame != "absolute":  # the members predict target - reference
-            a[:, :, :7] += ref[None]
+            chunk[..., :N_JOINTS] += ref[None, :, None]
+        a = chunk[:, :, 0] if self.chunk_length == 1 else self._temporal_ensemble(chunk)
         mean = a.mean(axis=0)
         if frame == "command_delta":
             self._command = mean[:, :N_JOINTS].copy()
         return EstimatorOutput(action=mean, sigma2=ensemble_variance(a), member_actions=a)
+
+    def _temporal_ensemble(self, chunk: np.ndarray) -> np.ndarray:
+        """Add this step's chunks `(M, N, k, A)` to the predictions pending for the next k
+        steps; return each member's weighted mean for this step `(M, N, A)` and move on."""
+        w = self._chunk_weights
+        self._ahead += chunk * w[None, None, :, None]
+        self._ahead_w += w[None, :]
+        act = self._ahead[:, :, 0] / self._ahead_w[None, :, 0, None]
+        self._ahead = np.roll(self._ahead, -1, axis=2)
+        self._ahead[:, :, -1] = 0.0
+        self._ahead_w = np.roll(self._ahead_w, -1, axis=1)
+        self._ahead_w[:, -1] = 0.0
+        return act
 
     @torch.inference_mode()
     def _step(self, obs: torch.Tensor) -> np.ndarray:

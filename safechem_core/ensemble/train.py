@@ -157,8 +157,9 @@ def train_ensemble(
         else None
     )
     frame, feats = config.action_frame, config.features
-    learn_train = learning_view(train_eps, frame, feats, gain)
-    learn_valid = learning_view(valid_eps, frame, feats, gain)
+    chunk = config.chunk_length
+    learn_train = learning_view(train_eps, frame, feats, gain, chunk)
+    learn_valid = learning_view(valid_eps, frame, feats, gain, chunk)
     norm = Normaliser.fit(learn_train, config.std_floor)
     train_data = SequenceData.build(learn_train, norm)
     valid_data = SequenceData.build(learn_valid, norm) if learn_valid else None

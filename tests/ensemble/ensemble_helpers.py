@@ -37,19 +37,22 @@ def random_checkpoint(
     modes: int = 3,
     seed: int = 0,
     obs_dim: int = 29,
+    action_dim: int = 8,
 ) -> tuple[EnsembleCheckpoint, list[MemberNet]]:
     """An untrained ensemble checkpoint with random normalisation, and its member networks
     (`obs_dim`: the width the members read, 29 for raw observations)."""
     shape = NetShape(
-        obs_dim=obs_dim, action_dim=8, hidden_dim=hidden, n_layers=layers, n_modes=modes
+        obs_dim=obs_dim, action_dim=action_dim, hidden_dim=hidden, n_layers=layers, n_modes=modes
     )
     members = make_members(shape, n_members, seed)
     tensors = stack_members(members)
     rng = np.random.default_rng(seed)
     tensors["obs_mean"] = torch.as_tensor(rng.normal(size=obs_dim), dtype=torch.float32)
     tensors["obs_std"] = torch.as_tensor(rng.uniform(0.5, 2.0, size=obs_dim), dtype=torch.float32)
-    tensors["act_mean"] = torch.as_tensor(rng.normal(size=8), dtype=torch.float32)
-    tensors["act_std"] = torch.as_tensor(rng.uniform(0.1, 1.0, size=8), dtype=torch.float32)
+    tensors["act_mean"] = torch.as_tensor(rng.normal(size=action_dim), dtype=torch.float32)
+    tensors["act_std"] = torch.as_tensor(
+        rng.uniform(0.1, 1.0, size=action_dim), dtype=torch.float32
+    )
     cfg = train_config(
         "quick",
         n_members=n_members,
@@ -58,10 +61,11 @@ def random_checkpoint(
         n_modes=modes,
         action_frame="absolute",
         features="raw",
+        chunk_length=action_dim // 8,
     )
     meta = {
         "obs_dim": obs_dim,
-        "action_dim": 8,
+        "action_dim": action_dim,
         "n_members": n_members,
         "dataset": {"path": "none"},
     }
