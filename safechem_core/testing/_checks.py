@@ -47,3 +47,17 @@ def expect_array(
     if finite and not np.all(np.isfinite(value)):
         fail(component, f"{what} contains NaN or inf", fix or f"keep {what} finite")
     return value
+
+
+def expect_declared(component: Any, name: str, types: tuple[type, ...], fix: str) -> Any:
+    """Check that the declared attribute `name` has one of `types` (a bool is no int here).
+
+    Every attribute a host reads is declared on the component's interface with a default, so
+    plain attribute access is the check; a wrong type would be misread (``"no"`` is truthy).
+    """
+    value = getattr(component, name)
+    is_bool = isinstance(value, bool | np.bool_)
+    if not isinstance(value, types) or (is_bool and bool not in types):
+        allowed = " or ".join("None" if t is type(None) else t.__name__ for t in types)
+        fail(component, f"{name} is {value!r} ({type(value).__name__}), not {allowed}", fix)
+    return value

@@ -1,4 +1,10 @@
-"""`check_backup_controller`: the contract every `BackupController` plugin must meet."""
+"""`check_backup_controller`: the contract every `BackupController` plugin must meet.
+
+It reads `robot` (declared on `BackupController`: a str, the robot whose limits the Shield's
+envelope enforces) and the env's `n_envs`, `action_dim`, `action_low` / `action_high`; then
+runs `reset(n_envs)` / `act(state, obs)` episodes: shapes, bounds, a phase name per env,
+determinism across instances, a fresh controller taking over mid-episode, `reset(mask=...)`.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..interfaces import BackupController, BackupOutput, TaskEnv
-from ._checks import expect_array, fail
+from ._checks import expect_array, expect_declared, fail
 
 
 def _rollout(
@@ -63,6 +69,9 @@ def check_backup_controller(
             "is not a BackupController",
             "subclass safechem_core.interfaces.BackupController",
         )
+    expect_declared(
+        backup, "robot", (str,), "name the robot it commands: 'fp3', 'toy' or a description path"
+    )
     env = make_env()
     try:
         first, _ = _rollout(backup, env, n_steps, seed=21)

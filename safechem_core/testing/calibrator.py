@@ -36,7 +36,11 @@ def _samples() -> list[np.ndarray]:
     ]
 
 
-def _calibrate(cal: Any, samples: Any, episodes: list[np.ndarray] | None = None) -> Thresholds:
+def pipeline_calibrate(
+    cal: Any, samples: Any, episodes: list[np.ndarray] | None = None
+) -> Thresholds:
+    """``cal.calibrate(samples, QUANTILES, HASH, components=0..A-1, episodes=episodes)``;
+    fails with the fix when the keywords are missing or the result is not a `Thresholds`."""
     n_comp = len(samples) if isinstance(samples, list) else int(np.shape(samples)[-1])
     try:
         out = cal.calibrate(
@@ -147,8 +151,8 @@ def _check_quantile_sense(cal: Any, rec: Thresholds, samples: list[np.ndarray]) 
 def _check_determinism(
     cal: Any, make: Callable[[], Any], rec: Thresholds, samples: list[np.ndarray], rtol: float
 ) -> None:
-    again = _theta(_calibrate(cal, samples))
-    fresh = _theta(_calibrate(make(), samples))
+    again = _theta(pipeline_calibrate(cal, samples))
+    fresh = _theta(pipeline_calibrate(make(), samples))
     for other, who in ((again, "a second call"), (fresh, "a fresh instance")):
         if not np.allclose(other, _theta(rec), rtol=rtol, atol=0):
             fail(
@@ -163,7 +167,7 @@ def _check_order_invariance(
 ) -> None:
     rng = np.random.default_rng(0)
     shuffled = [rng.permutation(s) for s in samples]
-    if not np.allclose(_theta(_calibrate(cal, shuffled)), _theta(rec), rtol=rtol, atol=0):
+    if not np.allclose(_theta(pipeline_calibrate(cal, shuffled)), _theta(rec), rtol=rtol, atol=0):
         fail(
             cal,
             "shuffling the samples of each component changed theta",
@@ -173,7 +177,7 @@ def _check_order_invariance(
 
 def _check_zero_padding(cal: Any, rec: Thresholds, samples: list[np.ndarray], rtol: float) -> None:
     padded = [np.concatenate([np.zeros(k * 50), s, np.zeros(7)]) for k, s in enumerate(samples, 1)]
-    out = _calibrate(cal, padded)
+    out = pipeline_calibrate(cal, padded)
     if list(out.n_samples) != list(rec.n_samples) or not np.allclose(
         _theta(out), _theta(rec), rtol=rtol, atol=0
     ):
@@ -187,7 +191,7 @@ def _check_zero_padding(cal: Any, rec: Thresholds, samples: list[np.ndarray], rt
 def _check_array_input(cal: Any, rtol: float) -> None:
     x = np.random.default_rng(5).gamma(3.0, 0.01, size=(300, 2))
     try:
-        a = _theta(_calibrate(cal, x))
+        a = _theta(pipeline_calibrate(cal, x))
     except ConformanceError:
         raise
     except Exception as exc:
@@ -196,7 +200,7 @@ def _check_array_input(cal: Any, rtol: float) -> None:
             f"an (N, A) array raised {type(exc).__name__}: {exc}",
             "accept an (N, A) array as well as a list of A 1-D arrays",
         )
-    b = _theta(_calibrate(cal, [x[:, 0], x[:, 1]]))
+    b = _theta(pipeline_calibrate(cal, [x[:, 0], x[:, 1]]))
     if not np.allclose(a, b, rtol=rtol, atol=0):
         fail(
             cal,
@@ -261,7 +265,7 @@ def check_calibrator(make: Callable[[], Any], *, rtol: float = 1e-6) -> None:
         check_episode_calibrator(cal, make, rtol)
         return
     samples = _samples()
-    rec = _calibrate(cal, samples)
+    rec = pipeline_calibrate(cal, samples)
     _check_record(cal, rec, samples)
     _check_monotone(cal, rec)
     _check_quantile_sense(cal, rec, samples)

@@ -14,12 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConformanceError, SafechemError
+from ..errors import CalibrationError
 from ..schemas import Thresholds
 from ._checks import expect_array, fail
-from .calibrator import HASH, QUANTILES
+from .calibrator import HASH, QUANTILES, pipeline_calibrate
 
-N_COMPONENTS = 3
+#: four components against three quantiles, so that a theta stored transposed, (A, Q) instead
+#: of (Q, A), has the wrong shape
+N_COMPONENTS = 4
 #: enough scored episodes for q = 0.99 with any fit fraction up to 0.5
 N_EPISODES = 240
 N_FRESH = 1000
@@ -41,17 +43,8 @@ def _pooled(eps: list[np.ndarray]) -> list[np.ndarray]:
 
 
 def _calibrate(cal: Any, eps: list[np.ndarray]) -> Thresholds:
-    out = cal.calibrate(
-        _pooled(eps), QUANTILES, HASH, components=list(range(eps[0].shape[1])), episodes=eps
-    )
-    if not isinstance(out, Thresholds):
-        fail(
-            cal,
-            f"calibrate() returned {type(out).__name__}, not a Thresholds record",
-            "return safechem_core.schemas.Thresholds",
-        )
-    assert isinstance(out, Thresholds)
-    return out
+    """The pipeline's call (pooled samples, the episodes, components=, episodes=)."""
+    return pipeline_calibrate(cal, _pooled(eps), eps)
 
 
 def _check_record(cal: Any, rec: Thresholds) -> None:
@@ -136,17 +129,22 @@ def _check_rejects_bad_episodes(cal: Any) -> None:
         "episodes=None": None,
         "an episode with a NaN variance": nan,
         "an episode with a negative variance": neg,
-        "episodes with different numbers of components": [*good[:-1], good[-1][:, :2]],
+        "episodes with different numbers of components": [*good[:-1], good[-1][:, :-1]],
         "3 episodes (too few for q=0.99)": good[:3],
     }
+    comps = list(range(N_COMPONENTS))
     for what, eps in cases.items():
         try:
-            cal.calibrate(_pooled(good), QUANTILES, HASH, components=[0, 1, 2], episodes=eps)
-        except (SafechemError, ValueError) as exc:
+            cal.calibrate(_pooled(good), QUANTILES, HASH, components=comps, episodes=eps)
+        except CalibrationError as exc:
             if not str(exc):
                 fail(cal, f"{what} raised an error with no message", "say what is wrong")
-        except ConformanceError:
-            raise
+        except Exception as exc:  # the contract names the type: callers catch exactly it
+            fail(
+                cal,
+                f"{what} raised {type(exc).__name__} ({exc}), not a CalibrationError",
+                "raise safechem_core.errors.CalibrationError naming the episode and the fix",
+            )
         else:
             fail(
                 cal,

@@ -1,4 +1,12 @@
-"""`check_estimator`: the contract every `UncertaintyEstimator` plugin must meet."""
+"""`check_estimator`: the contract every `UncertaintyEstimator` plugin must meet.
+
+It reads the attributes `UncertaintyEstimator` declares: `n_members` (an int >= 1: the shape of
+`member_actions`), `action_dim` (8), `checkpoint_hash` (str or None) and `identity` (an
+`EstimatorIdentity` whose `key()` is `checkpoint_hash`, or None); then `reset(n_envs)`,
+`reset(mask=...)` and `predict(obs)` on smooth random observations: shapes, finiteness, `sigma2`
+the members' variance and `action` their mean, determinism after reset and across instances,
+a masked reset restarting exactly the masked envs, a mis-shaped observation refused.
+"""
 
 from __future__ import annotations
 
@@ -7,9 +15,10 @@ from collections.abc import Callable
 import numpy as np
 
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
-from ..layout import OBS_DIM
+from ..layout import ACTION_DIM, OBS_DIM
+from ..schemas import EstimatorIdentity
 from ..uncertainty import ensemble_variance
-from ._checks import expect_array, fail
+from ._checks import expect_array, expect_declared, fail
 
 
 def _observations(n_steps: int, n_envs: int, obs_like: np.ndarray | None) -> np.ndarray:
@@ -58,6 +67,34 @@ def _check_output(est: UncertaintyEstimator, out: object, n_envs: int) -> Estima
     return out
 
 
+def _check_declared(est: UncertaintyEstimator) -> None:
+    """`n_members`, `action_dim`, `checkpoint_hash`, `identity`: what the Shield and the
+    pipeline read (declared on `UncertaintyEstimator`)."""
+    if not isinstance(est.n_members, int | np.integer) or est.n_members < 1:
+        fail(est, f"n_members is {est.n_members!r}", "set n_members to the ensemble size")
+    if est.action_dim != ACTION_DIM:
+        fail(
+            est,
+            f"action_dim is {est.action_dim!r}",
+            f"keep the SDK layout: {ACTION_DIM} (7 joint targets + the gripper width)",
+        )
+    key = expect_declared(
+        est, "checkpoint_hash", (str, type(None)), "a content hash string, or None (unbound)"
+    )
+    ident = expect_declared(
+        est,
+        "identity",
+        (EstimatorIdentity, type(None)),
+        "a safechem_core.schemas.EstimatorIdentity, or None",
+    )
+    if ident is not None and ident.key() != key:
+        fail(
+            est,
+            f"checkpoint_hash is {key!r} but identity.key() is {ident.key()!r}",
+            "set checkpoint_hash = identity.key() (thresholds bind to it)",
+        )
+
+
 def check_estimator(
     make: Callable[[], UncertaintyEstimator],
     *,
@@ -80,8 +117,7 @@ def check_estimator(
             "is not an UncertaintyEstimator",
             "subclass safechem_core.interfaces.UncertaintyEstimator",
         )
-    if not isinstance(est.n_members, int | np.integer) or est.n_members < 1:
-        fail(est, f"n_members is {est.n_members!r}", "set n_members to the ensemble size")
+    _check_declared(est)
     seq = _observations(n_steps, n_envs, obs_like)
     first = _run(est, seq)
     for out in first:

@@ -1,4 +1,14 @@
-"""`check_simulator`: the contract every `TaskEnv` plugin must meet."""
+"""`check_simulator`: the contract every `TaskEnv` plugin must meet.
+
+It reads the attributes `TaskEnv` declares: `n_envs` (an int >= 1), `simulator` (a str),
+`seeds_per_env` (a bool; when True, ``reset(seed=array)`` must give env i the episode of
+``seed[i]`` whatever its slot: checked by reversing the seeds), `control_dt_s` (> 0),
+`observation_dim` / `action_dim` (29 / 8) and `action_low` / `action_high` ((8,), low < high);
+then `reset(seed, mask)`, `step(action)`, `task_state()` and `close()`: seeding, shapes and
+dtypes, unit TCP quaternions, the `info` keys (`success`, `safety_violation`,
+`violation_kind`), the task state agreeing with the observation, masked resets, joint limits
+and refused bad actions, determinism across instances.
+"""
 
 from __future__ import annotations
 
@@ -8,7 +18,7 @@ import numpy as np
 
 from ..interfaces import TaskEnv, TaskState
 from ..layout import ACTION_DIM, GRIPPER_OPEN_M, JOINT_POS, OBJECT_POS, OBS_DIM, TCP_QUAT
-from ._checks import expect_array, fail
+from ._checks import expect_array, expect_declared, fail
 
 EnvFactory = Callable[[], TaskEnv]
 
@@ -25,6 +35,13 @@ def _check_attributes(env: TaskEnv) -> None:
         fail(env, "is not a TaskEnv", "subclass safechem_core.interfaces.TaskEnv")
     if not isinstance(env.n_envs, int) or env.n_envs < 1:
         fail(env, f"n_envs is {env.n_envs!r}", "set self.n_envs to the batch size (int >= 1)")
+    expect_declared(env, "simulator", (str,), "name the engine, e.g. simulator = 'mujoco'")
+    expect_declared(
+        env, "seeds_per_env", (bool,), "True only when reset(seed=array) seeds env i from seed[i]"
+    )
+    dt = expect_declared(env, "control_dt_s", (float, int), "the control period in s (0.02)")
+    if not dt > 0:
+        fail(env, f"control_dt_s is {dt!r}", "the control period is positive (0.02 s at 50 Hz)")
     if env.observation_dim != OBS_DIM or env.action_dim != ACTION_DIM:
         fail(
             env,
@@ -88,6 +105,23 @@ def _check_seeding(make: EnvFactory, env: TaskEnv, obs3: np.ndarray) -> None:
             env,
             "envs 0 and 1 of one batch got the same object position",
             "give each env its own stream, e.g. SeedSequence(seed).spawn(n_envs)",
+        )
+
+
+def _check_seeds_per_env(env: TaskEnv) -> None:
+    """With `seeds_per_env`, an episode belongs to its seed, not to its slot."""
+    if not env.seeds_per_env or env.n_envs < 2:
+        return
+    seeds = np.arange(env.n_envs, dtype=np.int64) + 11
+    forward, _ = env.reset(seed=seeds)
+    backward, _ = env.reset(seed=seeds[::-1].copy())
+    if not np.array_equal(forward, backward[::-1]):
+        fail(
+            env,
+            "seeds_per_env is True, but reset(seed=[11, 12, ...]) and the reversed seeds gave "
+            "env i different observations from the env that got the same seed",
+            "draw env i's episode from SeedSequence(seed[i], spawn_key=(0,)) alone, or set "
+            "seeds_per_env = False",
         )
 
 
@@ -244,6 +278,7 @@ def check_simulator(make: EnvFactory) -> None:
         _check_attributes(env)
         obs3 = _check_reset(env)
         _check_seeding(make, env, obs3)
+        _check_seeds_per_env(env)
         _check_step(env)
         _check_state(env)
         _check_mask_reset(env)

@@ -1,12 +1,22 @@
 """`check_switcher`: the contract every `Switcher` plugin must meet.
 
-Checks that need a setting (the window length, n_peaks, latching) run only when the switcher
-exposes it as an attribute (`window`, `n_peaks`, `min_components`, `latch`, `burn_in`), as
-`PeakWindowSwitcher` does. A switcher with `needs_obs` gets an observation every step: one
-whose task potential drops 1 cm per step where the input is "good" (low variance), and one
-that stands still where it is "bad" (high variance), so that a progress-based switcher, a
-variance-based one and any combination of them face the same verdicts. When a decision has a
-`score`, the switch before latching must be exactly ``score >= 1``.
+It reads what `Switcher` declares: `needs_obs` (a bool: ``update`` then takes ``obs=``) and
+`grid_settings` (a tuple of distinct config field names, what ``calibrate --grid`` searches);
+and `latch`, when present, must be a bool (the Shield hands control back only when it is
+False). Checks that need a setting run only when the switcher exposes it as an attribute, as
+`PeakWindowSwitcher` does, with peak-window's meaning: `window` (the window holds window + 1
+steps), `n_peaks` (a component is flagged exactly when its count reaches it), `min_components`
+(the switch fires when that many are flagged), `latch` (held until reset, or following each
+step's vote), `burn_in` (the first steps count as below threshold); `stall_steps` (the steps a
+stall needs) and `switchers` (a combination's children) only set the horizon of sustained bad
+input; `switch_step` must name each env's first switch (-1 if none). A switcher with another
+rule should not expose its settings under these names.
+
+A switcher with `needs_obs` gets an observation every step: one whose task potential drops
+1 cm per step where the input is "good" (low variance), and one that stands still where it is
+"bad" (high variance), so that a progress-based switcher, a variance-based one and any
+combination of them face the same verdicts. When a decision has a `score`, the switch before
+latching must be exactly ``score >= 1``.
 """
 
 from __future__ import annotations
@@ -19,7 +29,7 @@ import numpy as np
 from ..errors import ConformanceError
 from ..interfaces import SwitchDecision, Switcher
 from ..layout import GOAL_POS, OBJECT_POS, OBS_DIM, TCP_POS
-from ._checks import expect_array, fail
+from ._checks import expect_array, expect_declared, fail
 
 THETA_BASE: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0, 0.25, 3.0, 1.5)
 #: the potential of the "good" observation drops this much per step (m)
@@ -128,6 +138,16 @@ def _check_is_switcher(sw: Any) -> None:
             f"needs_obs is {sw.needs_obs!r}, not a bool",
             "declare needs_obs = True only when update() takes obs=",
         )
+    names = sw.grid_settings
+    valid = isinstance(names, tuple) and all(isinstance(n, str) and n for n in names)
+    if not valid or len(set(names)) != len(names):
+        fail(
+            sw,
+            f"grid_settings is {names!r}",
+            "declare a tuple of distinct config field names, e.g. ('window', 'n_peaks'), or ()",
+        )
+    if hasattr(sw, "latch"):
+        expect_declared(sw, "latch", (bool,), "latch is a bool: stay switched until reset")
 
 
 def _check_update_before_reset(sw: Any, theta: np.ndarray) -> None:

@@ -165,10 +165,27 @@ class RaisesValueError(KdeCalibrator):
         return super().calibrate(samples, quantiles, checkpoint_hash, **kw)
 
 
+class EpisodesTransposed(ConformalCalibrator):
+    """An episode calibrator storing theta (A, Q); the episode kit uses 4 components for it."""
+
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+        rec = super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+        return rec.model_copy(update={"theta": np.asarray(rec.theta).T.tolist()})
+
+
+class EpisodesValueError(ConformalCalibrator):
+    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+        if kw.get("episodes") is None:
+            raise ValueError("no episodes")
+        return super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+
+
 @pytest.mark.parametrize(
     ("double", "match"),
     [
         (Transposed, r"theta has shape \(4, 3\), expected \(3, 4\)"),
+        (EpisodesTransposed, r"theta has shape \(4, 3\), expected \(3, 4\)"),
+        (EpisodesValueError, "episodes=None raised ValueError .*not a CalibrationError"),
         (RaisesValueError, "negative samples raised ValueError .*not a CalibrationError"),
         (OldSignature, "calibrate\\(\\) does not take the components= and episodes= keywords"),
         (StepScoreClaimsWindow, r"at q=0\.9 a peak-window switcher .* fired on 0\.\d+ of 1000"),
