@@ -15,6 +15,7 @@ needs_mujoco = pytest.mark.skipif(
 )
 
 
+@pytest.mark.sim
 @needs_mujoco
 def test_hold_steps_extend_the_same_successful_episodes_at_the_goal() -> None:
     base, _ = collect_episodes("mujoco", "lift", 2, seed=5, n_envs=2, hold_steps=0)
@@ -35,6 +36,7 @@ def test_negative_hold_steps_is_a_config_error() -> None:
         collect_episodes("mujoco", "lift", 1, hold_steps=-1)
 
 
+@pytest.mark.sim
 @needs_mujoco
 def test_default_demos_end_at_rest_with_clean_labels_beside_the_executed_noise() -> None:
     eps, _ = collect_episodes("mujoco", "lift", 2, seed=6, n_envs=2)

@@ -13,6 +13,8 @@ pytest.importorskip("mujoco")
 import safechem_core
 from safechem_core.errors import RenderUnavailable
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 
 @pytest.mark.parametrize("task", ["lift", "pick_place", "insertion"])
 def test_check_env_passes(task: str) -> None:

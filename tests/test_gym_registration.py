@@ -50,6 +50,7 @@ def test_make_toy_passes_check_env() -> None:
     env.close()
 
 
+@pytest.mark.sim
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "env_id", ["safechem/Lift-v0", "safechem/PickPlace-v0", "safechem/Insertion-v0"]

@@ -22,6 +22,7 @@ needs_mujoco = pytest.mark.skipif(
 )
 
 
+@pytest.mark.sim
 @needs_mujoco
 def test_demos_writes_robomimic_layout_that_replays_exactly(tmp_path: Path) -> None:
     out = tmp_path / "lift.hdf5"
@@ -59,6 +60,7 @@ def test_demos_writes_robomimic_layout_that_replays_exactly(tmp_path: Path) -> N
     np.testing.assert_array_equal(got, recorded)  # deterministic engine: bit-exact
 
 
+@pytest.mark.sim
 @needs_mujoco
 @pytest.mark.slow
 def test_same_seed_same_file_contents_whatever_the_workers(tmp_path: Path) -> None:

@@ -32,6 +32,7 @@ needs_mujoco = pytest.mark.skipif(
 )
 
 
+@pytest.mark.sim
 @needs_mujoco
 @pytest.mark.slow
 @pytest.mark.xfail(

@@ -13,6 +13,8 @@ pytest.importorskip("casadi")
 
 from safechem_fsm.trials import run_from_reset, run_takeover
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 TASKS = ("lift", "pick_place", "insertion")
 
 

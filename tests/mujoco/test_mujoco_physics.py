@@ -16,6 +16,8 @@ from safechem_core.layout import JOINT_POS
 from safechem_core.robot.rotations import matrix_from_quat
 from safechem_core.tasks.scripted import JointPlan, plan_joint_targets, task_waypoints
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 
 @dataclass
 class Run:

@@ -16,6 +16,8 @@ from safechem_core.robot.rotations import quat_angle
 from safechem_core.tasks import TASK_NAMES, load_task
 from safechem_core.tasks.scripted import plan_joint_targets, task_waypoints
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 SIMS = ("mujoco", "pybullet")
 
 

@@ -13,6 +13,8 @@ pytest.importorskip("torch")
 pytest.importorskip("mujoco")
 pytest.importorskip("casadi")
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 
 @pytest.mark.slow
 def test_demo_runs_end_to_end_on_the_real_components(tmp_path) -> None:

@@ -18,6 +18,8 @@ from safechem_core.robot.rotations import quat_angle
 from safechem_core.tasks import TASK_NAMES, draw_episode, env_stream, load_task
 from safechem_core.testing import check_simulator
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 
 def _env(task: str = "lift", n_envs: int = 2, **kw):  # type: ignore[no-untyped-def]
     return safechem_core.make_env("pybullet", task, n_envs=n_envs, seed=0, **kw)

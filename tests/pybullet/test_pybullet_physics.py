@@ -13,6 +13,8 @@ from safechem_core.robot import kinematics, load_description  # noqa: E402
 from safechem_core.robot.rotations import matrix_from_quat  # noqa: E402
 from safechem_core.tasks import TASK_NAMES, load_task  # noqa: E402
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 DESC = load_description()
 
 

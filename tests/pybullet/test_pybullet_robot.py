@@ -17,6 +17,8 @@ from safechem_core.robot import kinematics as kin  # noqa: E402
 from safechem_core.robot import load_description  # noqa: E402
 from safechem_core.robot.rotations import quat_angle, quat_from_matrix, tilt_angle  # noqa: E402
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 DESC = load_description()
 LOWER, UPPER = np.array(DESC.joint_lower), np.array(DESC.joint_upper)
 CMD_LO, CMD_HI = np.array(DESC.command_lower), np.array(DESC.command_upper)

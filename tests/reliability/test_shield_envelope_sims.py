@@ -14,6 +14,8 @@ import safechem_core as sc
 from safechem_core.interfaces import EstimatorOutput, UncertaintyEstimator
 from safechem_core.shield import Shield
 
+pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
+
 
 class Off(UncertaintyEstimator):
     n_members = 1

@@ -35,6 +35,7 @@ def test_bad_seed_arrays_are_refused() -> None:
         sampler.draw(seed=np.array([1, -2, 3]))
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("sim", ["mujoco", "pybullet"])
 def test_simulators_reset_each_env_from_its_own_seed(sim: str) -> None:
     pytest.importorskip(sim)
