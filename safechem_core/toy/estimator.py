@@ -12,6 +12,15 @@ from ..uncertainty import ensemble_variance
 from .task import toy_expert
 
 
+def reset_counts(counts: np.ndarray, n_envs: int | None, mask: np.ndarray | None) -> np.ndarray:
+    """Per-env step counters after `reset(n_envs, mask)`: new zeros for `n_envs`, else zero
+    the envs in `mask` (all when None), in place."""
+    if n_envs is not None:
+        return np.zeros(n_envs, dtype=np.int64)
+    counts[slice(None) if mask is None else np.asarray(mask, dtype=bool)] = 0
+    return counts
+
+
 class ToyEstimator(UncertaintyEstimator):
     """A fake ensemble: the toy expert plus a per-member offset scaled by `spread(obs, step)`.
 
@@ -36,12 +45,7 @@ class ToyEstimator(UncertaintyEstimator):
         self._step = np.zeros(0, dtype=np.int64)
 
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
-        if n_envs is not None:
-            self._step = np.zeros(n_envs, dtype=np.int64)
-        elif mask is not None:
-            self._step[np.asarray(mask, dtype=bool)] = 0
-        else:
-            self._step[:] = 0
+        self._step = reset_counts(self._step, n_envs, mask)
 
     def predict(self, obs: np.ndarray) -> EstimatorOutput:
         obs = np.asarray(obs, dtype=np.float64)

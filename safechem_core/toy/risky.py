@@ -18,7 +18,7 @@ from pydantic import Field
 from ..interfaces import EstimatorOutput
 from ..layout import GOAL_POS, GRIPPER, GRIPPER_OPEN_M, OBJECT_POS, TCP_POS
 from ..schemas import StrictModel
-from .estimator import ToyEstimator
+from .estimator import ToyEstimator, reset_counts
 from .task import CLOSED_BELOW, GRASP_RADIUS
 
 
@@ -59,12 +59,7 @@ class RiskyToyEstimator(ToyEstimator):
 
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
         super().reset(n_envs=n_envs, mask=mask)
-        if n_envs is not None:
-            self._carry = np.zeros(n_envs, dtype=np.int64)
-        elif mask is not None:
-            self._carry[np.asarray(mask, dtype=bool)] = 0
-        else:
-            self._carry[:] = 0
+        self._carry = reset_counts(self._carry, n_envs, mask)
 
     def predict(self, obs: np.ndarray) -> EstimatorOutput:
         obs = np.asarray(obs, dtype=np.float64)
