@@ -76,9 +76,9 @@ def _sigterm_stops() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..bridge import BridgeConfig, BridgeReceiver, all_interfaces, load_key
-    from ..bridge.wire import key_file_is_private
+def _config(args: argparse.Namespace) -> Any:
+    """The validated `BridgeConfig` of the options, and the options' own rules."""
+    from ..bridge import BridgeConfig
 
     config = validate_model(
         BridgeConfig,
@@ -95,21 +95,36 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--duration {args.duration} must be > 0 s (or omitted: until Ctrl-C)")
     if config.allow_v1 and config.key_file is None:
         raise ConfigError("--allow-v1 needs --key FILE (without a key only version 1 is read)")
-    key = load_key(config.key_file) if config.key_file else None
-    out = sys.stdout
+    return config
+
+
+def _warn_exposure(out: TextIO, as_json: bool, config: Any) -> None:
+    """A key file others can read; a socket bound to every interface."""
+    from ..bridge import all_interfaces
+    from ..bridge.wire import key_file_is_private
+
     if config.key_file and not key_file_is_private(config.key_file):
         _warn(
             out,
-            args.json,
+            as_json,
             f"key file {config.key_file} is readable by group or others; chmod 600 it",
         )
     if all_interfaces(config.host):
         _warn(
             out,
-            args.json,
+            as_json,
             f"listening on all interfaces ({config.host}): anyone who can reach this port can "
             "send packets; bind the robot network's interface (spec/BRIDGE.md section 8)",
         )
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..bridge import BridgeReceiver, load_key
+
+    config = _config(args)
+    key = load_key(config.key_file) if config.key_file else None
+    out = sys.stdout
+    _warn_exposure(out, args.json, config)
 
     receiver = BridgeReceiver(
         config.host, config.port, config.timeout_s, key=key, allow_v1=config.allow_v1
@@ -153,9 +168,15 @@ def run(args: argparse.Namespace) -> int:
             show(v)
         counters = receiver.counters()
         status = receiver.status()
+    _report_exit(out, args.json, stopped_by, status, counters)
+    return 0
+
+
+def _report_exit(out: TextIO, as_json: bool, stopped_by: str, status: Any, counters: Any) -> None:
+    """The receiver's last state and its counters, as the final two lines (or records)."""
     _emit(
         out,
-        args.json,
+        as_json,
         {
             "event": "status",
             "state": status.state,
@@ -168,14 +189,13 @@ def run(args: argparse.Namespace) -> int:
     drops = " ".join(f"{k}={n}" for k, n in counters.drops().items())
     _emit(
         out,
-        args.json,
+        as_json,
         record,
         f"counters: received={counters.received} applied={counters.applied} "
         f"dropped={counters.dropped()} ({drops}) holds={counters.holds} "
         f"resumes={counters.resumes} session_changes={counters.session_changes} "
         f"rate_limited={counters.rate_limited}",
     )
-    return 0
 
 
 def _warn(out: TextIO, as_json: bool, message: str) -> None:
