@@ -23,7 +23,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PLUGIN_PACKAGES = tuple(sorted(p.name for p in (ROOT / "plugins").iterdir() if p.is_dir()))
+PLUGIN_PACKAGES = tuple(sorted(p.parent.name for p in (ROOT / "plugins").glob("*/__init__.py")))
 OURS = ("safechem_core", *PLUGIN_PACKAGES)
 
 #: rank in the stack; an edge to a higher rank is a back edge
