@@ -2,7 +2,9 @@
 
 The layout (after robomimic's dataset documentation)::
 
-    data/                      attrs: total (int, samples in all demos), env_args (JSON string)
+    data/                      attrs: total (int, samples in all demos), env_args (JSON string:
+                                 robomimic's env_name / type / env_kwargs and the SDK's keys,
+                                 `safechem_core.datasets.env_meta`)
       demo_<i>/                attrs: num_samples (int, T)
         actions   (T, 8)       7 joint-position targets (rad) + gripper width (m)
         rewards   (T,)
@@ -32,6 +34,7 @@ import numpy as np
 from ..atomic import atomic_path
 from ..errors import DatasetError
 from ..layout import ACTION_DIM, OBS_BLOCKS, OBS_DIM, OBS_SLICES
+from .env_meta import robomimic_env_meta
 from .obs_keys import SourceColumns, block_width, resolve_obs_keys
 
 _DEMO_RE = re.compile(r"^demo_(\d+)$")
@@ -100,6 +103,12 @@ class RobomimicDataset:
     @property
     def n_samples(self) -> int:
         return sum(ep.length for ep in self.episodes)
+
+    @property
+    def env_meta(self) -> dict[str, Any]:
+        """`env_args` as robomimic reads them (valid ``env_name`` / ``type`` / ``env_kwargs``
+        also for files written before the SDK stored them)."""
+        return robomimic_env_meta(self.env_args)
 
 
 def file_sha256(path: str | os.PathLike[str], chunk: int = 1 << 20) -> str:
@@ -384,7 +393,8 @@ def write_robomimic(
             ``name``). Missing rewards/dones default to zeros with a 1 at the last step of
             dones; missing next_obs is obs shifted by one step (last row repeated); missing
             states are stored as a `(T, 0)` array.
-        env_args: JSON-serialisable: simulator, task, config.
+        env_args: JSON-serialisable: simulator, task, config; stored with robomimic's
+            ``env_name`` / ``type`` / ``env_kwargs`` made valid (`robomimic_env_meta`).
         masks: filter key -> demo names (e.g. ``{"train": [...], "valid": [...]}``).
         compression: h5py compression for the arrays (e.g. ``"gzip"``), default none.
 
@@ -397,9 +407,11 @@ def write_robomimic(
     if not eps:
         raise DatasetError(f"{path}: no episodes to write. Fix: pass at least one episode.")
     try:
-        env_json = json.dumps(dict(env_args))
+        env_json = json.dumps(robomimic_env_meta(env_args))
     except TypeError as exc:
         raise DatasetError(f"{path}: env_args is not JSON-serialisable ({exc}).") from None
+    except DatasetError as exc:
+        raise DatasetError(f"{path}: {exc}") from None
     seen: set[str] = set()
     for ep in eps:
         _check_episode(Path(path), ep)

@@ -54,7 +54,13 @@ def test_write_then_read_round_trips(tmp_path: Path) -> None:
         np.testing.assert_array_equal(a.rewards, b.rewards)
         np.testing.assert_array_equal(b.next_obs[:-1], a.obs[1:])  # derived next_obs
         assert b.dones[-1] == 1 and b.dones[:-1].sum() == 0
-    assert ds.env_args == {"simulator": "mujoco", "task": "lift"}
+    assert ds.env_args == {  # the SDK's keys and robomimic's env_name / type / env_kwargs
+        "simulator": "mujoco",
+        "task": "lift",
+        "env_name": "safechem/Lift-v0",
+        "type": 2,
+        "env_kwargs": {"sim": "mujoco"},
+    }
     assert ds.masks == {"train": ["demo_0", "demo_2"], "valid": ["demo_1"]}
     assert [e.name for e in ds.split("valid")] == ["demo_1"]
     assert ds.sha256 == file_sha256(path)
