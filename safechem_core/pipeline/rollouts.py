@@ -1,6 +1,9 @@
 """Rollouts: the ensemble acting alone, recorded for calibration (robomimic HDF5 + extras).
 
-The file is robomimic-compatible (`safechem_core.datasets.write_robomimic`) plus, per demo,
+The file is robomimic-compatible (`safechem_core.datasets.write_robomimic`: robomimic-valid
+``env_args``, per-step ``states`` `(T, 40)` with the columns of
+`safechem_core.demos.STATE_COLUMNS`, filter keys ``mask/success``, ``mask/failed`` and
+``mask/violation`` (the failed episodes that ended in a safety violation)) plus, per demo,
 ``sigma2`` `(T, A)`, ``member_actions`` `(T, M, 8)` and attrs ``success``, ``violation_kind``
 ("" for none), ``length``, ``seed``; ``data`` attrs hold ``simulator``, ``task``, ``size`` and
 ``pipeline_hash``; the root attrs ``checkpoint_hash`` and ``estimator_identity`` bind the file
@@ -193,38 +196,25 @@ def write_rollouts(
     import h5py
 
     from ..datasets import write_robomimic
+    from ..datasets.states import state_columns
 
     target = Path(path)
-    demos = []
-    for i, ep in enumerate(episodes):
-        if ep.obs is None or ep.actions is None:
-            raise DatasetError(f"{target}: episode seed={ep.seed} was not recorded")
-        dones = np.zeros(ep.length, dtype=np.int64)
-        dones[-1] = 1
-        demos.append(
-            {
-                "name": f"demo_{i}",
-                "obs": ep.obs,
-                "actions": ep.actions,
-                "rewards": ep.rewards,
-                "dones": dones,
-            }
-        )
+    demos = [_demo_record(target, i, ep) for i, ep in enumerate(episodes)]
     env_args = {
-        "type": "safechem",
         "simulator": simulator,
         "task": task,
         "env_kwargs": {
             "max_episode_steps": cfg.max_episode_steps,
             **cfg.simulator_config.get(simulator, {}),
         },
+        "config": {"state_columns": state_columns()},
         "estimator": {
             "name": cfg.estimator.name,
             "config": estimator_config(cfg, simulator, task, size),
         },
     }
     with atomic_path(target) as tmp:
-        write_robomimic(tmp, demos, env_args)
+        write_robomimic(tmp, demos, env_args, masks=outcome_masks(episodes))
         with h5py.File(tmp, "a") as fh:
             write_rollouts_identity(fh, checkpoint_hash, estimator)
             data = fh["data"]
@@ -247,6 +237,32 @@ def write_rollouts(
                 grp.attrs["length"] = int(ep.length)
                 grp.attrs["seed"] = int(ep.seed)
     return target
+
+
+def _demo_record(target: Path, i: int, ep: EpisodeResult) -> dict[str, Any]:
+    if ep.obs is None or ep.actions is None:
+        raise DatasetError(f"{target}: episode seed={ep.seed} was not recorded")
+    dones = np.zeros(ep.length, dtype=np.int64)
+    dones[-1] = 1
+    return {
+        "name": f"demo_{i}",
+        "obs": ep.obs,
+        "actions": ep.actions,
+        "rewards": ep.rewards,
+        "dones": dones,
+        "states": ep.states,
+    }
+
+
+def outcome_masks(episodes: list[EpisodeResult]) -> dict[str, list[str]]:
+    """robomimic filter keys by outcome: ``success``, ``failed`` (every other episode) and
+    ``violation`` (the failed ones that ended in a safety violation); demo names as written."""
+    names = [f"demo_{i}" for i in range(len(episodes))]
+    return {
+        "success": [n for n, ep in zip(names, episodes) if ep.success],
+        "failed": [n for n, ep in zip(names, episodes) if not ep.success],
+        "violation": [n for n, ep in zip(names, episodes) if ep.violation_kind],
+    }
 
 
 def load_rollouts(path: str | os.PathLike[str]) -> RolloutSet:

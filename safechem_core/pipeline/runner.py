@@ -16,6 +16,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from ..datasets.states import STATE_DIM, state_rows
 from ..errors import SimulationError
 from ..interfaces import BackupController, TaskEnv, TaskState, UncertaintyEstimator
 from ..layout import ACTION_DIM, OBS_DIM
@@ -153,7 +154,8 @@ class EpisodeResult:
         seed: its seed; success / violation_kind / length: outcome (length in control steps).
         switched, switch_step: whether and when (step index, -1: never) the backup took over.
         obs `(T, 29)`, actions `(T, 8)`, sigma2 `(T, A)`, member_actions `(T, M, 8)`,
-        rewards `(T,)`: per-step records (None unless recorded).
+        rewards `(T,)`, states `(T, 40)` (`safechem_core.datasets.states`): per-step records
+        (None unless recorded).
     """
 
     seed: int
@@ -168,6 +170,7 @@ class EpisodeResult:
     sigma2: np.ndarray | None = None
     member_actions: np.ndarray | None = None
     rewards: np.ndarray | None = None
+    states: np.ndarray | None = None
 
 
 @dataclass
@@ -180,10 +183,11 @@ class _Slot:
     members: list[np.ndarray] = field(default_factory=list)
     rewards: list[float] = field(default_factory=list)
     trace: list[np.ndarray] = field(default_factory=list)
+    states: list[np.ndarray] = field(default_factory=list)
 
     def clear(self) -> None:
         self.steps = 0
-        for name in ("obs", "actions", "sigma2", "members", "rewards", "trace"):
+        for name in ("obs", "actions", "sigma2", "members", "rewards", "trace", "states"):
             getattr(self, name).clear()
 
 
@@ -263,12 +267,14 @@ def run_episodes(
             action = action.copy()
             action[idle, :7] = state.joint_pos[idle]
             action[idle, 7] = state.finger_pos[idle].sum(axis=1)
+        rows = _state_rows(state, action, slots, seeds) if record else np.empty((n, 0))
         for j, s in enumerate(slots):
             if s.episode < 0:
                 continue
             if record:
                 s.obs.append(obs[j].copy())
                 s.actions.append(action[j].copy())
+                s.states.append(rows[j])
                 if out.sigma2 is not None:
                     s.sigma2.append(np.asarray(out.sigma2[j]).copy())
                 if out.member_actions is not None:
@@ -343,6 +349,14 @@ def run_episodes(
     return [r for r in results if r is not None]
 
 
+def _state_rows(
+    state: TaskState, action: np.ndarray, slots: list[_Slot], seeds: Sequence[int]
+) -> np.ndarray:
+    """`(n, 40)` states rows of this step (an idle slot's seed column is -1)."""
+    episode_seed = np.array([int(seeds[s.episode]) if s.episode >= 0 else -1 for s in slots])
+    return state_rows(state, action, episode_seed, np.arange(len(slots)))
+
+
 def _assign_next(s: _Slot, next_ep: int, n_episodes: int) -> int:
     """Give slot `s` the next episode, or make it idle when none is left; the new next_ep."""
     if next_ep < n_episodes:
@@ -377,7 +391,7 @@ def _fault_running(
     refill: dict[int, int] = {}
     for j, s in enumerate(slots):
         if s.episode >= 0:
-            for name in ("obs", "actions", "sigma2", "members", "trace"):
+            for name in ("obs", "actions", "sigma2", "members", "trace", "states"):
                 del getattr(s, name)[s.steps :]  # the failed step has no outcome: keep the rest
             res = _finish(s, int(seeds[s.episode]), False, None, s.steps, out, j, record)
             res.fault = reason
@@ -414,6 +428,7 @@ def _finish(
         res.obs = np.asarray(s.obs, dtype=np.float64).reshape(t, OBS_DIM)
         res.actions = np.asarray(s.actions).reshape(t, ACTION_DIM)
         res.rewards = np.asarray(s.rewards)
+        res.states = np.asarray(s.states, dtype=np.float64).reshape(t, STATE_DIM)
         if s.sigma2:
             res.sigma2 = np.asarray(s.sigma2)
         if s.members:

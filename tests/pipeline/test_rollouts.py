@@ -73,3 +73,39 @@ def test_rollouts_file_is_robomimic_plus_extras(tmp_path) -> None:
             assert bool(g.attrs["success"]) == (g.attrs["violation_kind"] == "") or (
                 not g.attrs["success"]
             )
+
+
+@pytest.mark.usefixtures("host")
+def test_rollouts_have_outcome_masks_and_states(tmp_path) -> None:
+    from safechem_core.datasets.env_meta import ROBOMIMIC_GYM_TYPE
+    from safechem_core.demos import STATE_COLUMNS, STATE_DIM
+    from safechem_core.layout import OBS_SLICES
+
+    cfg = PipelineConfig(rollouts={"n_episodes": 9, "n_envs": 4, "seed": 5})
+    path = collect_rollouts(cfg, "toy", "toy", 3, tmp_path / "ro.hdf5")
+    ds = read_robomimic(path)
+    by_name = {ep.name: ep for ep in ds.episodes}
+    with h5py.File(path, "r") as fh:  # robomimic's filter keys: byte strings of demo names
+        raw = {k: [v.decode() for v in fh["mask"][k][()]] for k in fh["mask"]}
+        success = {n: bool(fh["data"][n].attrs["success"]) for n in by_name}
+        kinds = {n: str(fh["data"][n].attrs["violation_kind"]) for n in by_name}
+        seeds = {n: int(fh["data"][n].attrs["seed"]) for n in by_name}
+    assert raw == ds.masks
+    assert set(ds.masks) == {"success", "failed", "violation"}
+    assert ds.masks["success"] == [n for n in by_name if success[n]]
+    assert ds.masks["failed"] == [n for n in by_name if not success[n]]
+    assert ds.masks["violation"] == [n for n in by_name if kinds[n]]
+    assert ds.masks["success"] and ds.masks["failed"]  # the toy-risky ensemble does both
+    assert ds.env_args["type"] == ROBOMIMIC_GYM_TYPE
+    assert ds.env_args["config"]["state_columns"] == [list(c) for c in STATE_COLUMNS]
+    cols, start = {}, 0
+    for key, width in STATE_COLUMNS:
+        cols[key] = slice(start, start + width)
+        start += width
+    for name, ep in by_name.items():
+        assert ep.states is not None and ep.states.shape == (ep.length, STATE_DIM)
+        st = ep.states
+        assert np.all(st[:, cols["episode_seed"]] == seeds[name])
+        np.testing.assert_array_equal(st[:, cols["step"]].ravel(), np.arange(ep.length))
+        np.testing.assert_array_equal(st[:, cols["executed_action"]], ep.actions)
+        np.testing.assert_allclose(st[:, cols["joint_pos"]], ep.obs[:, OBS_SLICES["joint_pos"]])
