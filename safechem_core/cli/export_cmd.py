@@ -18,7 +18,6 @@ def add_parser(sub: Any) -> None:
         "OUT_DIR, a new or empty directory, complete or not at all. Formats: "
         + "; ".join(f"{k}: {v}" for k, v in FORMATS.items())
         + ". docs/artifacts.md says how each tool reads it.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("--format", required=True, choices=sorted(FORMATS), help="output format")
     p.add_argument("src", metavar="IN", help="robomimic-layout .hdf5 file (read only)")

@@ -276,14 +276,14 @@ def _row_bytes(ds: Any, extras: Mapping[str, Mapping[str, Any]]) -> int:
 
 
 def _check_target(source: Path, target: Path) -> None:
+    if source.resolve().is_relative_to(target.resolve()):
+        raise ConfigError(
+            f"OUT_DIR {target}: contains the input {source}. Fix: export to another directory."
+        )
     if target.exists() and (not target.is_dir() or any(target.iterdir())):
         raise ConfigError(
             f"OUT_DIR {target}: exists and is not an empty directory; the export never writes "
             "over files. Fix: name a new directory (or remove that one)."
-        )
-    if source.resolve().is_relative_to(target.resolve()):
-        raise ConfigError(
-            f"OUT_DIR {target}: contains the input {source}. Fix: export to another directory."
         )
 
 
