@@ -16,6 +16,7 @@ import json
 import os
 import re
 import secrets
+import shutil
 import stat
 from collections.abc import Iterable, Iterator
 from glob import escape as glob_escape
@@ -254,6 +255,38 @@ def atomic_open(
             yield fh
             fh.flush()
             os.fsync(fh.fileno())
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a fresh temporary directory beside `path`; on clean exit it replaces `path`.
+
+    For artifacts made of several files (a LeRobot dataset, TensorBoard runs): a reader sees
+    the old directory or the new one, never half of one. An existing `path` is moved aside and
+    removed after the rename; on an exception the temporary directory is removed and `path` is
+    untouched. Refuses (`ConfigError`) a `path` that exists and is not a real directory.
+    """
+    target = Path(path)
+    if target.is_symlink() or (target.exists() and not target.is_dir()):
+        raise ConfigError(
+            f"output {target}: exists and is not a directory (or is a symlink); it is not "
+            "replaced. Fix: choose another output path."
+        )
+    target.parent.mkdir(parents=True, exist_ok=True)
+    token = f"{os.getpid()}.{secrets.token_hex(6)}"
+    tmp = target.parent / f".{target.name}.{token}.tmp"
+    tmp.mkdir()
+    try:
+        yield tmp
+        old = target.parent / f".{target.name}.{token}.old"
+        if target.exists():
+            os.replace(target, old)
+        os.replace(tmp, target)
+        _fsync_dir(target.parent)
+        shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def write_json(path: str | os.PathLike[str], data: Any) -> None:

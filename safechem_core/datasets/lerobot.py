@@ -30,18 +30,16 @@ Needs ``pyarrow`` and ``pandas`` (``pip install 'safechem-shield[lerobot]'``).
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import secrets
-import shutil
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ..atomic import atomic_dir
 from ..errors import ConfigError, DatasetError, require
 from ..layout import ACTION_DIM, CONTROL_HZ, OBS_BLOCKS, OBS_DIM
 
@@ -246,7 +244,7 @@ def export_lerobot(
     extras = _read_extras(source, [ep.name for ep in ds.episodes])
     cursor = _Cursor(task=text, masks=ds.masks)
     row_mb = _row_bytes(ds, extras) / 2**20
-    with _atomic_dir(target) as tmp:
+    with atomic_dir(target) as tmp:
         buffered: list[dict[str, np.ndarray]] = []
         all_frames: list[dict[str, np.ndarray]] = []
         rows: list[dict[str, Any]] = []
@@ -285,23 +283,6 @@ def _check_target(source: Path, target: Path) -> None:
             f"OUT_DIR {target}: exists and is not an empty directory; the export never writes "
             "over files. Fix: name a new directory (or remove that one)."
         )
-
-
-@contextlib.contextmanager
-def _atomic_dir(target: Path) -> Iterator[Path]:
-    """A temporary directory beside `target`, renamed onto it when the block ends cleanly
-    (removed on an error, so a half-written dataset never appears under `target`)."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    tmp = target.parent / f".{target.name}.{os.getpid()}.{secrets.token_hex(6)}.tmp"
-    tmp.mkdir()
-    try:
-        yield tmp
-        if target.exists():
-            target.rmdir()  # empty, as _check_target found it
-        os.replace(tmp, target)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
 
 
 def _column(pa: Any, value: np.ndarray) -> Any:

@@ -132,22 +132,22 @@ def training_curves_figure(
     logs_dir: str | os.PathLike[str], path: str | os.PathLike[str]
 ) -> Path | None:
     """Train and validation NLL per member against gradient steps, from `member_*.csv` logs."""
-    import csv
+    from .training_logs import read_member_logs
 
-    files = sorted(Path(logs_dir).glob("member_*.csv"))
-    if not files:
+    logs = read_member_logs(logs_dir)
+    if not logs:
         return None
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 3.4))
-    for i, f in enumerate(files):
-        with open(f, encoding="utf-8", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        steps = [float(r.get("steps") or r.get("epoch") or 0) for r in rows]
-        for col, style in (("train_nll", "-"), ("valid_nll", "--")):
-            vals = [float(r[col]) if r.get(col) not in (None, "") else np.nan for r in rows]
-            if any(np.isfinite(vals)):
-                ax.plot(steps, vals, style, lw=0.9, color=f"C{i % 10}",
-                        label=f"{f.stem} {col.split('_')[0]}")  # fmt: skip
+    for i, log in enumerate(logs):
+        for col, style in (("train_nll", "-"), ("valid_nll", "--.")):
+            # validation is logged every few epochs: join its points, skip the empty rows
+            vals = np.asarray(log.scalars.get(col, []), dtype=float)
+            keep = np.isfinite(vals)
+            if keep.any():
+                steps = np.asarray(log.steps)[keep]
+                ax.plot(steps, vals[keep], style, lw=0.9, ms=3, color=f"C{i % 10}",
+                        label=f"{log.name} {col.split('_')[0]}")  # fmt: skip
     ax.set_xlabel("gradient steps", fontsize=8)
     ax.set_ylabel("NLL (solid: train, dashed: validation)", fontsize=8)
     ax.set_title(f"training curves: {Path(logs_dir).name}", fontsize=9)

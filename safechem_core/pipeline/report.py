@@ -93,13 +93,31 @@ def _detection(ev: Path) -> list[str]:
 
 
 def _training(root: Path) -> list[str]:
+    """Training curves per checkpoint and, with tensorboard installed, its event files
+    (RUN/tensorboard/<checkpoint>/member_XX/)."""
+    from importlib.util import find_spec
+
     from .figures import training_curves_figure
+    from .training_logs import write_tensorboard
 
     parts = []
-    for logs in sorted((root / "checkpoints").glob("*.logs")):
+    all_logs = sorted((root / "checkpoints").glob("*.logs"))
+    for logs in all_logs:
         fig = training_curves_figure(logs, root / "figures" / f"training__{logs.stem}.png")
         if fig is not None:
             parts.append(_img(fig))
+    if all_logs and find_spec("tensorboard") is not None:
+        for logs in all_logs:
+            write_tensorboard(logs, root / "tensorboard" / logs.stem)
+        parts.append(
+            "<p>TensorBoard scalars of every member: <code>tensorboard --logdir "
+            f"{html.escape(str(root / 'tensorboard'))}</code></p>"
+        )
+    elif all_logs:
+        parts.append(
+            "<p>TensorBoard event files were not written: <code>pip install "
+            "'safechem-shield[tensorboard]'</code> adds them.</p>"
+        )
     return parts
 
 
