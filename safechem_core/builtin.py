@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 from pydantic import Field
 
@@ -22,6 +22,8 @@ from .schemas import (
 
 class ToyEstimatorConfig(StrictModel):
     """Settings of the toy ensemble (a reference double, no learning)."""
+
+    size_field: ClassVar[str] = "n_members"
 
     n_members: int = Field(5, ge=1, le=64, description="ensemble size M")
     spread: float = Field(1e-3, ge=0.0, description="members' disagreement scale (rad)")

@@ -263,6 +263,10 @@ class Switcher(abc.ABC):
     #: config fields the pipeline's calibration grid may search for this switcher (e.g.
     #: peak-window: ``("window", "n_peaks")``); empty: it runs with its config as given
     grid_settings: ClassVar[tuple[str, ...]] = ()
+    #: True: once an env's switch fires it stays on the backup until that env's reset (the
+    #: paper's rule); False: the shield may hand control back when the switcher says so
+    #: (never after a fault). An instance attribute where a config sets it.
+    latch: bool = True
 
     def decide(
         self, sigma2: np.ndarray, theta: np.ndarray, obs: np.ndarray | None = None

@@ -466,7 +466,7 @@ class Shield:
         return [int(i) for i in np.flatnonzero(near)]
 
     def _latches(self) -> bool:
-        return bool(getattr(self.switcher, "latch", True))
+        return bool(self.switcher.latch)
 
     def _faulted(self) -> np.ndarray:
         return np.array([f is not None for f in self._fault], dtype=bool)

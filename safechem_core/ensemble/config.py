@@ -6,9 +6,9 @@ and list presets without importing torch.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
-from pydantic import Field, field_validator
+from pydantic import AliasChoices, Field, field_validator
 
 from ..errors import ConfigError
 from ..schemas import StrictModel, validate_model
@@ -216,11 +216,18 @@ Precision = Literal["float32", "bfloat16", "int8"]
 
 class BcRnnEnsembleConfig(StrictModel):
     """How to load a trained ensemble as an `UncertaintyEstimator` (``create("estimator",
-    "bc-rnn-ensemble", checkpoint=..., members=k)``)."""
+    "bc-rnn-ensemble", checkpoint=..., n_members=k)``)."""
+
+    #: the field that sets the ensemble size M (the pipeline's sweep sets it)
+    size_field: ClassVar[str] = "n_members"
 
     checkpoint: str = Field(description="path of the ensemble checkpoint (.pt)")
-    members: int | None = Field(
-        None, ge=1, description="use the first k members (paper: sizes 1/5/10/15); None: all"
+    n_members: int | None = Field(
+        None,
+        ge=1,
+        validation_alias=AliasChoices("n_members", "members"),
+        description="use the first k members (paper: sizes 1/5/10/15); None: all. "
+        "'members', its name before 2026-12, is read as well",
     )
     device: str = Field("auto", description="'auto' (CUDA when present), 'cpu', 'cuda', ...")
     action_mode: ActionMode = Field(

@@ -194,7 +194,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             torch.set_num_threads(config.num_threads)
         return cls.load(
             config.checkpoint,
-            members=config.members,
+            members=config.n_members,
             device=config.device,
             action_mode=config.action_mode,
             hidden_reset=config.hidden_reset,

@@ -12,23 +12,22 @@ from .config import PipelineConfig
 
 
 def size_field(cfg: PipelineConfig) -> str:
-    """The estimator config field that sets the ensemble size (first k members)."""
+    """The estimator config field that sets the ensemble size: the pipeline config's
+    `size_field`, else the one the estimator's config model declares (a ``size_field``
+    class variable naming one of its fields: ``n_members`` for the ensembles, ``n_samples``
+    for a sampled policy)."""
     if cfg.size_field is not None:
         return cfg.size_field
-    fields = estimator_model(cfg.estimator.name).model_fields
-    for name in SIZE_FIELDS:
-        if name in fields:
-            return name
+    model = estimator_model(cfg.estimator.name)
+    declared = getattr(model, "size_field", None)
+    if isinstance(declared, str) and declared in model.model_fields:
+        return declared
     raise ConfigError(
-        f"estimator {cfg.estimator.name!r} has none of the config fields {list(SIZE_FIELDS)}, "
-        "so the sweep cannot choose its ensemble size. Fix: set size_field in the pipeline "
-        "config."
+        f"estimator {cfg.estimator.name!r}: its config model {model.__name__} declares no "
+        f"size field (size_field={declared!r}), so the sweep cannot choose its ensemble size. "
+        'Fix: give the model `size_field: ClassVar[str] = "n_members"` (the field that sets '
+        "M), or set size_field in the pipeline config."
     )
-
-
-#: the config fields that set an estimator's size, in the order they are looked for (the
-#: ensemble's first k members, a policy ensemble's members, a sampled policy's samples)
-SIZE_FIELDS: tuple[str, ...] = ("members", "n_members", "n_samples")
 
 
 def estimator_model(name: str) -> type[StrictModel]:

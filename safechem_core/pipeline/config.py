@@ -185,8 +185,9 @@ class PipelineConfig(StrictModel):
     estimator: ComponentRef = Field(default_factory=lambda: ComponentRef(name="toy-risky"))
     size_field: str | None = Field(
         None,
-        description="the estimator config field for the ensemble size (None: 'members' "
-        "or 'n_members', whichever its config has)",
+        description="the estimator config field for the ensemble size (None: the one its "
+        "config model declares as its size_field class variable, e.g. 'n_members', or "
+        "'n_samples' for a sampled policy)",
     )
     backup: ComponentRef = Field(default_factory=lambda: ComponentRef(name="toy"))
     backup_by_simulator: dict[str, ComponentRef] = Field(

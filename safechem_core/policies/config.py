@@ -8,7 +8,7 @@ policy, and how an action chunk is executed (`ChunkExecution`).
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 from pydantic import Field, model_validator
 
@@ -128,6 +128,8 @@ class PolicyEnsembleConfig(PolicyCallSettings, _FactorySettings):
     returns member `index` (e.g. loads its checkpoint).
     """
 
+    size_field: ClassVar[str] = "n_members"
+
     n_members: int = Field(
         5, ge=1, le=256, description="ensemble size M (1: zero variance, the size-1 baseline)"
     )
@@ -143,6 +145,8 @@ class SampledPolicyConfig(PolicyCallSettings, _FactorySettings):
     stream around a call per env (the policy's own code stays untouched, e.g. a diffusion
     policy).
     """
+
+    size_field: ClassVar[str] = "n_samples"
 
     n_samples: int = Field(
         8, ge=1, le=1024, description="samples per step K, the members (1: zero variance)"

@@ -50,6 +50,7 @@ class CombinedSwitcher(Switcher):
         from ..plugins import get_host  # the host imports the builtins, which import us
 
         self.config = config if config is not None else CombinedSwitcherConfig()
+        self.latch = self.config.latch
         host = get_host()
         self.switchers: list[Switcher] = []
         for i, ref in enumerate(self.config.switchers):
@@ -62,10 +63,6 @@ class CombinedSwitcher(Switcher):
             self.switchers.append(child)
         self.needs_obs = any(c.needs_obs for c in self.switchers)
         self._state = BatchState(f"{type(self).__name__}", self.config.latch)
-
-    @property
-    def latch(self) -> bool:
-        return self.config.latch
 
     @property
     def switch_step(self) -> np.ndarray:

@@ -46,13 +46,10 @@ class ProgressSwitcher(Switcher):
 
     def __init__(self, config: ProgressSwitcherConfig | None = None) -> None:
         self.config = config if config is not None else ProgressSwitcherConfig()
+        self.latch = self.config.latch
         self.stall_steps = stall_steps(self.config.stall_s)
         self._state = BatchState("ProgressSwitcher", self.config.latch)
         self._ratchet: ProgressRatchet | None = None
-
-    @property
-    def latch(self) -> bool:
-        return self.config.latch
 
     @property
     def n_envs(self) -> int | None:

@@ -49,6 +49,7 @@ class PeakWindowSwitcher(Switcher):
         self.config: SwitcherConfig = settings_model(
             SwitcherConfig, config, fields, "PeakWindowSwitcher"
         )
+        self.latch = self.config.latch
         self._ready = False
         self._n_envs: int | None = None
         self._win: CrossingWindow | None = None
@@ -75,10 +76,6 @@ class PeakWindowSwitcher(Switcher):
     @property
     def min_components(self) -> int:
         return self.config.min_components
-
-    @property
-    def latch(self) -> bool:
-        return self.config.latch
 
     @property
     def burn_in(self) -> int:

@@ -2,7 +2,7 @@
 
 It reads what `Switcher` declares: `needs_obs` (a bool: ``update`` then takes ``obs=``) and
 `grid_settings` (a tuple of distinct config field names, what ``calibrate --grid`` searches);
-and `latch`, when present, must be a bool (the Shield hands control back only when it is
+and `latch` (a bool, True by default: the Shield hands control back only when it is
 False). Checks that need a setting run only when the switcher exposes it as an attribute, as
 `PeakWindowSwitcher` does, with peak-window's meaning: `window` (the window holds window + 1
 steps), `n_peaks` (a component is flagged exactly when its count reaches it), `min_components`
@@ -146,8 +146,7 @@ def _check_is_switcher(sw: Any) -> None:
             f"grid_settings is {names!r}",
             "declare a tuple of distinct config field names, e.g. ('window', 'n_peaks'), or ()",
         )
-    if hasattr(sw, "latch"):
-        expect_declared(sw, "latch", (bool,), "latch is a bool: stay switched until reset")
+    expect_declared(sw, "latch", (bool,), "latch is a bool: stay switched until reset")
 
 
 def _check_update_before_reset(sw: Any, theta: np.ndarray) -> None:

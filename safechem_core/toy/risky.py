@@ -11,6 +11,7 @@ shield can hand over to the toy backup in time. Outside those episodes the sprea
 from __future__ import annotations
 
 import hashlib
+from typing import ClassVar
 
 import numpy as np
 from pydantic import Field
@@ -24,6 +25,8 @@ from .task import CLOSED_BELOW, GRASP_RADIUS
 
 class RiskyToyConfig(StrictModel):
     """Settings of ``toy-risky``."""
+
+    size_field: ClassVar[str] = "n_members"
 
     n_members: int = Field(5, ge=1, le=64, description="ensemble size M (first k members)")
     spread: float = Field(2e-3, gt=0.0, description="base disagreement scale (rad)")

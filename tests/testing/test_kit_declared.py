@@ -103,9 +103,9 @@ class RepeatedGrid(PeakWindowSwitcher):
 
 
 class StringLatch(PeakWindowSwitcher):
-    @property
-    def latch(self) -> Any:
-        return "no"  # truthy: the Shield would read it as latching
+    def __init__(self) -> None:
+        super().__init__()
+        self.latch: Any = "no"  # truthy: the Shield would read it as latching
 
 
 @pytest.mark.parametrize(
