@@ -121,6 +121,52 @@ def _training(root: Path) -> list[str]:
     return parts
 
 
+def _largest_rollouts(root: Path) -> list[Path]:
+    """Per (simulator, task) the rollouts file of the largest ensemble size."""
+    best: dict[tuple[str, str], tuple[int, Path]] = {}
+    for path in (root / "rollouts").glob("*/*/m*.hdf5"):
+        size = path.stem[1:]
+        key = (path.parent.parent.name, path.parent.name)
+        if size.isdigit() and int(size) >= best.get(key, (-1, path))[0]:
+            best[key] = (int(size), path)
+    return [best[k][1] for k in sorted(best)]
+
+
+def _video(path: Path, caption: str) -> str:
+    data = base64.b64encode(path.read_bytes()).decode()
+    return (
+        f'<figure><video controls loop muted playsinline src="data:video/mp4;base64,{data}">'
+        f"</video><figcaption>{html.escape(caption)}</figcaption></figure>"
+    )
+
+
+def _videos(root: Path) -> list[str]:
+    """A few successful and failed rollouts of the largest ensemble per (simulator, task),
+    replayed and encoded (RUN/videos/<sim>/<task>/m<k>/<demo>.mp4); `videos.VIDEOS_ENV`
+    sets how many of each (0: none)."""
+    from ..errors import RenderUnavailable
+    from .videos import episode_videos, video_available, videos_per_outcome
+
+    per, files = videos_per_outcome(), _largest_rollouts(root)
+    if per == 0 or not files:
+        return []
+    if not video_available():
+        return ["<p>No videos: <code>pip install 'safechem-shield[video]'</code> adds them.</p>"]
+    parts = []
+    for path in files:
+        label = "/".join(path.relative_to(root / "rollouts").with_suffix("").parts)
+        try:
+            videos = episode_videos(path, root / "videos" / label, per)
+        except RenderUnavailable as exc:
+            parts.append(f"<p>{html.escape(label)}: no videos ({html.escape(str(exc))}).</p>")
+            continue
+        for v in videos:
+            outcome = "success" if v.success else f"failed ({v.violation_kind or 'no success'})"
+            parts.append(_video(v.path, f"{label} {v.demo}: {outcome}, seed {v.seed}, "
+                                f"{v.length} steps (ensemble alone, replayed)"))  # fmt: skip
+    return parts
+
+
 def _calibration(root: Path) -> list[str]:
     """Per calibrated (simulator, task, size): the grid, θ and the density figure."""
     parts = []
@@ -203,6 +249,7 @@ def build_report(run: RunDir) -> Path:
     parts += [_img(p) for p in figs if p.name.startswith(("sweep__", "traces__"))]
     body.append(_section("Evaluation", parts))
     body.append(_section("Does the shield know when? (held-out test episodes)", _detection(ev)))
+    body.append(_section("Episodes of the ensemble alone (videos)", _videos(root)))
     body.append(_section("Training", _training(root)))
     body.append(_section("Calibration (grid search and thresholds)", _calibration(root)))
     cmp_md = run.compare / "comparison.md"
