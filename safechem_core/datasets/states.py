@@ -36,21 +36,9 @@ def state_rows(
     return np.concatenate(cols, axis=1)
 
 
-def state_slice(name: str) -> slice:
-    """Where column block `name` of `STATE_COLUMNS` sits in a ``states`` row."""
-    start = 0
-    for key, width in STATE_COLUMNS:
-        if key == name:
-            return slice(start, start + width)
-        start += width
-    raise KeyError(
-        f"{name!r} is not a states column block; blocks: {[k for k, _ in STATE_COLUMNS]}"
-    )
-
-
 def state_columns() -> list[list[Any]]:
     """`STATE_COLUMNS` as JSON (``[[name, width], ...]``), as files record it in env_args."""
     return [[name, width] for name, width in STATE_COLUMNS]
 
 
-__all__ = ["STATE_DIM", "state_columns", "state_rows", "state_slice"]
+__all__ = ["STATE_DIM", "state_columns", "state_rows"]

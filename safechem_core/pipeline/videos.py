@@ -2,7 +2,8 @@
 
 An episode is replayed, not re-run: a one-env simulator named by the file's ``env_args`` is
 reset with the episode's seed (the same episode for a simulator with `TaskEnv.seeds_per_env`,
-whatever slot it ran in) and steps the executed actions of its ``states``; every other frame
+whatever slot it ran in) and steps the recorded actions (a rollout's ``actions`` are the ones the
+simulator executed, as its ``states``' executed_action column says); every other frame
 is rendered (`TaskEnv.render`) and encoded with the ffmpeg that imageio-ffmpeg ships. The
 replayed observations are compared with the recorded ones: an episode whose replay leaves
 them (a simulator whose episodes depend on the batch) gets no video, so a video never shows
@@ -96,19 +97,12 @@ def replay_frames(env_args: dict[str, Any], episode: Any, seed: int) -> tuple[li
     Raises:
         RenderUnavailable: the simulator does not render (or has no OpenGL backend).
     """
-    from ..datasets.states import state_slice
-
-    cols = state_slice("executed_action")
-    states = episode.states
-    executed = (
-        states[:, cols] if states is not None and states.shape[1] >= cols.stop else episode.actions
-    )
     env = _make_env(env_args)
     try:
         reset_seed: Any = np.array([seed], dtype=np.int64) if env.seeds_per_env else int(seed)
         obs, _ = env.reset(seed=reset_seed)
         frames, error = [], 0.0
-        for t, action in enumerate(executed):
+        for t, action in enumerate(episode.actions):  # a rollout records what it executed
             error = max(error, float(np.max(np.abs(np.asarray(obs[0]) - episode.obs[t]))))
             if t % FRAME_STRIDE == 0:
                 frames.append(_even(np.asarray(env.render(0))))
