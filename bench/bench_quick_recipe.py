@@ -34,12 +34,12 @@ def _value(text: str) -> Any:
         return text
 
 
-def train(demos: str, out: str, overrides: dict[str, Any]) -> None:
-    """Train the quick preset with `overrides` on `demos` into `out`; print the final NLLs."""
+def train(demos: str, out: str, overrides: dict[str, Any], preset: str = "quick") -> None:
+    """Train `preset` with `overrides` on `demos` into `out`; print the final NLLs."""
     from safechem_core.ensemble.config import train_config
     from safechem_core.ensemble.train import train_ensemble
 
-    cfg = train_config("quick", **overrides)
+    cfg = train_config(preset, **overrides)
     res = train_ensemble(demos, cfg, out)
     nll = [(round(r["train_nll"], 2), r.get("valid_nll") and round(r["valid_nll"], 2))
            for r in res.final()]  # fmt: skip
@@ -92,9 +92,10 @@ def _wilson(k: int, n: int) -> str:
 
 
 def evaluate(
-    ckpt: str, episodes: int, seed_base: int, hidden_reset: str, mode: str
+    ckpt: str, episodes: int, seed_base: int, hidden_reset: str, mode: str, members: str = "all"
 ) -> dict[str, Any]:
-    """Roll the ensemble alone out on MuJoCo lift; print the outcome summary; return it."""
+    """Roll the ensemble alone (its first `members`, or all) out on MuJoCo lift; print the
+    outcome summary; return it."""
     import torch
 
     from safechem_core import make_env
@@ -103,7 +104,9 @@ def evaluate(
 
     torch.set_num_threads(1)
     reset: Any = int(hidden_reset) if hidden_reset.isdigit() else hidden_reset
-    est = BcRnnEnsemble.load(ckpt, device="cpu", hidden_reset=reset, action_mode=mode)  # type: ignore[arg-type]
+    k = None if members == "all" else int(members)
+    est = BcRnnEnsemble.load(ckpt, device="cpu", hidden_reset=reset, action_mode=mode,  # type: ignore[arg-type]
+                             members=k)  # fmt: skip
     env = make_env("mujoco", "lift", n_envs=16)
     t0 = time.perf_counter()
     try:
@@ -134,7 +137,8 @@ def evaluate(
         f"{_wilson(n_viol, len(res))}, completion {mean_steps:.1f} +- {half:.1f} steps"
     )
     print(
-        f"hidden_reset={hidden_reset} action_mode={mode}: success {ok.sum()}/{len(res)} {kinds}; "
+        f"members={members} hidden_reset={hidden_reset} action_mode={mode}: "
+        f"success {ok.sum()}/{len(res)} {kinds}; "
         f"lifted {lifted.sum()}; reached goal <=2 cm {(gmin <= 0.02).sum()}, <=4 cm "
         f"{(gmin <= 0.04).sum()}; mean var succ/fail {fmt(mean_var[ok])}/{fmt(mean_var[~ok])}, "
         f"peak var {fmt(peak_var[ok])}/{fmt(peak_var[~ok])}; {wall:.0f} s"
@@ -145,6 +149,7 @@ def evaluate(
         "completion_steps_sd": float(steps.std(ddof=1)) if steps.size > 1 else None,
         "lifted": int(lifted.sum()), "within_4cm": int((gmin <= 0.04).sum()),
         "seed_base": seed_base, "hidden_reset": hidden_reset, "action_mode": mode,
+        "members": members,
     }  # fmt: skip
 
 
@@ -153,11 +158,13 @@ def main() -> None:
     p.add_argument("--demos", help="robomimic demos to train on")
     p.add_argument("--out", default="/tmp/bench_quick_recipe.pt", help="checkpoint to write")
     p.add_argument("--checkpoint", help="evaluate this checkpoint instead of training")
-    p.add_argument("--set", action="append", default=[], help="quick-preset override k=v")
+    p.add_argument("--preset", default="quick", help="training preset (quick, cpu, paper)")
+    p.add_argument("--set", action="append", default=[], help="preset override k=v")
     p.add_argument("--episodes", type=int, default=16)
     p.add_argument("--seed-base", type=int, default=10_000)
     p.add_argument("--hidden-reset", default="never,seq_length", help="comma-separated")
     p.add_argument("--action-mode", default="best_mode")
+    p.add_argument("--members", default="all", help="comma-separated sizes, e.g. 1,3,5,all")
     p.add_argument("--posture", help="only print this demos file's grasp-posture spread")
     p.add_argument("--label", default="", help="a name for this row in --json")
     p.add_argument("--json", help="append one JSON line per evaluation to this file")
@@ -170,17 +177,19 @@ def main() -> None:
     if ckpt is None:
         if not a.demos:
             p.error("--demos or --checkpoint is required")
-        train(a.demos, a.out, overrides)
+        train(a.demos, a.out, overrides, a.preset)
         ckpt = a.out
     for reset in a.hidden_reset.split(","):
-        row: dict[str, Any] = {"label": a.label, "checkpoint": ckpt, "demos": a.demos,
-                               "overrides": overrides}  # fmt: skip
-        if a.demos:
-            row["teacher_forced"] = teacher_forced(ckpt, a.demos, reset)
-        row.update(evaluate(ckpt, a.episodes, a.seed_base, reset, a.action_mode))
-        if a.json:
-            with open(a.json, "a") as fh:
-                fh.write(json.dumps(row) + "\n")
+        tf = teacher_forced(ckpt, a.demos, reset) if a.demos else None
+        for members in a.members.split(","):
+            row: dict[str, Any] = {"label": a.label, "checkpoint": ckpt, "demos": a.demos,
+                                   "overrides": overrides, "preset": a.preset}  # fmt: skip
+            if tf is not None:
+                row["teacher_forced"] = tf
+            row.update(evaluate(ckpt, a.episodes, a.seed_base, reset, a.action_mode, members))
+            if a.json:
+                with open(a.json, "a") as fh:
+                    fh.write(json.dumps(row) + "\n")
 
 
 if __name__ == "__main__":
