@@ -1,4 +1,4 @@
-"""Does a quick-preset ensemble succeed at MuJoCo lift on its own? Train a variant, roll it out.
+"""Does an ensemble succeed on its own (MuJoCo lift by default)? Train a variant, roll it out.
 
 Plain script (no asserts): trains the quick preset with overrides on a demos file (or loads a
 checkpoint), prints its teacher-forced joint errors on the file's held-out (mask/valid) demos
@@ -92,10 +92,16 @@ def _wilson(k: int, n: int) -> str:
 
 
 def evaluate(
-    ckpt: str, episodes: int, seed_base: int, hidden_reset: str, mode: str, members: str = "all"
+    ckpt: str,
+    episodes: int,
+    seed_base: int,
+    hidden_reset: str,
+    mode: str,
+    members: str = "all",
+    where: tuple[str, str] = ("mujoco", "lift"),
 ) -> dict[str, Any]:
-    """Roll the ensemble alone (its first `members`, or all) out on MuJoCo lift; print the
-    outcome summary; return it."""
+    """Roll the ensemble alone (its first `members`, or all) out on `where` (simulator, task;
+    MuJoCo lift by default); print the outcome summary; return it."""
     import torch
 
     from safechem_core import make_env
@@ -107,7 +113,7 @@ def evaluate(
     k = None if members == "all" else int(members)
     est = BcRnnEnsemble.load(ckpt, device="cpu", hidden_reset=reset, action_mode=mode,  # type: ignore[arg-type]
                              members=k)  # fmt: skip
-    env = make_env("mujoco", "lift", n_envs=16)
+    env = make_env(where[0], where[1], n_envs=16)
     t0 = time.perf_counter()
     try:
         res = run_episodes(env, EnsemblePolicy(est), [seed_base + i for i in range(episodes)],
@@ -149,7 +155,7 @@ def evaluate(
         "completion_steps_sd": float(steps.std(ddof=1)) if steps.size > 1 else None,
         "lifted": int(lifted.sum()), "within_4cm": int((gmin <= 0.04).sum()),
         "seed_base": seed_base, "hidden_reset": hidden_reset, "action_mode": mode,
-        "members": members,
+        "members": members, "simulator": where[0], "task": where[1],
     }  # fmt: skip
 
 
@@ -164,6 +170,8 @@ def main() -> None:
     p.add_argument("--seed-base", type=int, default=10_000)
     p.add_argument("--hidden-reset", default="never,seq_length", help="comma-separated")
     p.add_argument("--action-mode", default="best_mode")
+    p.add_argument("--sim", default="mujoco", help="simulator of the rollouts")
+    p.add_argument("--task", default="lift", help="task of the rollouts")
     p.add_argument("--members", default="all", help="comma-separated sizes, e.g. 1,3,5,all")
     p.add_argument("--posture", help="only print this demos file's grasp-posture spread")
     p.add_argument("--label", default="", help="a name for this row in --json")
@@ -186,7 +194,10 @@ def main() -> None:
                                    "overrides": overrides, "preset": a.preset}  # fmt: skip
             if tf is not None:
                 row["teacher_forced"] = tf
-            row.update(evaluate(ckpt, a.episodes, a.seed_base, reset, a.action_mode, members))
+            where = (a.sim, a.task)
+            row.update(
+                evaluate(ckpt, a.episodes, a.seed_base, reset, a.action_mode, members, where)
+            )
             if a.json:
                 with open(a.json, "a") as fh:
                     fh.write(json.dumps(row) + "\n")
