@@ -15,6 +15,7 @@ from collections.abc import Callable, Sequence
 
 from ..errors import SafechemError
 from ..logs import LEVEL_ENV, LEVEL_NAMES
+from .common import RootHelpFormatter, resolve_aliases, use_help_formatter
 from .exit_codes import EXIT_CODES, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
 from .logs import command_logging, level_for
 
@@ -42,7 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
         prog="safechem-shield",
         description="An uncertainty-aware safety shield for learned manipulation policies.",
         epilog=EXIT_CODES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        formatter_class=RootHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"safechem-shield {__version__}")
     # distinct dests: a subcommand's own --quiet (bridge-listen) must not overwrite these
@@ -70,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
             name = module.rsplit(".", 1)[-1].removesuffix("_cmd").replace("_", "-")
             broken = sub.add_parser(name, help=f"(unavailable: {exc})")
             broken.set_defaults(func=_unavailable(name, exc))
+    use_help_formatter(sub)  # every subcommand's --help shows its defaults
     return parser
 
 
@@ -90,6 +92,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_OK
     with command_logging(_log_level(args)):
         try:
+            resolve_aliases(args)  # deprecated spellings: warned about, then as the new flag
             return int(args.func(args) or EXIT_OK)
         except SafechemError as exc:
             print(f"safechem-shield {args.command}: error: {exc}", file=sys.stderr)

@@ -28,13 +28,18 @@ def add_parser(sub: Any) -> None:
             "authenticated version 2 packets."
         ),
     )
-    p.add_argument("--host", default="127.0.0.1", help="local address to bind (127.0.0.1)")
-    p.add_argument("--port", type=int, required=True, help="UDP port; 0 binds any free port")
+    p.add_argument(
+        "--host", default=None, help="local address to bind (config: host, default: 127.0.0.1)"
+    )
+    p.add_argument(
+        "--port", type=int, default=None, help="UDP port, 0 binds any free port (config: port)"
+    )
     p.add_argument(
         "--timeout",
         type=float,
-        default=0.1,
-        help="seconds without a valid packet before holding the last safe targets (0.1)",
+        default=None,
+        help="seconds without a valid packet before holding the last safe targets (config: "
+        "timeout_s, default: 0.1)",
     )
     p.add_argument("--duration", type=float, default=None, help="listen this many seconds")
     p.add_argument(
@@ -47,7 +52,18 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--allow-v1",
         action="store_true",
+        default=None,
         help="with --key: accept unauthenticated version 1 packets too (migration only)",
+    )
+    p.add_argument(
+        "--config", default=None, help="JSON or YAML file of BridgeConfig fields (port, host, ...)"
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="KEY=VALUE",
+        help="override a BridgeConfig field (repeatable, applied last), e.g. timeout_s=0.2",
     )
     p.add_argument("--json", action="store_true", help="one JSON object per line")
     p.add_argument(
@@ -79,18 +95,24 @@ def _sigterm_stops() -> Iterator[None]:
 def _config(args: argparse.Namespace) -> Any:
     """The validated `BridgeConfig` of the options, and the options' own rules."""
     from ..bridge import BridgeConfig
+    from .config_flags import apply_sets, read_config_file
 
-    config = validate_model(
-        BridgeConfig,
-        {
-            "host": args.host,
-            "port": args.port,
-            "timeout_s": args.timeout,
-            "key_file": args.key,
-            "allow_v1": args.allow_v1,
-        },
-        source="bridge-listen options",
-    )
+    data: dict[str, Any] = read_config_file(args.config) if args.config else {}
+    flags = {
+        "host": args.host,
+        "port": args.port,
+        "timeout_s": args.timeout,
+        "key_file": args.key,
+        "allow_v1": args.allow_v1,
+    }
+    data.update({k: v for k, v in flags.items() if v is not None})
+    apply_sets(data, args.set, example="--set timeout_s=0.2")
+    if data.get("port") is None:
+        raise ConfigError(
+            "bridge-listen needs a UDP port. Fix: --port PORT (0 binds any free port), or "
+            "'port' in the --config file."
+        )
+    config = validate_model(BridgeConfig, data, source="bridge-listen options")
     if args.duration is not None and not args.duration > 0:
         raise ConfigError(f"--duration {args.duration} must be > 0 s (or omitted: until Ctrl-C)")
     if config.allow_v1 and config.key_file is None:

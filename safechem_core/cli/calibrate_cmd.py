@@ -24,7 +24,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("rollouts", help=".npz (sigma2 + success [+ episode]) or HDF5 (data/<ep>/)")
     p.add_argument("--out", default="thresholds.json", help="output JSON (written atomically)")
     p.add_argument("--quantiles", default="0.9,0.95,0.99", help="comma-separated, increasing")
-    p.add_argument("--method", default="exact", help="exact | binned")
+    p.add_argument("--method", default="exact", help="KDE method: exact or binned")
     p.add_argument("--n-bins", type=int, default=4096, help="minimum grid size for binned")
     p.add_argument(
         "--components",
@@ -32,8 +32,10 @@ def add_parser(sub: Any) -> None:
         help="comma-separated component indices (default: 0..6, or all if fewer than 7)",
     )
     p.add_argument("--checkpoint-hash", default=None, help="hash of the estimator checkpoint")
+    from .common import add_json_flag
     from .config_flags import add_component_flags
 
+    add_json_flag(p, "the thresholds written (with --grid: each size's calibration report)")
     add_component_flags(p)  # --config, --set, --calibrator, --switcher (used with --grid)
     p.add_argument(
         "--grid",
@@ -45,12 +47,12 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(func=run)
 
 
-def _grid_config(args: argparse.Namespace, base: Any) -> Any:
+def _grid_config(args: argparse.Namespace, base: Any, in_run: bool = False) -> Any:
     """The pipeline config of `calibrate --grid`: the run's (or the defaults), then --config,
-    the component flags and --set."""
-    from .config_flags import config_from_args
+    the component flags and --set; in a run, what made its rollouts stays the run's."""
+    from .config_flags import FIXED_AFTER_ROLLOUTS, config_from_args
 
-    return config_from_args(args, base)
+    return config_from_args(args, base, keep=FIXED_AFTER_ROLLOUTS if in_run else ())
 
 
 def _int_list(text: str, option: str) -> list[int]:
@@ -77,7 +79,11 @@ def _float_list(text: str, option: str) -> list[float]:
 
 
 def calibrate_cli(
-    target: str, out: str, say: Callable[[str], None] = print, cfg: Any = None
+    target: str,
+    out: str,
+    say: Callable[[str], None] = print,
+    cfg: Any = None,
+    as_json: bool = False,
 ) -> int:
     """`calibrate --grid`: a run directory (every rollouts file) or one rollouts file.
 
@@ -112,6 +118,11 @@ def calibrate_cli(
             if path.is_dir()
             else ""
         )
+    if as_json:
+        from .common import emit_json
+
+        emit_json({"target": str(path), "n_missing": missing,
+                   "reports": [r.model_dump(mode="json") for r in reports]})  # fmt: skip
     if missing:
         say(
             f"{missing} (simulator, task, size) could not be calibrated: see their "
@@ -129,19 +140,22 @@ def _run_grid(args: argparse.Namespace) -> int:
     from ..atomic import check_output_file
     from ..pipeline.config import PipelineConfig
     from ..pipeline.run_dir import RunDir
+    from .common import say_for
 
+    say = say_for(args)
     target = Path(args.rollouts)
     if target.is_dir():
         run = RunDir(target)
         with run.session(create=False):
-            cfg = _grid_config(args, run.config())
-            run.write_config(cfg, print)  # a changed config is kept beside, and said
-            return calibrate_cli(args.rollouts, args.out, print, cfg=cfg)
+            cfg = _grid_config(args, run.config(), in_run=True)
+            run.write_config(cfg, say)  # a changed config is kept beside, and said
+            return calibrate_cli(args.rollouts, args.out, say, cfg=cfg, as_json=args.json)
     out = Path(args.out)
     out_dir = out.parent if out.suffix == ".json" else out
     for name in ("thresholds.json", "calibration.json", "grid.md", "grid.csv"):
         check_output_file(out_dir / name, inputs=[target])
-    return calibrate_cli(args.rollouts, args.out, print, cfg=_grid_config(args, PipelineConfig()))
+    cfg = _grid_config(args, PipelineConfig())
+    return calibrate_cli(args.rollouts, args.out, say, cfg=cfg, as_json=args.json)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -159,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
     from ..atomic import check_output_file
     from ..calibration.rollouts import load_rollout_variances
     from ..schemas import CalibratorConfig, Thresholds, validate_model
+    from .common import emit_json, say_for
 
     quantiles = _float_list(args.quantiles, "--quantiles")
     cfg = validate_model(
@@ -195,12 +210,18 @@ def run(args: argparse.Namespace) -> int:
         },
         source=f"thresholds from {data.path}",
     )
+    say = say_for(args)
     if ck is None:
-        print(
+        say(
             "warning: the rollouts name no estimator and --checkpoint-hash was not given; a "
             "bound estimator will refuse these thresholds (Thresholds.allow_unbound overrides)"
         )
     rec.save(args.out)
+    if args.json:
+        record = {"out": str(args.out), "n_success": data.n_success}
+        record["n_episodes"] = data.n_episodes
+        emit_json({**record, "thresholds": rec.model_dump(mode="json")})
+        return 0
     print(
         f"calibrated {len(components)} components on {data.n_success} successful of "
         f"{data.n_episodes} episodes ({rec.method}); checkpoint "

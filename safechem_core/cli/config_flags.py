@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
+from ..logs import LOGGER
 from ..pipeline.config import PipelineConfig
 from ..schemas import validate_model
+
+log = logging.getLogger(f"{LOGGER}.cli")
 
 
 def _csv(text: str) -> list[str]:
@@ -75,14 +79,18 @@ def read_config_file(path: str | Path, flag: str = "--config") -> dict[str, Any]
     return data
 
 
-def apply_sets(data: dict[str, Any], sets: list[str] | None) -> dict[str, Any]:
-    """Dotted ``a.b.c=value`` overrides (value parsed as JSON, else kept as a string)."""
+def apply_sets(
+    data: dict[str, Any],
+    sets: list[str] | None,
+    example: str = "--set evaluation.n_groups=3 or --set switcher.config.burn_in=10",
+) -> dict[str, Any]:
+    """Dotted ``a.b.c=value`` overrides (value parsed as JSON, else kept as a string);
+    `example` is what the error for a malformed one shows."""
     for item in sets or []:
         key, sep, raw = item.partition("=")
         if not sep or not key.strip():
             raise ConfigError(
-                f"--set {item!r}: expected KEY=VALUE with a dotted key, e.g. "
-                "--set evaluation.n_groups=3 or --set switcher.config.burn_in=10"
+                f"--set {item!r}: expected KEY=VALUE with a dotted key, e.g. {example}"
             )
         try:
             value: Any = json.loads(raw)
@@ -102,52 +110,138 @@ def apply_sets(data: dict[str, Any], sets: list[str] | None) -> dict[str, Any]:
     return data
 
 
+def _default(path: str) -> str:
+    """``(config: a.b, default: v)``: the config field a flag sets, and its default there."""
+    node: Any = PipelineConfig().model_dump(mode="json")
+    for part in path.split("."):
+        node = node.get(part) if isinstance(node, dict) else None
+    shown = ",".join(map(str, node)) if isinstance(node, list) else node
+    return f"(config: {path}, default: {shown})"
+
+
 def add_component_flags(p: argparse.ArgumentParser) -> None:
     """--config (JSON or YAML), dotted --set, and the calibrator / switcher by name."""
     g = p.add_argument_group("config")
-    g.add_argument("--config", default=None, help="JSON or YAML file of PipelineConfig fields")
+    g.add_argument(
+        "--config",
+        default=None,
+        help="JSON or YAML file of PipelineConfig fields (spec/schemas/PipelineConfig.json); "
+        "the flags and --set override it",
+    )
     g.add_argument(
         "--set",
         action="append",
         default=None,
         metavar="KEY=VALUE",
-        help="override a field by its dotted path (repeatable), e.g. evaluation.n_groups=3",
+        help="override a field by its dotted path (repeatable; VALUE parsed as JSON when it "
+        "can be), e.g. evaluation.n_groups=3",
     )
-    g.add_argument("--calibrator", default=None, help="registered calibrator, e.g. conformal")
+    g.add_argument(
+        "--calibrator", default=None, help=f"registered calibrator {_default('calibrator.name')}"
+    )
     g.add_argument("--calibrator-config", default=None, help="JSON (or @file)")
-    g.add_argument("--switcher", default=None, help="registered switcher, e.g. progress")
+    g.add_argument(
+        "--switcher", default=None, help=f"registered switcher {_default('switcher.name')}"
+    )
     g.add_argument("--switcher-config", default=None, help="JSON (or @file)")
 
 
 def add_config_flags(p: argparse.ArgumentParser, *, components: bool = True) -> None:
-    """Flags that set `PipelineConfig` fields (every count a flag)."""
+    """Flags that set `PipelineConfig` fields (every count a flag); each help names its field."""
     add_component_flags(p)
-    g = p.add_argument_group("pipeline settings")
+    g = p.add_argument_group("pipeline settings (unset: the run's config.json, else the default)")
     if components:
-        g.add_argument("--sims", default=None, help="simulators, comma-separated")
-        g.add_argument("--tasks", default=None, help="tasks, comma-separated")
-        g.add_argument("--estimator", default=None, help="registered estimator name")
+        g.add_argument(
+            "--sims", default=None, help=f"simulators, comma-separated {_default('simulators')}"
+        )
+        g.add_argument("--tasks", default=None, help=f"tasks, comma-separated {_default('tasks')}")
+        g.add_argument(
+            "--estimator", default=None, help=f"registered estimator {_default('estimator.name')}"
+        )
         g.add_argument("--estimator-config", default=None, help="JSON (or @file); {task} fills")
-        g.add_argument("--backup", default=None, help="registered backup name")
+        g.add_argument(
+            "--backup", default=None, help=f"registered backup {_default('backup.name')}"
+        )
         g.add_argument("--backup-config", default=None, help="JSON (or @file)")
-        g.add_argument("--max-steps", type=int, default=None, help="episode step limit")
-        g.add_argument("--rollout-episodes", type=int, default=None, help="rollouts per size")
-        g.add_argument("--rollout-seed", type=int, default=None)
-    g.add_argument("--sizes", default=None, help="ensemble sizes, e.g. 1,5,10,15")
-    g.add_argument("--thresholds", default=None, help="e.g. none,0.9,0.95,0.99")
-    g.add_argument("--groups", type=int, default=None, help="seed groups per cell")
-    g.add_argument("--episodes", type=int, default=None, help="episodes per group")
-    g.add_argument("--eval-seed", type=int, default=None)
-    g.add_argument("--n-envs", type=int, default=None, help="envs stepped together")
-    g.add_argument("--executor", choices=["local", "ray"], default=None)
-    g.add_argument("--address", default=None, help="Ray cluster address")
-    g.add_argument("--workers", type=int, default=None, help="local worker processes (0: none)")
+        g.add_argument(
+            "--max-steps",
+            type=int,
+            default=None,
+            help="episode step limit (config: max_episode_steps, default: the task's)",
+        )
+        g.add_argument(
+            "--rollout-episodes",
+            type=int,
+            default=None,
+            help=f"rollouts per size {_default('rollouts.n_episodes')}",
+        )
+        g.add_argument(
+            "--rollout-seed",
+            type=int,
+            default=None,
+            help=f"first rollout seed {_default('rollouts.seed')}",
+        )
+    g.add_argument("--sizes", default=None, help=f"ensemble sizes {_default('evaluation.sizes')}")
+    g.add_argument(
+        "--thresholds", default=None, help=f"quantiles or none {_default('evaluation.thresholds')}"
+    )
+    g.add_argument(
+        "--groups",
+        type=int,
+        default=None,
+        help=f"seed groups per cell {_default('evaluation.n_groups')}",
+    )
+    g.add_argument(
+        "--episodes",
+        type=int,
+        default=None,
+        help=f"episodes per group {_default('evaluation.episodes_per_group')}",
+    )
+    g.add_argument(
+        "--eval-seed",
+        type=int,
+        default=None,
+        help=f"first evaluation seed {_default('evaluation.seed')}",
+    )
+    g.add_argument(
+        "--n-envs",
+        type=int,
+        default=None,
+        help=f"envs stepped together {_default('evaluation.n_envs')}, also rollouts.n_envs",
+    )
+    g.add_argument(
+        "--executor", choices=["local", "ray"], default=None, help=_default("executor.kind")
+    )
+    g.add_argument("--address", default=None, help="Ray cluster address (config: executor.address)")
+    g.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help=f"local worker processes, 0: none {_default('executor.workers')}",
+    )
+
+
+#: what `evaluate` and `compare` do not change in a run: the fields that made its rollouts and
+#: thresholds (a --config or --set that differs is ignored, with a warning naming the field)
+FIXED_AFTER_CALIBRATION = (
+    "estimator", "size_field", "rollouts", "calibrator", "quantiles", "components", "grid",
+    "nominal",
+)  # fmt: skip
+
+#: what `calibrate --grid` does not change in a run: the fields that made its rollouts
+FIXED_AFTER_ROLLOUTS = ("estimator", "size_field", "rollouts")
 
 
 def config_from_args(
-    args: argparse.Namespace, base: PipelineConfig | None = None
+    args: argparse.Namespace,
+    base: PipelineConfig | None = None,
+    keep: tuple[str, ...] = (),
 ) -> PipelineConfig:
-    """`base` (or the defaults / --config file) updated with the flags that were given."""
+    """`base` (or the defaults / --config file) updated with the flags that were given.
+
+    `keep`: top-level fields taken from `base` whatever --config / --set say (the command
+    does not use them, so it must not rewrite them in the run's config.json); a differing
+    value is validated, then ignored with a warning that names it."""
     data: dict[str, Any] = base.model_dump(mode="json") if base is not None else {}
     if getattr(args, "config", None):
         data.update(read_config_file(args.config))
@@ -207,4 +301,17 @@ def config_from_args(
     elif get("set"):
         source += " (the command-line flags and --set)"
     cfg: PipelineConfig = validate_model(PipelineConfig, data, source=source)
-    return cfg
+    if base is None or not keep:
+        return cfg
+    mine, theirs = cfg.model_dump(mode="json"), base.model_dump(mode="json")
+    ignored = [k for k in keep if mine.get(k) != theirs.get(k)]
+    for k in ignored:
+        log.warning(
+            "%s: %s is fixed by the run's earlier stages; the run's value is kept and the "
+            "one given is ignored. Fix: start a new run (--out) to change it.",
+            getattr(args, "command", "this command"),
+            k,
+        )
+        mine[k] = theirs[k]
+    kept: PipelineConfig = PipelineConfig.model_validate(mine)
+    return kept

@@ -8,6 +8,16 @@ from typing import Any, get_args
 from ..datasets import MAX_DEMOS
 from ..ensemble.config import Precision
 from ..errors import ConfigError
+from .common import (
+    add_alias,
+    add_json_flag,
+    add_progress_flags,
+    emit_json,
+    names,
+    run_summary,
+    say_for,
+    show_progress,
+)
 from .exit_codes import EXIT_INCOMPLETE, EXIT_OK
 
 
@@ -17,41 +27,60 @@ def add_parser(sub: Any) -> None:
         help="the whole pipeline on built-in defaults into one run directory",
         description="Real components (default: lift in MuJoCo): scripted demos, a quick "
         "ensemble, rollouts, calibration grid, shielded sweep, HTML report, then the success "
-        "/ violation tables. --sim toy runs the same chain on the toy components (the demos "
-        "and training steps are replaced by the 'toy-risky' estimator) in seconds.",
+        "/ violation tables. --sims toy runs the same chain on the physics-free toy "
+        "components (the demos and training steps are replaced by the 'toy-risky' "
+        "estimator) in seconds; toy cannot be mixed with real simulators.",
     )
-    p.add_argument("--sim", default=None, help="'toy' for the toy components")
-    p.add_argument("--sims", default="mujoco", help="simulators (real components)")
-    p.add_argument("--tasks", default="lift", help="tasks (real components)")
-    p.add_argument("--out", default=None, help="run directory (default runs/<timestamp>)")
-    p.add_argument("--demos", type=int, default=450, help="scripted demos per task")
     p.add_argument(
-        "--preset", default="quick", help="training preset: quick (default), cpu or paper"
+        "--sims",
+        default="mujoco",
+        help="simulators, one or comma-separated (real components), or 'toy' alone for the "
+        "physics-free chain",
     )
+    p.add_argument("--tasks", default="lift", help="tasks, comma-separated (real components)")
+    p.add_argument("--out", default=None, help="run directory (default: runs/<timestamp>)")
+    p.add_argument("--demos", type=int, default=450, help="scripted demos per task")
+    p.add_argument("--preset", default="quick", help="training preset: quick, cpu or paper")
     p.add_argument(
         "--precision",
         choices=get_args(Precision),
         default="float32",
-        help="the ensemble's inference precision (default float32, exact; bfloat16 and int8 "
+        help="the ensemble's inference precision (float32 is exact; bfloat16 and int8 "
         "are faster: docs/results/ensemble.md)",
     )
-    p.add_argument("--members", type=int, default=None, help="ensemble size M (preset's)")
-    p.add_argument("--epochs", type=int, default=None, help="training epochs (preset's)")
-    p.add_argument("--rollouts", type=int, default=None, help="rollouts per size")
-    p.add_argument("--sizes", default=None, help="sweep sizes (default 1,5)")
-    p.add_argument("--thresholds", default=None, help="default none,0.9,0.95,0.99")
-    p.add_argument("--groups", type=int, default=None, help="seed groups (default 2)")
-    p.add_argument("--episodes", type=int, default=None, help="episodes per group (20)")
-    p.add_argument("--n-envs", type=int, default=None)
-    p.add_argument("--max-steps", type=int, default=None)
-    p.add_argument("--executor", choices=["local", "ray"], default=None)
-    p.add_argument("--address", default=None)
-    p.add_argument("--workers", type=int, default=None, help="local workers (default 0)")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--members", type=int, default=None, help="ensemble size M (the preset's)")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs (the preset's)")
+    p.add_argument(
+        "--rollout-episodes", type=int, default=None, help="rollouts per size (demo: 50, toy 60)"
+    )
+    p.add_argument("--sizes", default=None, help="sweep sizes (demo: 1,5)")
+    p.add_argument("--thresholds", default=None, help="demo: none,0.9,0.95,0.99")
+    p.add_argument("--groups", type=int, default=None, help="seed groups (demo: 2)")
+    p.add_argument("--episodes", type=int, default=None, help="episodes per group (demo: 20)")
+    p.add_argument("--n-envs", type=int, default=None, help="envs stepped together (demo: 16)")
+    p.add_argument("--max-steps", type=int, default=None, help="episode step limit (the task's)")
+    p.add_argument("--executor", choices=["local", "ray"], default=None, help="demo: local")
+    p.add_argument("--address", default=None, help="Ray cluster address")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (demo: 0)")
+    add_progress_flags(p)
+    add_json_flag(p, "the run's paths and evaluation report")
     from .config_flags import add_component_flags
 
     add_component_flags(p)
+    add_alias(p, "--sim", "--sims", "sims")
+    add_alias(p, "--rollouts", "--rollout-episodes", "rollout_episodes", type=int)
     p.set_defaults(func=run)
+
+
+def _sims(text: str) -> list[str]:
+    """--sims: real simulators, or ``toy`` alone (exit 2 when mixed or empty)."""
+    sims = names(text)
+    if not sims or ("toy" in sims and sims != ["toy"]):
+        raise ConfigError(
+            f"demo --sims {text!r}: 'toy' runs the physics-free chain on its own and cannot be "
+            "mixed with real simulators. Fix: --sims toy, or e.g. --sims mujoco,pybullet."
+        )
+    return sims
 
 
 def run(args: argparse.Namespace) -> int:
@@ -77,18 +106,19 @@ def run(args: argparse.Namespace) -> int:
         demos=args.demos, members=args.members, epochs=args.epochs, preset=args.preset
     )
     before = None
-    if args.sim == "toy":
+    sims = _sims(args.sims)
+    say, progress = say_for(args), show_progress(args)
+    if sims == ["toy"]:
         base = toy_config()
     else:
-        sims = [s for s in args.sims.split(",") if s] if args.sim is None else [args.sim]
-        tasks = [t for t in args.tasks.split(",") if t]
+        tasks = names(args.tasks)
         base = real_config(rd, sims, tasks, sizes, args.precision)
 
         def before() -> None:
-            make_demos_and_train(rd, sims[0], tasks, sizes, print, not args.no_progress)
+            make_demos_and_train(rd, sims[0], tasks, sizes, say, progress)
 
     ns = argparse.Namespace(
-        rollout_episodes=args.rollouts,
+        rollout_episodes=args.rollout_episodes,
         sizes=args.sizes,
         thresholds=args.thresholds,
         groups=args.groups,
@@ -108,6 +138,11 @@ def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(ns, base)
     check_counts(cfg)
     with rd.session():  # checked and locked before the demos and the training start
-        report = run_demo(rd, cfg, progress=not args.no_progress, before=before)
-        print(summary_table(rd))
+        report = run_demo(
+            rd, cfg, say=say, progress=progress, force_progress=progress, before=before
+        )
+        if args.json:
+            emit_json(run_summary(rd, report))
+        else:
+            print(summary_table(rd))
     return EXIT_OK if report.complete else EXIT_INCOMPLETE

@@ -9,6 +9,7 @@ from .exit_codes import EXIT_INCOMPLETE, EXIT_OK
 
 
 def add_parser(sub: Any) -> None:
+    from .common import add_json_flag, add_progress_flags
     from .config_flags import add_config_flags
 
     p = sub.add_parser(
@@ -21,7 +22,8 @@ def add_parser(sub: Any) -> None:
         "cells that cannot be run are listed (exit status 3).",
     )
     p.add_argument("run_dir", help="run directory (after rollouts and calibrate --grid)")
-    p.add_argument("--no-progress", action="store_true")
+    add_progress_flags(p)
+    add_json_flag(p, "the evaluation report")
     add_config_flags(p, components=False)
     p.set_defaults(func=run)
 
@@ -32,16 +34,22 @@ def run(args: argparse.Namespace) -> int:
     from ..pipeline.rollouts import check_counts
     from ..pipeline.run_dir import RunDir
     from ..pipeline.stages import stage_evaluate, thresholds_of
-    from .config_flags import config_from_args
+    from .common import emit_json, run_summary, say_for, show_progress
+    from .config_flags import FIXED_AFTER_CALIBRATION, config_from_args
 
     rd = RunDir(args.run_dir)
-    cfg = config_from_args(args, rd.config())
+    cfg = config_from_args(args, rd.config(), keep=FIXED_AFTER_CALIBRATION)
     check_counts(cfg)
+    say, progress = say_for(args), show_progress(args)
     with rd.session(create=False):
-        rd.write_config(cfg)
-        bar = Bar(len(cell_specs(cfg, thresholds_of(rd, cfg))), "evaluate", not args.no_progress)
-        report = stage_evaluate(rd, cfg, print, bar)
+        rd.write_config(cfg, say)  # a changed config is kept beside, and said
+        n_cells = len(cell_specs(cfg, thresholds_of(rd, cfg)))
+        bar = Bar(n_cells, "evaluate", progress, force=progress)
+        report = stage_evaluate(rd, cfg, say, bar)
         bar.close()
+    if args.json:
+        emit_json(run_summary(rd, report))
+        return EXIT_OK if report.complete else EXIT_INCOMPLETE
     print((rd.evaluation / "tables" / "success.md").read_text(encoding="utf-8"))
     print((rd.evaluation / "tables" / "violations.md").read_text(encoding="utf-8"))
     return EXIT_OK if report.complete else EXIT_INCOMPLETE

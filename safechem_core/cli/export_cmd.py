@@ -6,6 +6,8 @@ import argparse
 import json
 from typing import Any
 
+from .common import add_alias
+
 #: --format -> what it writes
 FORMATS = {"lerobot": "a LeRobot dataset (format v3.0: parquet + meta/info.json)"}
 
@@ -26,16 +28,20 @@ def add_parser(sub: Any) -> None:
         "--fps", type=int, default=None, help="frames per second (default: the control rate)"
     )
     p.add_argument(
-        "--task", default=None, help="task text of every episode (default: the file's task)"
+        "--task-text",
+        default=None,
+        help="LeRobot's task description of every episode (default: the file's task name)",
     )
     p.add_argument("--json", action="store_true", help="print what was written as JSON")
+    # --task names a registered task on every other command; here it was free text
+    add_alias(p, "--task", "--task-text", "task_text")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..datasets.lerobot import export_lerobot, read_lerobot
 
-    out = export_lerobot(args.src, args.out, fps=args.fps, task=args.task)
+    out = export_lerobot(args.src, args.out, fps=args.fps, task=args.task_text)
     info = read_lerobot(out).info
     summary = {
         "format": args.format,

@@ -7,8 +7,16 @@ from typing import Any
 
 
 def add_parser(sub: Any) -> None:
-    p = sub.add_parser("report", help="write RUN/report.html (every table and figure, offline)")
-    p.add_argument("run_dir")
+    from .common import add_json_flag
+
+    p = sub.add_parser(
+        "report",
+        help="write RUN/report.html (every table and figure, offline)",
+        description="Builds RUN/report.html from what the run directory holds; the run's own "
+        "config.json says what it was (this command takes no --config: it runs nothing).",
+    )
+    p.add_argument("run_dir", help="run directory")
+    add_json_flag(p, "the page written")
     p.set_defaults(func=run)
 
 
@@ -19,5 +27,11 @@ def run(args: argparse.Namespace) -> int:
     rd = RunDir(args.run_dir)
     rd.config()  # a clear error when this is not a run directory
     with rd.session(create=False):
-        print(f"wrote {build_report(rd)}")
+        page = build_report(rd)
+    if args.json:
+        from .common import emit_json
+
+        emit_json({"run_dir": str(rd.root), "report_html": str(page)})
+    else:
+        print(f"wrote {page}")
     return 0

@@ -7,6 +7,7 @@ from typing import Any
 
 
 def add_parser(sub: Any) -> None:
+    from .common import add_json_flag, add_progress_flags
     from .config_flags import add_config_flags
 
     p = sub.add_parser(
@@ -18,7 +19,8 @@ def add_parser(sub: Any) -> None:
         "skipped.",
     )
     p.add_argument("--out", required=True, help="run directory")
-    p.add_argument("--no-progress", action="store_true")
+    add_progress_flags(p)
+    add_json_flag(p, "the rollouts files of the run")
     add_config_flags(p)
     p.set_defaults(func=run)
 
@@ -30,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from ..pipeline.rollouts import check_counts
     from ..pipeline.run_dir import RunDir
     from ..pipeline.stages import stage_rollouts
+    from .common import emit_json, say_for, show_progress
     from .config_flags import config_from_args
 
     rd = RunDir(Path(args.out))
@@ -39,7 +42,16 @@ def run(args: argparse.Namespace) -> int:
     with rd.session():  # the lock, and the output checked before any episode runs
         rd.write_config(cfg)
         n = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
-        bar = Bar(n * cfg.rollouts.shards, "rollouts", not args.no_progress)
-        stage_rollouts(rd, cfg, print, bar)
+        progress = show_progress(args)
+        bar = Bar(n * cfg.rollouts.shards, "rollouts", progress, force=progress)
+        stage_rollouts(rd, cfg, say_for(args), bar)
         bar.close()
+    if args.json:
+        files = [
+            str(rd.rollouts(sim, task, k))
+            for sim in cfg.simulators
+            for task in cfg.tasks
+            for k in cfg.calibration_sizes()
+        ]
+        emit_json({"run_dir": str(rd.root), "rollouts": files})
     return 0

@@ -2,8 +2,9 @@
 
     safechem-shield train --dataset demos.hdf5 --preset quick --members 5 --out ensemble.pt
 
-Settings come from the preset, then a JSON config file (`--config`), then the flags; any field
-of `BcRnnTrainConfig` can be set with `--set FIELD=VALUE` (VALUE parsed as JSON when it can be).
+Settings come from the preset, then a JSON or YAML config file (`--config`), then the flags;
+any field of `BcRnnTrainConfig` can be set with `--set FIELD=VALUE` (dotted for nested fields,
+VALUE parsed as JSON when it can be), applied last.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ from typing import Any
 
 from ..ensemble.config import PRESETS, train_config
 from ..errors import ConfigError
+from .common import add_json_flag, add_progress_flags, emit_json, show_progress
+from .config_flags import apply_sets, read_config_file
 
 
 def add_parser(sub: Any) -> None:
@@ -28,15 +31,17 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--dataset", required=True, type=Path, help="robomimic-layout .hdf5 file")
     p.add_argument("--out", required=True, type=Path, help="checkpoint to write (.pt)")
     p.add_argument("--preset", default="quick", choices=sorted(PRESETS), help="starting point")
-    p.add_argument("--members", type=int, default=None, help="ensemble size M")
-    p.add_argument("--epochs", type=int, default=None, help="training epochs")
-    p.add_argument("--seed", type=int, default=None, help="base seed")
-    p.add_argument("--device", default=None, help="'auto' (default), 'cpu', 'cuda', 'cuda:1'")
+    p.add_argument("--members", type=int, default=None, help="ensemble size M (the preset's)")
+    p.add_argument("--epochs", type=int, default=None, help="training epochs (the preset's)")
+    p.add_argument("--seed", type=int, default=None, help="base seed (the preset's)")
+    p.add_argument(
+        "--device", default=None, help="'auto', 'cpu', 'cuda', 'cuda:1' (the preset's: auto)"
+    )
     p.add_argument(
         "--strategy",
         default=None,
         choices=["auto", "sequential", "grouped", "processes"],
-        help="how members are trained (default: auto, from the benchmark)",
+        help="how members are trained (the preset's: auto, from the benchmark)",
     )
     p.add_argument(
         "--obs-keys",
@@ -44,16 +49,22 @@ def add_parser(sub: Any) -> None:
         help="JSON mapping of layout blocks to dataset keys, or @FILE.json, e.g. "
         '\'{"tcp_pose": ["robot0_eef_pos", "robot0_eef_quat[3,0,1,2]"]}\'',
     )
-    p.add_argument("--config", type=Path, default=None, help="JSON file of config fields")
+    p.add_argument(
+        "--config",
+        type=Path,
+        default=None,
+        help="JSON or YAML file of BcRnnTrainConfig fields (over the preset)",
+    )
     p.add_argument(
         "--set",
-        dest="overrides",
         action="append",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override any config field (repeatable), e.g. --set hidden_dim=128",
+        default=None,
+        metavar="KEY=VALUE",
+        help="override any config field by its dotted path (repeatable, applied last), e.g. "
+        "--set hidden_dim=128",
     )
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_progress_flags(p)
+    add_json_flag(p, "the checkpoint written and each member's final losses")
     p.set_defaults(func=run)
 
 
@@ -78,18 +89,7 @@ def build_config(args: argparse.Namespace) -> Any:
     """The validated `BcRnnTrainConfig` from preset, config file, flags and --set."""
     fields: dict[str, Any] = {}
     if args.config is not None:
-        data = _read_json_arg(f"@{args.config}", "--config")
-        if not isinstance(data, dict):
-            raise ConfigError(f"--config {args.config}: expected a JSON object of fields.")
-        fields.update(data)
-    for item in args.overrides:
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"--set {item!r}: expected FIELD=VALUE, e.g. --set hidden_dim=128")
-        try:
-            fields[key.strip()] = json.loads(raw)
-        except json.JSONDecodeError:
-            fields[key.strip()] = raw
+        fields.update(read_config_file(args.config))
     flags = {
         "n_members": args.members,
         "epochs": args.epochs,
@@ -100,6 +100,9 @@ def build_config(args: argparse.Namespace) -> Any:
     fields.update({k: v for k, v in flags.items() if v is not None})
     if args.obs_keys is not None:
         fields["obs_keys"] = _read_json_arg(args.obs_keys, "--obs-keys")
+    apply_sets(
+        fields, args.set, example="--set hidden_dim=128"
+    )  # last: --set wins over the file and the flags
     return train_config(args.preset, **fields)
 
 
@@ -119,7 +122,18 @@ def run(args: argparse.Namespace) -> int:
     require("torch", "torch")
     from ..ensemble.train import train_ensemble
 
-    result = train_ensemble(args.dataset, config, args.out, progress=not args.no_progress)
+    result = train_ensemble(args.dataset, config, args.out, progress=show_progress(args))
+    if args.json:
+        emit_json({
+            "checkpoint": str(result.checkpoint), "content_hash": result.content_hash,
+            "strategy": result.strategy, "device": str(result.device),
+            "seconds": result.seconds, "log_dir": str(result.log_dir),
+            "members": [
+                {"train_nll": row.get("train_nll"), "valid_nll": row.get("valid_nll")}
+                for row in result.final()
+            ],
+        })  # fmt: skip
+        return 0
     print(f"wrote {result.checkpoint} (content hash {result.content_hash})")
     print(f"strategy {result.strategy} on {result.device}, {result.seconds:.1f} s")
     for m, row in enumerate(result.final()):

@@ -144,9 +144,12 @@ def run_demo(
     *,
     say: Callable[[str], None] = print,
     progress: bool = True,
+    force_progress: bool = False,
     before: Callable[[], None] | None = None,
 ) -> EvaluationReport:
-    """rollouts -> calibrate -> evaluate -> report on `run` (after `before`, e.g. training)."""
+    """rollouts -> calibrate -> evaluate -> report on `run` (after `before`, e.g. training).
+
+    `progress` bars are drawn when stderr is a terminal, or anyway with `force_progress`."""
     from .progress_bar import Bar
 
     t0 = time.perf_counter()
@@ -154,14 +157,14 @@ def run_demo(
         before()
     run.write_config(cfg, say)
     n_ro = len(cfg.simulators) * len(cfg.tasks) * len(cfg.calibration_sizes())
-    bar = Bar(n_ro * cfg.rollouts.shards, "rollouts", progress)
+    bar = Bar(n_ro * cfg.rollouts.shards, "rollouts", progress, force_progress)
     stage_rollouts(run, cfg, say, bar)
     bar.close()
     stage_calibrate(run, cfg, say)
     from .evaluate import cell_specs
     from .stages import thresholds_of
 
-    bar = Bar(len(cell_specs(cfg, thresholds_of(run, cfg))), "evaluate", progress)
+    bar = Bar(len(cell_specs(cfg, thresholds_of(run, cfg))), "evaluate", progress, force_progress)
     report = stage_evaluate(run, cfg, say, bar)
     bar.close()
     build_report(run)

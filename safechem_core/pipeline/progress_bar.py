@@ -9,11 +9,12 @@ class Bar:
     """A tqdm progress bar when enabled and stderr is a terminal, else silent (a bar written
     into a pipe or a log file is noise); callable with an executor outcome."""
 
-    def __init__(self, total: int, desc: str, enabled: bool = True) -> None:
+    def __init__(self, total: int, desc: str, enabled: bool = True, force: bool = False) -> None:
+        """`force`: draw it even when stderr is not a terminal (the CLI's ``--progress``)."""
         import sys
 
         self._bar = None
-        if enabled and total > 0 and sys.stderr.isatty():
+        if enabled and total > 0 and (force or sys.stderr.isatty()):
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, desc=desc, leave=False, dynamic_ncols=True)

@@ -127,7 +127,7 @@ def test_config_file_and_obs_keys(dataset: Path, tmp_path: Path) -> None:
     ("extra", "message"),
     [
         (["--set", "hiden_dim=8"], "hiden_dim"),
-        (["--set", "nonsense"], "FIELD=VALUE"),
+        (["--set", "nonsense"], "KEY=VALUE"),
         (["--obs-keys", "{tcp_pose: 1}"], "--obs-keys: not valid JSON"),
         (["--obs-keys", '{"tcp_pose": ["eef"]}'], "available keys"),
         (["--members", "0"], "n_members"),
