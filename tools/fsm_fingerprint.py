@@ -9,7 +9,8 @@ What is hashed (sha256 of the raw float64 / int bytes, so one ulp anywhere chang
 * ``scene/<task>``: the MuJoCo scene of each task (``build_scene``, so ``add_fp3`` too), as
   the spec's XML and as every array of the compiled ``mjModel``;
 * ``pybullet/fp3``: the robot ``load_fp3`` builds (joint and dynamics info of every link,
-  the finger gear) and its joint states after 50 steps towards an offset target;
+  the finger gear) and its joint, finger and wrist-sensor states over 50 steps towards an
+  offset target;
 * ``demos/<task>``: 8 ``fsm-demo`` demonstrations per task collected in MuJoCo with
   ``collect_episodes`` (seed 0): their obs, actions, states and phases;
 * ``takeover/<task>/<seed>``: the ``fsm`` backup taking over mid-episode (8 envs, seeds 7
@@ -95,7 +96,11 @@ def pybullet_hash() -> str:
         for _ in range(50):
             robot.set_joint_targets(target, 0.04)
             robot.step()
-            states.append(np.asarray(robot.joint_positions(), dtype=float))
+            states.append(
+                np.concatenate(
+                    [robot.joint_positions(), robot.finger_positions(), robot.wrist_wrench()]
+                )
+            )
         return _sha(repr(info), np.stack(states))
     finally:
         p.disconnect(physicsClientId=client)

@@ -183,14 +183,53 @@ def add_fp3(
         # the kv = kp / 10 servos are far too stiff for explicit damping at dt ~ 2 ms
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
 
-    # joint ranges are in the spec's angle unit (MJCF's default is degrees)
-    angle = 180.0 / np.pi if spec.compiler.degree else 1.0
-
     base = spec.worldbody.add_body(name=f"{p}base", pos=list(base_pos), quat=list(base_quat))
     _add_geoms(base, d.base.collision, _RGBA_ARM)
+    joints, actuators, links, link7 = _add_arm(spec, d, base, p)
+    hand = link7.add_body(
+        name=f"{p}hand", pos=[0.0, 0.0, d.flange_d], quat=_quat_rot_z(d.hand_rot_z)
+    )
+    _set_inertial(hand, d.hand)
+    _add_geoms(hand, d.hand.collision, _RGBA_HAND)
+    flange = hand.add_site(name=f"{p}flange", quat=_quat_rot_z(-d.hand_rot_z), size=[0.01] * 3)
+    tcp = hand.add_site(name=f"{p}tcp", pos=[0.0, 0.0, d.tcp_offset], size=[0.005] * 3)
+    finger_bodies, finger_joints, pads = _add_fingers(spec, d, hand, p)
+    tendon, eq, grip = _add_gripper_drive(spec, d, finger_joints, p)
+    _add_wrist_sensors(spec, flange.name, p)
 
-    parent = base
+    return Fp3Handles(
+        prefix=p,
+        base_body=base.name,
+        link_bodies=tuple(links),
+        hand_body=hand.name,
+        finger_bodies=(finger_bodies[0], finger_bodies[1]),
+        joints=tuple(joints),
+        finger_joints=(finger_joints[0], finger_joints[1]),
+        actuators=tuple(actuators),
+        gripper_actuator=grip,
+        gripper_tendon=tendon,
+        finger_equality=eq,
+        tcp_site=tcp.name,
+        flange_site=flange.name,
+        wrist_force=f"{p}wrist_force",
+        wrist_torque=f"{p}wrist_torque",
+        pad_geoms=(pads[0], pads[1]),
+    )
+
+
+def _add_arm(
+    spec: mujoco.MjSpec, d: RobotDescription, base: mujoco.MjsBody, p: str
+) -> tuple[list[str], list[str], list[str], mujoco.MjsBody]:
+    """Links 1-7 on `base`, each with its hinge and position servo (the DH frames at q = 0).
+
+    Returns the joint, actuator and link body names, and link 7's body.
+    """
+    import mujoco
+
+    # joint ranges are in the spec's angle unit (MJCF's default is degrees)
+    angle = 180.0 / np.pi if spec.compiler.degree else 1.0
     joints, actuators, links = [], [], []
+    parent = base
     for i in range(7):
         alpha, a, dd = d.dh_alpha[i], d.dh_a[i], d.dh_d[i]
         # body frame at q = 0: RotX(alpha)·TransX(a)·TransZ(d) of the parent frame
@@ -228,14 +267,15 @@ def add_fp3(
         actuators.append(act.name)
         links.append(body.name)
         parent = body
+    return joints, actuators, links, parent
 
-    hand = parent.add_body(
-        name=f"{p}hand", pos=[0.0, 0.0, d.flange_d], quat=_quat_rot_z(d.hand_rot_z)
-    )
-    _set_inertial(hand, d.hand)
-    _add_geoms(hand, d.hand.collision, _RGBA_HAND)
-    flange = hand.add_site(name=f"{p}flange", quat=_quat_rot_z(-d.hand_rot_z), size=[0.01] * 3)
-    tcp = hand.add_site(name=f"{p}tcp", pos=[0.0, 0.0, d.tcp_offset], size=[0.005] * 3)
+
+def _add_fingers(
+    spec: mujoco.MjSpec, d: RobotDescription, hand: mujoco.MjsBody, p: str
+) -> tuple[list[str], list[str], list[str]]:
+    """The two fingers on `hand`, a body, a slide joint and a pad geom each; their names
+    (bodies, joints, pads)."""
+    import mujoco
 
     f = d.fingers
     finger_bodies, finger_joints, pads = [], [], []
@@ -273,7 +313,17 @@ def add_fp3(
         finger_bodies.append(fb.name)
         finger_joints.append(f"{p}finger_{side}")
         pads.append(pad.name)
+    return finger_bodies, finger_joints, pads
 
+
+def _add_gripper_drive(
+    spec: mujoco.MjSpec, d: RobotDescription, finger_joints: list[str], p: str
+) -> tuple[str, str, str]:
+    """The width tendon, the equality that keeps the fingers equal and the gripper servo;
+    their names (tendon, equality, actuator)."""
+    import mujoco
+
+    f = d.fingers
     tendon = spec.add_tendon(name=f"{p}gripper_width")
     for jname in finger_joints:
         tendon.wrap_joint(jname, 1.0)
@@ -292,6 +342,12 @@ def add_fp3(
     grip.ctrlrange = [0.0, f.max_width]
     grip.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
     grip.forcerange = [-f.grasp_force, f.grasp_force]
+    return tendon.name, eq.name, grip.name
+
+
+def _add_wrist_sensors(spec: mujoco.MjSpec, flange_site: str, p: str) -> None:
+    """Force and torque sensors at the flange site (what the hand exerts on link 7)."""
+    import mujoco
 
     for kind, sensor_type in (
         ("force", mujoco.mjtSensor.mjSENS_FORCE),
@@ -301,27 +357,8 @@ def add_fp3(
             name=f"{p}wrist_{kind}",
             type=sensor_type,
             objtype=mujoco.mjtObj.mjOBJ_SITE,
-            objname=flange.name,
+            objname=flange_site,
         )
-
-    return Fp3Handles(
-        prefix=p,
-        base_body=base.name,
-        link_bodies=tuple(links),
-        hand_body=hand.name,
-        finger_bodies=(finger_bodies[0], finger_bodies[1]),
-        joints=tuple(joints),
-        finger_joints=(finger_joints[0], finger_joints[1]),
-        actuators=tuple(actuators),
-        gripper_actuator=grip.name,
-        gripper_tendon=tendon.name,
-        finger_equality=eq.name,
-        tcp_site=tcp.name,
-        flange_site=flange.name,
-        wrist_force=f"{p}wrist_force",
-        wrist_torque=f"{p}wrist_torque",
-        pad_geoms=(pads[0], pads[1]),
-    )
 
 
 def build_robot_spec(

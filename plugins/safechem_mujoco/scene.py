@@ -94,19 +94,9 @@ def _look_at_quat(eye: Sequence[float], target: Sequence[float]) -> list[float]:
     return [float(v) for v in quat_from_matrix(np.stack([x, y, z], axis=-1))]
 
 
-def build_scene(
-    task: TaskSpec,
-    description: RobotDescription | None = None,
-    *,
-    timestep_s: float = 0.002,
-) -> tuple[mujoco.MjSpec, SceneHandles]:
-    """The spec of one env of `task`; fixtures and object sit at their defaults until reset."""
-    mj = require("mujoco", "mujoco")
-    spec = mj.MjSpec()
-    spec.modelname = f"safechem_{task.name}"
-    spec.compiler.degree = False
-    spec.option.timestep = timestep_s
-    spec.option.integrator = mj.mjtIntegrator.mjINT_IMPLICITFAST
+def _add_bench(spec: mujoco.MjSpec, task: TaskSpec) -> None:
+    """The table, the floor and two lights."""
+    import mujoco as mj
 
     world = spec.worldbody
     t = task.table
@@ -129,12 +119,13 @@ def build_scene(
     world.add_light(name="key", pos=[0.6, -0.8, 2.0], dir=[-0.2, 0.4, -1.0], castshadow=False)
     world.add_light(name="fill", pos=[-0.5, 0.8, 2.0], dir=[0.4, -0.3, -1.0], castshadow=False)
 
-    robot = add_fp3(spec, description)
-    start = _add_fixture(spec, "start_fixture", task.start_fixture)
-    goal = _add_fixture(spec, "goal_fixture", task.goal_fixture) if task.goal_fixture else None
+
+def _add_object(spec: mujoco.MjSpec, task: TaskSpec, timestep_s: float) -> None:
+    """The glassware: a free cylinder body ``object`` (joint ``object_free``)."""
+    import mujoco as mj
 
     obj = task.object
-    body = world.add_body(name="object", pos=[0.5, 0.0, 0.5])
+    body = spec.worldbody.add_body(name="object", pos=[0.5, 0.0, 0.5])
     body.add_freejoint(name="object_free")
     body.add_geom(
         name="object",
@@ -151,10 +142,10 @@ def build_scene(
         solref=[2.0 * timestep_s, 1.0],
     )
 
-    for name, (eye, target) in CAMERAS.items():
-        world.add_camera(
-            name=name, pos=list(eye), quat=_look_at_quat(eye, target), fovy=CAMERA_FOVY_DEG
-        )
+
+def _add_state_sensors(spec: mujoco.MjSpec, robot: Fp3Handles) -> None:
+    """The sensors of `STATE_SENSORS`, in that order."""
+    import mujoco as mj
 
     site, bodyobj = mj.mjtObj.mjOBJ_SITE, mj.mjtObj.mjOBJ_BODY
     for name, stype, otype, oname in (
@@ -192,6 +183,32 @@ def build_scene(
             refname="object",
             intprm=[1 << found, 1, 1],  # dataspec: found; reduce: mindist; num: 1
         )
+
+
+def build_scene(
+    task: TaskSpec,
+    description: RobotDescription | None = None,
+    *,
+    timestep_s: float = 0.002,
+) -> tuple[mujoco.MjSpec, SceneHandles]:
+    """The spec of one env of `task`; fixtures and object sit at their defaults until reset."""
+    mj = require("mujoco", "mujoco")
+    spec = mj.MjSpec()
+    spec.modelname = f"safechem_{task.name}"
+    spec.compiler.degree = False
+    spec.option.timestep = timestep_s
+    spec.option.integrator = mj.mjtIntegrator.mjINT_IMPLICITFAST
+
+    _add_bench(spec, task)
+    robot = add_fp3(spec, description)
+    start = _add_fixture(spec, "start_fixture", task.start_fixture)
+    goal = _add_fixture(spec, "goal_fixture", task.goal_fixture) if task.goal_fixture else None
+    _add_object(spec, task, timestep_s)
+    for name, (eye, target) in CAMERAS.items():
+        spec.worldbody.add_camera(
+            name=name, pos=list(eye), quat=_look_at_quat(eye, target), fovy=CAMERA_FOVY_DEG
+        )
+    _add_state_sensors(spec, robot)
     return spec, SceneHandles(
         robot=robot,
         object_body="object",
