@@ -242,20 +242,7 @@ def load_fp3(
     """
     p = require("pybullet", "pybullet")
     d = description if description is not None else load_description()
-    w, x, y, z = (float(v) for v in np.asarray(base_quat, dtype=float))
-    with tempfile.TemporaryDirectory(prefix="safechem_urdf_") as tmp:
-        path = os.path.join(tmp, f"{d.name}.urdf")
-        write_urdf(d, path)
-        body = p.loadURDF(
-            path,
-            basePosition=[float(v) for v in np.asarray(base_pos, dtype=float)],
-            baseOrientation=[x, y, z, w],
-            useFixedBase=True,
-            flags=p.URDF_USE_INERTIA_FROM_FILE,
-            physicsClientId=client_id,
-        )
-    if body < 0:
-        raise SimulationError(f"PyBullet could not load the URDF generated from {d.name!r}")
+    body = _load_urdf(p, client_id, d, base_pos, base_quat)
     joints: dict[str, int] = {}
     links: dict[str, int] = {"base": -1}
     for j in range(p.getNumJoints(body, physicsClientId=client_id)):
@@ -280,6 +267,38 @@ def load_fp3(
         _p=p,
         gravity_compensation=gravity_compensation,
     )
+    _set_up_gravity_lift(p, robot)
+    _set_up_fingers(p, robot)
+    p.enableJointForceTorqueSensor(body, robot.wrist_joint_index, True, physicsClientId=client_id)
+    robot.reset(d.home, d.fingers.max_width)
+    return robot
+
+
+def _load_urdf(
+    p: Any, client_id: int, d: RobotDescription, base_pos: ArrayLike, base_quat: ArrayLike
+) -> int:
+    """Write `d`'s URDF to a private temporary directory and load it (fixed base); the body."""
+    w, x, y, z = (float(v) for v in np.asarray(base_quat, dtype=float))
+    with tempfile.TemporaryDirectory(prefix="safechem_urdf_") as tmp:
+        path = os.path.join(tmp, f"{d.name}.urdf")
+        write_urdf(d, path)
+        body = p.loadURDF(
+            path,
+            basePosition=[float(v) for v in np.asarray(base_pos, dtype=float)],
+            baseOrientation=[x, y, z, w],
+            useFixedBase=True,
+            flags=p.URDF_USE_INERTIA_FROM_FILE,
+            physicsClientId=client_id,
+        )
+    if body < 0:
+        raise SimulationError(f"PyBullet could not load the URDF generated from {d.name!r}")
+    return int(body)
+
+
+def _set_up_gravity_lift(p: Any, robot: PybulletRobot) -> None:
+    """The upward force on each arm link that `PybulletRobot.apply_gravity_compensation`
+    applies: its weight under the client's gravity now."""
+    client_id, body = robot.client_id, robot.body_id
     params = p.getPhysicsEngineParameters(physicsClientId=client_id)
     gravity = np.array([params[f"gravityAcceleration{axis}"] for axis in "XYZ"])
     # the arm links only: the hand and fingers hang on the wrist joint, so its reaction (the
@@ -291,6 +310,11 @@ def load_fp3(
         mass = p.getDynamicsInfo(body, link, physicsClientId=client_id)[0]
         robot._links.append(link)
         robot._lift.append((-mass * gravity).tolist())
+
+
+def _set_up_fingers(p: Any, robot: PybulletRobot) -> None:
+    """Pad friction and a compliant contact on both fingers, geared to equal openings."""
+    client_id, body, d = robot.client_id, robot.body_id, robot.description
     # the fingers are one link each in PyBullet: pad friction for the whole finger, and a
     # compliant contact (see PAD_CONTACT_STIFFNESS)
     for link in robot.finger_indices.tolist():
@@ -318,6 +342,3 @@ def load_fp3(
     # gear ratio −1 keeps q_left = q_right (both open positive), like MuJoCo's equality
     p.changeConstraint(gear, gearRatio=-1, erp=0.1, maxForce=d.fingers.grasp_force,
                        physicsClientId=client_id)  # fmt: skip
-    p.enableJointForceTorqueSensor(body, robot.wrist_joint_index, True, physicsClientId=client_id)
-    robot.reset(d.home, d.fingers.max_width)
-    return robot
