@@ -8,7 +8,7 @@ import pytest
 
 from safechem_core.cli import main
 
-SMALL = ["--rollouts", "30", "--groups", "1", "--episodes", "6", "--n-envs", "6",
+SMALL = ["--rollout-episodes", "30", "--groups", "1", "--episodes", "6", "--n-envs", "6",
          "--thresholds", "none,0.9", "--no-progress"]  # fmt: skip
 
 
@@ -17,7 +17,7 @@ def test_demo_takes_a_yaml_config_set_overrides_and_a_switcher(tmp_path, capsys)
     cfg = tmp_path / "run.yaml"
     cfg.write_text("grid:\n  windows: [10]\n  n_peaks: [2, 4]\n", encoding="utf-8")
     run = tmp_path / "run"
-    argv = ["demo", "--sim", "toy", "--out", str(run), *SMALL, "--config", str(cfg),
+    argv = ["demo", "--sims", "toy", "--out", str(run), *SMALL, "--config", str(cfg),
             "--switcher-config", '{"burn_in": 2}',
             "--set", "evaluation.backup_only=false"]  # fmt: skip
     assert main(argv) == 0
@@ -42,7 +42,7 @@ def test_calibrate_grid_takes_the_config_flags_and_says_when_the_config_changes(
     tmp_path, capsys
 ) -> None:
     run = tmp_path / "run"
-    assert main(["demo", "--sim", "toy", "--out", str(run), *SMALL]) == 0
+    assert main(["demo", "--sims", "toy", "--out", str(run), *SMALL]) == 0
     capsys.readouterr()
     assert main(["calibrate", str(run), "--grid", "--set", "grid.n_peaks=[2, 3]"]) == 0
     out = capsys.readouterr().out

@@ -32,7 +32,7 @@ def _cli(*argv: str, env: dict[str, str] | None = None) -> subprocess.CompletedP
     ("argv", "says"),
     [
         (("calibrate", "/nonexistent/rollouts.npz"), "/nonexistent/rollouts.npz: file not found"),
-        (("demo", "--sim", "toy", "--sizes", "1,x"), "--sizes '1,x'"),
+        (("demo", "--sims", "toy", "--sizes", "1,x"), "--sizes '1,x'"),
         (("no-such-command",), "invalid choice: 'no-such-command'"),
     ],
 )

@@ -15,7 +15,7 @@ from safechem_core.cli import main
 def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
     run = tmp_path / "run"
     flags = [
-        "--rollouts",
+        "--rollout-episodes",
         "30",
         "--groups",
         "2",
@@ -27,7 +27,7 @@ def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
         "none,0.9",
         "--no-progress",
     ]
-    assert main(["demo", "--sim", "toy", "--out", str(run), *flags]) == 0
+    assert main(["demo", "--sims", "toy", "--out", str(run), *flags]) == 0
     out = capsys.readouterr().out
     assert "success rate %" in out and "safety violations %" in out
     for rel in (
@@ -67,9 +67,9 @@ def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
 @pytest.mark.usefixtures("host")
 def test_demo_twice_with_the_same_seeds_gives_identical_reports(tmp_path) -> None:
     flags = [
-        "--sim",
+        "--sims",
         "toy",
-        "--rollouts",
+        "--rollout-episodes",
         "20",
         "--groups",
         "2",
