@@ -318,3 +318,35 @@ def test_bridge_listen_takes_a_config_file_and_set(tmp_path: Path) -> None:
     assert (cfg.port, cfg.timeout_s, cfg.host) == (9001, 0.25, "127.0.0.1")
     args = build_parser().parse_args(["bridge-listen", "--config", str(f), "--port", "9002"])
     assert _config(args).port == 9002  # a flag beats the file
+
+
+# --- --config / --set on demos ---------------------------------------------------------------
+
+
+def test_demos_settings_are_defaults_then_config_then_flags_then_set(tmp_path: Path) -> None:
+    from safechem_core.cli.demos_cmd import settings
+
+    f = tmp_path / "demos.yaml"
+    f.write_text("simulator: toy\ntask: toy\nn_demos: 2\nseed: 5\npolicy: toy\n", encoding="utf-8")
+    args = build_parser().parse_args(["demos", "--out", "x.hdf5", "--config", str(f),
+                                      "--seed", "7", "--set", "n_envs=2"])  # fmt: skip
+    cfg = settings(args)
+    assert (cfg.simulator, cfg.n_demos, cfg.seed, cfg.n_envs, cfg.workers) == ("toy", 2, 7, 2, 1)
+
+
+@pytest.mark.usefixtures("host")
+def test_demos_from_a_config_file_with_json_output(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("h5py")
+    f = tmp_path / "demos.json"
+    f.write_text('{"simulator": "toy", "task": "toy", "n_demos": 2, "policy": "toy", '
+                 '"n_envs": 2}', encoding="utf-8")  # fmt: skip
+    out = tmp_path / "d.hdf5"
+    assert main(["demos", "--config", str(f), "--out", str(out), "--json"]) == 0
+    record = json.loads(capsys.readouterr().out)
+    assert record["n_demos"] == 2 and record["path"] == str(out) and out.is_file()
+    f.write_text('{"simulator": "toy", "task": "toy", "n_demo": 2}', encoding="utf-8")
+    assert main(["demos", "--config", str(f), "--out", str(tmp_path / "e.hdf5")]) == 2
+    err = capsys.readouterr().err
+    assert "n_demo" in err and "Traceback" not in err

@@ -242,9 +242,9 @@ def test_stale_temporaries_are_removed_on_start(work: Path) -> None:
 
 
 def test_demo_count_above_the_bound_is_refused(work: Path) -> None:
-    proc = cli("demos", "--sim", "toy", "--task", "toy", "-n", "1000000000", "--out", "d.hdf5",
-               cwd=work)  # fmt: skip
-    refused(proc, "-n 1000000000 exceeds the bound 20000")
+    proc = cli("demos", "--sims", "toy", "--tasks", "toy", "--demos", "1000000000", "--out",
+               "d.hdf5", cwd=work)  # fmt: skip
+    refused(proc, "--demos 1000000000 exceeds the bound 20000")
 
 
 def test_rollout_count_above_the_bound_is_refused(work: Path) -> None:
