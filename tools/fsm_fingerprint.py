@@ -17,7 +17,11 @@ What is hashed (sha256 of the raw float64 / int bytes, so one ulp anywhere chang
   and 8, handover after 10-250 steps) from states the demonstrator reached with a smooth
   random joint offset and random gripper flips (the perturbation of
   ``safechem_fsm.trials.run_takeover``): every step's obs and action, and the backup's
-  phases and unrecoverable reasons.
+  phases and unrecoverable reasons;
+* ``runner/<task>/record=<bool>``: ``pipeline.runner.run_episodes`` over 7 seeds in 4 MuJoCo
+  envs (so slots refill), with the simulator raising once mid-run (the fault path), driven
+  by the demonstrator alone and wrapped to report a sigma2, member actions, a switch and a
+  fault: every field of every `EpisodeResult`, the progress calls and the step count.
 """
 
 from __future__ import annotations
@@ -164,6 +168,89 @@ def takeover_hash(task: str, n_envs: int = 8, seed: int = 7) -> str:
     return _sha(*parts)
 
 
+class _FakeEnsemble:
+    """A `Policy` around the demonstrator that also reports a sigma2, member actions, a switch
+    and a fault, so that `run_episodes` records every field."""
+
+    estimator_s = 0.0
+
+    def __init__(self, backup: Any) -> None:
+        self.backup = backup
+
+    def reset(self, n_envs: Any = None, mask: Any = None, seeds: Any = None) -> None:
+        self.backup.reset(n_envs=n_envs, mask=mask)
+        self.estimator_s += 0.001
+
+    def act(self, obs: np.ndarray, state: Any) -> Any:
+        from safechem_core.pipeline.runner import StepOut
+
+        out = self.backup.act(state, obs, np.ones(state.n_envs, dtype=bool))
+        a = np.asarray(out.action)
+        n = state.n_envs
+        switched = a[:, 7] < 0.04
+        return StepOut(
+            a,
+            sigma2=a[:, :7] ** 2,
+            member_actions=np.stack([a, a + 1.0]),
+            switched=switched,
+            switch_step=np.where(switched, 3, -1),
+            fault=["closed" if f else None for f in switched[:n]],
+        )
+
+
+class _FlakyEnv:
+    """A `TaskEnv` wrapper whose `step` raises once, at call `fail_at`."""
+
+    def __init__(self, env: Any, fail_at: int) -> None:
+        self.env, self.fail_at, self.calls = env, fail_at, 0
+        self.n_envs, self.seeds_per_env = env.n_envs, env.seeds_per_env
+
+    def reset(self, **kw: Any) -> Any:
+        return self.env.reset(**kw)
+
+    def task_state(self) -> Any:
+        return self.env.task_state()
+
+    def step(self, action: np.ndarray) -> Any:
+        self.calls += 1
+        if self.calls == self.fail_at:
+            raise RuntimeError("flaky")
+        return self.env.step(action)
+
+
+def runner_hash(task: str, record: bool) -> str:
+    """`run_episodes` on MuJoCo: 4 envs, 7 seeds (slots refill), one simulator fault."""
+    from safechem_core import create, make_env
+    from safechem_core.pipeline.runner import BackupPolicy, Timings, run_episodes
+
+    seeds = [11, 12, 13, 14, 15, 16, 17]
+    parts: list[Any] = []
+    for policy_kind in ("backup", "fake"):
+        env = make_env("mujoco", task, n_envs=4, max_episode_steps=400)
+        flaky = _FlakyEnv(env, fail_at=300)
+        backup = create("backup", "fsm-demo")
+        policy: Any = BackupPolicy(backup) if policy_kind == "backup" else _FakeEnsemble(backup)
+        done: list[int] = []
+        tm = Timings()
+        results = run_episodes(
+            flaky,  # type: ignore[arg-type]
+            policy,
+            seeds,
+            record=record,
+            trace_seeds=(12, 16),
+            progress=done.append,
+            timings=tm,
+        )
+        parts += [done, tm.steps, policy.estimator_s > 0, flaky.calls]
+        for r in results:
+            parts += [r.seed, r.success, r.violation_kind, r.length, r.switched, r.switch_step]
+            parts.append(r.fault)
+            for arr in (r.obs, r.actions, r.sigma2, r.member_actions, r.rewards, r.states):
+                parts.append(None if arr is None else np.asarray(arr))
+        env.close()
+    return _sha(*parts)
+
+
 def fingerprint(sections: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if "scene" in sections:
@@ -176,6 +263,10 @@ def fingerprint(sections: list[str]) -> dict[str, Any]:
             for seed in (7, 8):
                 out[f"takeover/{task}/{seed}"] = takeover_hash(task, seed=seed)
         print("takeovers went through: " + ", ".join(sorted(VISITED)), file=sys.stderr)
+    if "runner" in sections:
+        for task in ("lift", "insertion"):
+            for record in (True, False):
+                out[f"runner/{task}/record={record}"] = runner_hash(task, record)
     if "demos" in sections:
         for task in TASKS:
             out[f"demos/{task}"] = demo_hash(task)
@@ -188,8 +279,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", type=Path, help="compare with the hashes in this JSON file")
     parser.add_argument(
         "--sections",
-        default="scene,pybullet,takeover,demos",
-        help="comma-separated subset of scene, pybullet, takeover, demos",
+        default="scene,pybullet,takeover,runner,demos",
+        help="comma-separated subset of scene, pybullet, takeover, runner, demos",
     )
     args = parser.parse_args(argv)
     got = fingerprint(args.sections.split(","))
