@@ -242,96 +242,28 @@ def run_episodes(
     """
     n = env.n_envs
     tm = timings if timings is not None else Timings()
-    results: list[EpisodeResult | None] = [None] * len(seeds)
-    slots = [_Slot() for _ in range(n)]
-    traced = set(int(s) for s in trace_seeds)
-    next_ep = 0
-    first: dict[int, int] = {}
-    for j in range(n):
-        next_ep = _assign_next(slots[j], next_ep, len(seeds))
-        first[j] = _slot_seed(slots[j], seeds)
+    run = _Run(seeds, [_Slot() for _ in range(n)], record, {int(s) for s in trace_seeds}, progress)
+    first = {j: run.assign_next(s) for j, s in enumerate(run.slots)}
     t0 = time.perf_counter()
     obs = reset_slots(env, first)
     policy.reset(n_envs=n, seeds=first)
     tm.reset_s += time.perf_counter() - t0
-    done_count = 0
     est0 = policy.estimator_s
-    while any(s.episode >= 0 for s in slots):
+    while any(s.episode >= 0 for s in run.slots):
         t1 = time.perf_counter()
         state = env.task_state()
         out = policy.act(obs, state)
         t2 = time.perf_counter()
-        action = np.asarray(out.action, dtype=np.float64)
-        idle = np.array([s.episode < 0 for s in slots])
-        if idle.any():  # hold idle envs where they are
-            action = action.copy()
-            action[idle, :7] = state.joint_pos[idle]
-            action[idle, 7] = state.finger_pos[idle].sum(axis=1)
-        rows = _state_rows(state, action, slots, seeds) if record else np.empty((n, 0))
-        for j, s in enumerate(slots):
-            if s.episode < 0:
-                continue
-            if record:
-                s.obs.append(obs[j].copy())
-                s.actions.append(action[j].copy())
-                s.states.append(rows[j])
-                if out.sigma2 is not None:
-                    s.sigma2.append(np.asarray(out.sigma2[j]).copy())
-                if out.member_actions is not None:
-                    s.members.append(np.asarray(out.member_actions[:, j]).copy())
-            elif out.sigma2 is not None and int(seeds[s.episode]) in traced:
-                s.trace.append(np.asarray(out.sigma2[j]).copy())
+        action = run.hold_idle(np.asarray(out.action, dtype=np.float64), state)
+        run.record_step(obs, action, out, state)
         t3 = time.perf_counter()
         try:
             obs, reward, terminated, truncated, info = env.step(action)
         except Exception as exc:  # the simulator failed: fault these episodes, go on
-            obs, next_ep = _fault_running(
-                env,
-                policy,
-                slots,
-                seeds,
-                results,
-                next_ep,
-                out,
-                f"simulator raised {type(exc).__name__}: {exc}",
-                record,
-            )
-            done_count = sum(r is not None for r in results)
-            if progress is not None:
-                progress(done_count)
+            obs = run.fault(env, policy, out, f"simulator raised {type(exc).__name__}: {exc}")
             continue
         t4 = time.perf_counter()
-        success = np.asarray(info.get("success", np.zeros(n, bool)), dtype=bool)
-        violation = np.asarray(info.get("safety_violation", np.zeros(n, bool)), dtype=bool)
-        kinds = list(info.get("violation_kind", [None] * n))
-        done = np.asarray(terminated, bool) | np.asarray(truncated, bool) | success | violation
-        refill: dict[int, int] = {}
-        for j, s in enumerate(slots):
-            if s.episode < 0:
-                continue
-            s.steps += 1
-            if record:
-                s.rewards.append(float(reward[j]))
-            if not done[j]:
-                continue
-            ep = s.episode
-            results[ep] = _finish(
-                s,
-                int(seeds[ep]),
-                bool(success[j]),
-                (kinds[j] or "violation") if violation[j] else None,
-                s.steps,
-                out,
-                j,
-                record,
-            )
-            done_count += 1
-            if progress is not None:
-                progress(done_count)
-            s.clear()
-            next_ep = _assign_next(s, next_ep, len(seeds))
-            if s.episode >= 0:
-                refill[j] = _slot_seed(s, seeds)
+        refill = run.end_step(out, reward, terminated, truncated, info)
         t5 = time.perf_counter()
         if refill:
             obs = reset_slots(env, refill)
@@ -345,8 +277,123 @@ def run_episodes(
         tm.other_s += (t3 - t2) + (t5 - t4)
         tm.steps += 1
     tm.estimator_s += policy.estimator_s - est0
-    assert all(r is not None for r in results)
-    return [r for r in results if r is not None]
+    assert all(r is not None for r in run.results)
+    return [r for r in run.results if r is not None]
+
+
+@dataclass
+class _Run:
+    """The bookkeeping of one `run_episodes` call: which slot runs which episode, what each
+    records, and the results in seed order."""
+
+    seeds: Sequence[int]
+    slots: list[_Slot]
+    record: bool
+    traced: set[int]
+    progress: Any
+    results: list[EpisodeResult | None] = field(default_factory=list)
+    next_ep: int = 0
+    done_count: int = 0
+
+    def __post_init__(self) -> None:
+        self.results = [None] * len(self.seeds)
+
+    def assign_next(self, s: _Slot) -> int:
+        """Give slot `s` the next episode (idle when none is left); the seed to reset it with."""
+        self.next_ep = _assign_next(s, self.next_ep, len(self.seeds))
+        return _slot_seed(s, self.seeds)
+
+    def hold_idle(self, action: np.ndarray, state: TaskState) -> np.ndarray:
+        """`action` `(n, 8)` with idle slots holding where they are (a copy if any is idle)."""
+        idle = np.array([s.episode < 0 for s in self.slots])
+        if idle.any():
+            action = action.copy()
+            action[idle, :7] = state.joint_pos[idle]
+            action[idle, 7] = state.finger_pos[idle].sum(axis=1)
+        return action
+
+    def record_step(
+        self, obs: np.ndarray, action: np.ndarray, out: StepOut, state: TaskState
+    ) -> None:
+        """Keep this step's records in each running slot (sigma2 only for traced seeds
+        unless recording)."""
+        record, slots, seeds = self.record, self.slots, self.seeds
+        rows = _state_rows(state, action, slots, seeds) if record else np.empty((len(slots), 0))
+        for j, s in enumerate(slots):
+            if s.episode < 0:
+                continue
+            if record:
+                s.obs.append(obs[j].copy())
+                s.actions.append(action[j].copy())
+                s.states.append(rows[j])
+                if out.sigma2 is not None:
+                    s.sigma2.append(np.asarray(out.sigma2[j]).copy())
+                if out.member_actions is not None:
+                    s.members.append(np.asarray(out.member_actions[:, j]).copy())
+            elif out.sigma2 is not None and int(seeds[s.episode]) in self.traced:
+                s.trace.append(np.asarray(out.sigma2[j]).copy())
+
+    def end_step(
+        self,
+        out: StepOut,
+        reward: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        info: dict[str, Any],
+    ) -> dict[int, int]:
+        """Count the step in each running slot and finish the episodes that ended; the slots
+        to refill, with their next episode's seed."""
+        n = len(self.slots)
+        success = np.asarray(info.get("success", np.zeros(n, bool)), dtype=bool)
+        violation = np.asarray(info.get("safety_violation", np.zeros(n, bool)), dtype=bool)
+        kinds = list(info.get("violation_kind", [None] * n))
+        done = np.asarray(terminated, bool) | np.asarray(truncated, bool) | success | violation
+        refill: dict[int, int] = {}
+        for j, s in enumerate(self.slots):
+            if s.episode < 0:
+                continue
+            s.steps += 1
+            if self.record:
+                s.rewards.append(float(reward[j]))
+            if not done[j]:
+                continue
+            ep = s.episode
+            self.results[ep] = _finish(
+                s,
+                int(self.seeds[ep]),
+                bool(success[j]),
+                (kinds[j] or "violation") if violation[j] else None,
+                s.steps,
+                out,
+                j,
+                self.record,
+            )
+            self.done_count += 1
+            if self.progress is not None:
+                self.progress(self.done_count)
+            s.clear()
+            seed = self.assign_next(s)
+            if s.episode >= 0:
+                refill[j] = seed
+        return refill
+
+    def fault(self, env: TaskEnv, policy: Policy, out: StepOut, reason: str) -> np.ndarray:
+        """The simulator raised: fault every running episode, refill every slot; the obs."""
+        obs, self.next_ep = _fault_running(
+            env,
+            policy,
+            self.slots,
+            self.seeds,
+            self.results,
+            self.next_ep,
+            out,
+            reason,
+            self.record,
+        )
+        self.done_count = sum(r is not None for r in self.results)
+        if self.progress is not None:
+            self.progress(self.done_count)
+        return obs
 
 
 def _state_rows(
