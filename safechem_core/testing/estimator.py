@@ -123,7 +123,19 @@ def check_estimator(
     for out in first:
         _check_output(est, out, n_envs)
 
-    # determinism: the same inputs after reset give the same outputs, in a fresh instance too
+    _check_determinism(est, make, seq, first)
+    if n_envs >= 2:
+        _check_masked_reset(est, seq, first, n_envs)
+    _check_bad_input(est, n_envs)
+
+
+def _check_determinism(
+    est: UncertaintyEstimator,
+    make: Callable[[], UncertaintyEstimator],
+    seq: np.ndarray,
+    first: list[EstimatorOutput],
+) -> None:
+    """The same inputs after reset give the same outputs, in a fresh instance too."""
     again = _run(est, seq)
     other = _run(make(), seq)
     for a, b, c in zip(first, again, other):
@@ -140,35 +152,40 @@ def check_estimator(
                 "seed or load the members deterministically",
             )
 
-    # per-env reset: env 0 restarts, the others carry on
-    if n_envs >= 2:
-        est.reset(n_envs=n_envs)
-        for o in seq[:-1]:
-            est.predict(o)
-        mask = np.zeros(n_envs, dtype=bool)
-        mask[0] = True
-        est.reset(mask=mask)
-        out = est.predict(seq[0])
-        if not np.allclose(out.action[0], first[0].action[0], rtol=1e-6, atol=1e-9):
-            fail(
-                est,
-                "after reset(mask=[True, ...]) env 0 did not behave like a fresh episode",
-                "reset the recurrent state of the masked envs",
-            )
-        cont = _run(est, seq)[-1]  # reference: an uninterrupted run
-        est.reset(n_envs=n_envs)
-        for o in seq[:-1]:
-            est.predict(o)
-        est.reset(mask=mask)
-        out = est.predict(seq[-1])
-        if not np.allclose(out.action[1:], cont.action[1:], rtol=1e-6, atol=1e-9):
-            fail(
-                est,
-                "reset(mask=[True, False, ...]) changed the envs outside the mask",
-                "reset only the masked envs' recurrent state",
-            )
 
-    # bad input is an error, not garbage
+def _check_masked_reset(
+    est: UncertaintyEstimator, seq: np.ndarray, first: list[EstimatorOutput], n_envs: int
+) -> None:
+    """Per-env reset: env 0 restarts, the others carry on."""
+    est.reset(n_envs=n_envs)
+    for o in seq[:-1]:
+        est.predict(o)
+    mask = np.zeros(n_envs, dtype=bool)
+    mask[0] = True
+    est.reset(mask=mask)
+    out = est.predict(seq[0])
+    if not np.allclose(out.action[0], first[0].action[0], rtol=1e-6, atol=1e-9):
+        fail(
+            est,
+            "after reset(mask=[True, ...]) env 0 did not behave like a fresh episode",
+            "reset the recurrent state of the masked envs",
+        )
+    cont = _run(est, seq)[-1]  # reference: an uninterrupted run
+    est.reset(n_envs=n_envs)
+    for o in seq[:-1]:
+        est.predict(o)
+    est.reset(mask=mask)
+    out = est.predict(seq[-1])
+    if not np.allclose(out.action[1:], cont.action[1:], rtol=1e-6, atol=1e-9):
+        fail(
+            est,
+            "reset(mask=[True, False, ...]) changed the envs outside the mask",
+            "reset only the masked envs' recurrent state",
+        )
+
+
+def _check_bad_input(est: UncertaintyEstimator, n_envs: int) -> None:
+    """Bad input is an error (with a message), not garbage."""
     est.reset(n_envs=n_envs)
     try:
         est.predict(np.zeros((n_envs, OBS_DIM - 1)))
