@@ -422,6 +422,35 @@ def _copy_traces(src_dir: Path, dst_dir: Path, cell_id: str) -> None:
             shutil.copyfile(src, tmp)
 
 
+def _run_cells(
+    cfg: PipelineConfig,
+    thresholds: ThresholdsSource,
+    cell_dir: Path,
+    reuse: Sequence[str | os.PathLike[str]],
+    progress: Callable[[Any], None] | None,
+) -> tuple[list[dict[str, Any]], dict[str, CellResult], dict[str, str]]:
+    """Run (or reuse) every cell of the sweep: the grid, then the random-trigger cells that
+    need the hybrid cells' switch steps. Returns the specs, the results by cell id and the
+    errors by cell id."""
+    specs = cell_specs(cfg, thresholds)
+    have: dict[str, CellResult] = {}
+    errors = _run_specs(cfg, specs, cell_dir, reuse, have, progress)
+    if cfg.evaluation.random_trigger:  # phase 2: needs the hybrid cells' switch steps
+        randoms = random_specs(specs, have)
+        errors.update(
+            _run_specs(
+                cfg,
+                [r for r in randoms if r["schedule"] is not None],
+                cell_dir,
+                reuse,
+                have,
+                progress,
+            )
+        )
+        specs = specs + randoms
+    return specs, have, errors
+
+
 def run_sweep(
     cfg: PipelineConfig,
     thresholds: ThresholdsSource,
@@ -439,22 +468,7 @@ def run_sweep(
     """
     out = Path(out_dir)
     cell_dir = out / "cells"
-    specs = cell_specs(cfg, thresholds)
-    have: dict[str, CellResult] = {}
-    errors = _run_specs(cfg, specs, cell_dir, reuse, have, progress)
-    if cfg.evaluation.random_trigger:  # phase 2: needs the hybrid cells' switch steps
-        randoms = random_specs(specs, have)
-        errors.update(
-            _run_specs(
-                cfg,
-                [r for r in randoms if r["schedule"] is not None],
-                cell_dir,
-                reuse,
-                have,
-                progress,
-            )
-        )
-        specs = specs + randoms
+    specs, have, errors = _run_cells(cfg, thresholds, cell_dir, reuse, progress)
     missing = [s["cell_id"] for s in specs if s["cell_id"] not in have]
     cells = [have[s["cell_id"]] for s in specs if s["cell_id"] in have]
     rows = summarise(cells, specs)
