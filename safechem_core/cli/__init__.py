@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 
 from ..errors import SafechemError
 from ..logs import LEVEL_ENV, LEVEL_NAMES
-from .common import RootHelpFormatter, resolve_aliases, use_help_formatter
+from .common import VOCABULARY, RootHelpFormatter, resolve_aliases, use_help_formatter
 from .exit_codes import EXIT_CODES, EXIT_ERROR, EXIT_INTERRUPTED, EXIT_OK
 from .logs import command_logging, level_for
 
@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="safechem-shield",
         description="An uncertainty-aware safety shield for learned manipulation policies.",
-        epilog=EXIT_CODES,
+        epilog=EXIT_CODES + "\n" + VOCABULARY,
         formatter_class=RootHelpFormatter,
     )
     parser.add_argument("--version", action="version", version=f"safechem-shield {__version__}")

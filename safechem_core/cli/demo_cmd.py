@@ -54,12 +54,16 @@ def add_parser(sub: Any) -> None:
         "--rollout-episodes", type=int, default=None, help="rollouts per size (demo: 50, toy 60)"
     )
     p.add_argument("--sizes", default=None, help="sweep sizes (demo: 1,5)")
-    p.add_argument("--thresholds", default=None, help="demo: none,0.9,0.95,0.99")
+    p.add_argument(
+        "--thresholds", default=None, help="quantiles or none (demo: none,0.9,0.95,0.99)"
+    )
     p.add_argument("--groups", type=int, default=None, help="seed groups (demo: 2)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per group (demo: 20)")
     p.add_argument("--n-envs", type=int, default=None, help="envs stepped together (demo: 16)")
     p.add_argument("--max-steps", type=int, default=None, help="episode step limit (the task's)")
-    p.add_argument("--executor", choices=["local", "ray"], default=None, help="demo: local")
+    p.add_argument(
+        "--executor", choices=["local", "ray"], default=None, help="where work runs (demo: local)"
+    )
     p.add_argument("--address", default=None, help="Ray cluster address")
     p.add_argument("--workers", type=int, default=None, help="local worker processes (demo: 0)")
     add_progress_flags(p)

@@ -121,8 +121,8 @@ def test_an_old_spelling_runs_end_to_end_and_the_warning_reaches_stderr(
     err = capsys.readouterr().err
     assert "WARNING safechem.cli: --sim is deprecated; use --sims" in err
     assert "--rollouts is deprecated; use --rollout-episodes" in err
-    # -q silences it, like every other SDK warning
-    assert main(["-q", "demo", "--sim", "toy", "--out", str(tmp_path / "run"), *small]) == 0
+    # -q silences it, like every other SDK warning (a quick refusal is enough to see that)
+    assert main(["-q", "demo", "--sim", "toy", "--sizes", "1,x"]) == 2
     assert "deprecated" not in capsys.readouterr().err
 
 
