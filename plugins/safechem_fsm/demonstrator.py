@@ -20,8 +20,9 @@ from safechem_core.tasks import TaskSpec
 
 from . import phases as ph
 from .config import FsmDemoConfig
-from .fsm import _INFER, FsmController
+from .fsm import FsmController
 from .ik import CasadiIK
+from .state import INFER
 
 
 class FsmDemonstrator(FsmController):
@@ -117,7 +118,7 @@ class FsmDemonstrator(FsmController):
         label = out.action.copy()
         if self.config.noise_label == "clean":
             active = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, bool)
-            driven = ~(~active & (self.phase == _INFER))  # idle rows hold the measured joints
+            driven = ~(~active & (self.phase == INFER))  # idle rows hold the measured joints
             clean = np.clip(self.q_cmd, self._lower, self._upper)
             label[driven, :7] = clean[driven]
         self.label_action = label
