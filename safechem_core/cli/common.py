@@ -26,9 +26,12 @@ VOCABULARY = """\
 shared flags: --sims / --tasks take one name or a comma-separated list; --config FILE (JSON or
 YAML) and dotted --set KEY=VALUE on the commands that run work; --json prints one JSON document
 on stdout; progress bars only on a terminal (--progress forces them, --no-progress drops them).
-Old spellings (--sim, --task, -n, demo --rollouts, export --task) still work and warn
-(CHANGELOG.md).
+Old spellings (the command demos, --sim, --task, -n, demo --rollouts, export --task) still
+work and warn (CHANGELOG.md).
 """
+
+#: old command name -> new one (argparse aliases of the new one; warned about when used)
+DEPRECATED_COMMANDS = {"demos": "collect-demos"}
 
 #: where `DeprecatedAlias` records what it saw, on the parsed namespace
 _SEEN = "_deprecated_flags"
@@ -112,6 +115,14 @@ def resolve_aliases(args: argparse.Namespace) -> None:
     Raises:
         ConfigError: the old and the new spelling were both given, with different values.
     """
+    command = getattr(args, "command", None)
+    if command in DEPRECATED_COMMANDS:
+        new_name = DEPRECATED_COMMANDS[command]
+        log.warning(
+            "the command %r is deprecated; use %r (same flags). It still works for now.",
+            command,
+            new_name,
+        )
     for old, new, dest, value, default in getattr(args, _SEEN, None) or []:
         log.warning("%s is deprecated; use %s (same meaning). It still works for now.", old, new)
         current = getattr(args, dest, None)

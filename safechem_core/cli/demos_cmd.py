@@ -1,4 +1,5 @@
-"""`safechem-shield demos`: collect scripted demonstrations into a robomimic HDF5 file."""
+"""`safechem-shield collect-demos` (formerly `demos`, still accepted): collect scripted
+demonstrations into a robomimic HDF5 file."""
 
 from __future__ import annotations
 
@@ -47,7 +48,8 @@ def _help(field: str) -> str:
 
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
-        "demos",
+        "collect-demos",
+        aliases=["demos"],  # deprecated: too close to `demo`, the whole pipeline
         help="run the scripted demonstrator and write its successful episodes (robomimic HDF5)",
         description="Runs a demonstrator policy (default the scripted 'fsm-demo') for seeded "
         "episodes, keeps the first N successes in episode order and writes them atomically in "
@@ -152,6 +154,10 @@ def run(args: argparse.Namespace) -> int:
     from ..demos import collect_demos
 
     cfg = settings(args)
+    if cfg.n_demos < 1:
+        raise ConfigError(
+            f"--demos {cfg.n_demos}: ask for at least one demonstration. Fix: --demos 1 or more."
+        )
     if cfg.n_demos > MAX_DEMOS:
         raise ConfigError(
             f"--demos {cfg.n_demos} exceeds the bound {MAX_DEMOS} (the demos are held in "

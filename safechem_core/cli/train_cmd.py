@@ -117,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     if not Path(args.dataset).is_file():
         raise ConfigError(
             f"--dataset {str(args.dataset)!r} is not a file. Fix: pass a robomimic-layout "
-            ".hdf5 file (safechem-shield demos writes one)."
+            ".hdf5 file (safechem-shield collect-demos writes one)."
         )
     require("torch", "torch")
     from ..ensemble.train import train_ensemble

@@ -26,8 +26,8 @@ needs_mujoco = pytest.mark.skipif(
 @needs_mujoco
 def test_demos_writes_robomimic_layout_that_replays_exactly(tmp_path: Path) -> None:
     out = tmp_path / "lift.hdf5"
-    rc = main(["demos", "--sims", "mujoco", "--tasks", "lift", "--demos", "3", "--out", str(out),
-               "--n-envs", "3", "--seed", "4", "--no-progress"])  # fmt: skip
+    rc = main(["collect-demos", "--sims", "mujoco", "--tasks", "lift", "--demos", "3",
+               "--out", str(out), "--n-envs", "3", "--seed", "4", "--no-progress"])  # fmt: skip
     assert rc == 0
     with h5py.File(out, "r") as fh:
         data = fh["data"]
@@ -67,8 +67,8 @@ def test_same_seed_same_file_contents_whatever_the_workers(tmp_path: Path) -> No
     a, b = tmp_path / "a.hdf5", tmp_path / "b.hdf5"
     common = ["--sims", "mujoco", "--tasks", "lift", "--demos", "2", "--n-envs", "2", "--seed", "9",
               "--no-progress"]  # fmt: skip
-    assert main(["demos", *common, "--out", str(a), "--workers", "1"]) == 0
-    assert main(["demos", *common, "--out", str(b), "--workers", "2"]) == 0
+    assert main(["collect-demos", *common, "--out", str(a), "--workers", "1"]) == 0
+    assert main(["collect-demos", *common, "--out", str(b), "--workers", "2"]) == 0
     with h5py.File(a, "r") as fa, h5py.File(b, "r") as fb:
         assert fa["data"].attrs["env_args"] == fb["data"].attrs["env_args"]
         for name in ("demo_0", "demo_1"):
@@ -79,7 +79,7 @@ def test_same_seed_same_file_contents_whatever_the_workers(tmp_path: Path) -> No
 def test_bad_policy_config_is_a_clear_error(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    rc = main(["demos", "--sims", "mujoco", "--tasks", "lift", "--demos", "1", "--out",
+    rc = main(["collect-demos", "--sims", "mujoco", "--tasks", "lift", "--demos", "1", "--out",
                str(tmp_path / "x.hdf5"), "--policy-config", "{seed: 1}"])  # fmt: skip
     assert rc == 2
     err = capsys.readouterr().err
@@ -90,7 +90,7 @@ def test_bad_policy_config_is_a_clear_error(
 def test_asking_for_zero_demos_is_refused(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    rc = main(["demos", "--sims", "toy", "--tasks", "lift", "--demos", "0", "--out",
+    rc = main(["collect-demos", "--sims", "toy", "--tasks", "lift", "--demos", "0", "--out",
                str(tmp_path / "x.hdf5")])  # fmt: skip
     assert rc == 2 and "at least one" in capsys.readouterr().err
 

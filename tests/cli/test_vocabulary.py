@@ -72,9 +72,9 @@ def test_flags_that_default_to_the_config_name_the_field_and_its_default() -> No
 # --- the old spellings ----------------------------------------------------------------------
 
 ALIASES = [
-    (["demos", "--out", "x.hdf5"], "--sim", "mujoco", "sims", "--sims"),
-    (["demos", "--out", "x.hdf5"], "--task", "lift", "tasks", "--tasks"),
-    (["demos", "--out", "x.hdf5"], "-n", 7, "demos", "--demos"),
+    (["collect-demos", "--out", "x.hdf5"], "--sim", "mujoco", "sims", "--sims"),
+    (["collect-demos", "--out", "x.hdf5"], "--task", "lift", "tasks", "--tasks"),
+    (["collect-demos", "--out", "x.hdf5"], "-n", 7, "demos", "--demos"),
     (["demo"], "--sim", "toy", "sims", "--sims"),
     (["demo"], "--rollouts", 9, "rollout_episodes", "--rollout-episodes"),
     (["export", "--format", "lerobot", "a.hdf5", "out"], "--task", "pick", "task_text",
@@ -99,11 +99,22 @@ def test_the_new_spelling_gives_the_same_namespace() -> None:
     old = build_parser().parse_args(["demos", "--sim", "mujoco", "--task", "lift", "-n", "3",
                                      "--out", "x.hdf5"])  # fmt: skip
     resolve_aliases(old)
-    new = build_parser().parse_args(["demos", "--sims", "mujoco", "--tasks", "lift", "--demos",
-                                     "3", "--out", "x.hdf5"])  # fmt: skip
+    new = build_parser().parse_args(["collect-demos", "--sims", "mujoco", "--tasks", "lift",
+                                     "--demos", "3", "--out", "x.hdf5"])  # fmt: skip
     resolve_aliases(new)
-    keep = lambda ns: {k: v for k, v in vars(ns).items() if not k.startswith("_")}  # noqa: E731
+    keep = lambda ns: {  # noqa: E731
+        k: v for k, v in vars(ns).items() if not k.startswith("_") and k != "command"
+    }
     assert keep(old) == keep(new)
+    assert (old.command, new.command) == ("demos", "collect-demos")
+
+
+def test_the_old_command_name_still_works_and_warns(caplog: pytest.LogCaptureFixture) -> None:
+    args = build_parser().parse_args(["demos", "--sims", "toy", "--out", "x.hdf5"])
+    with caplog.at_level(logging.WARNING, logger="safechem"):
+        resolve_aliases(args)
+    (record,) = [r for r in caplog.records if "deprecated" in r.getMessage()]
+    assert "the command 'demos' is deprecated; use 'collect-demos'" in record.getMessage()
 
 
 def test_old_and_new_spellings_that_disagree_are_refused() -> None:
@@ -134,9 +145,10 @@ def test_an_old_spelling_runs_end_to_end_and_the_warning_reaches_stderr(
     [
         (("demo", "--sims", "toy,mujoco"), "demo --sims 'toy,mujoco'"),
         (("demo", "--sim", "toy", "--sims", "pybullet"), "Fix: pass --sims only"),
-        (("demos", "--sims", "mujoco,pybullet", "--tasks", "lift", "--demos", "1", "--out",
+        (("collect-demos", "--sims", "mujoco,pybullet", "--tasks", "lift", "--demos", "1", "--out",
           "x.hdf5"), "demos needs exactly one simulator"),
-        (("demos", "--sims", "mujoco", "--tasks", "lift", "--out", "x.hdf5"), "--demos N"),
+        (("collect-demos", "--sims", "mujoco", "--tasks", "lift", "--out", "x.hdf5"),
+         "--demos N"),
         (("bridge-listen", "--duration", "1"), "Fix: --port PORT"),
         (("demo", "--progress", "--no-progress"), "not allowed with argument"),
     ],
@@ -328,7 +340,7 @@ def test_demos_settings_are_defaults_then_config_then_flags_then_set(tmp_path: P
 
     f = tmp_path / "demos.yaml"
     f.write_text("simulator: toy\ntask: toy\nn_demos: 2\nseed: 5\npolicy: toy\n", encoding="utf-8")
-    args = build_parser().parse_args(["demos", "--out", "x.hdf5", "--config", str(f),
+    args = build_parser().parse_args(["collect-demos", "--out", "x.hdf5", "--config", str(f),
                                       "--seed", "7", "--set", "n_envs=2"])  # fmt: skip
     cfg = settings(args)
     assert (cfg.simulator, cfg.n_demos, cfg.seed, cfg.n_envs, cfg.workers) == ("toy", 2, 7, 2, 1)
@@ -343,10 +355,10 @@ def test_demos_from_a_config_file_with_json_output(
     f.write_text('{"simulator": "toy", "task": "toy", "n_demos": 2, "policy": "toy", '
                  '"n_envs": 2}', encoding="utf-8")  # fmt: skip
     out = tmp_path / "d.hdf5"
-    assert main(["demos", "--config", str(f), "--out", str(out), "--json"]) == 0
+    assert main(["collect-demos", "--config", str(f), "--out", str(out), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert record["n_demos"] == 2 and record["path"] == str(out) and out.is_file()
     f.write_text('{"simulator": "toy", "task": "toy", "n_demo": 2}', encoding="utf-8")
-    assert main(["demos", "--config", str(f), "--out", str(tmp_path / "e.hdf5")]) == 2
+    assert main(["collect-demos", "--config", str(f), "--out", str(tmp_path / "e.hdf5")]) == 2
     err = capsys.readouterr().err
     assert "n_demo" in err and "Traceback" not in err
