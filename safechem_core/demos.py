@@ -43,7 +43,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -172,6 +172,25 @@ def close_cached() -> None:
     _CACHE.clear()
 
 
+@dataclass
+class _ChunkRun:
+    """What a chunk's episodes recorded step by step, and how each ended."""
+
+    n: int
+    rec: dict[str, list[np.ndarray]] = field(
+        default_factory=lambda: {k: [] for k in ("obs", "next", "act", "rew", "st")}
+    )
+    phases: list[list[str]] = field(default_factory=list)
+    end_step: np.ndarray = field(init=False)
+    success: np.ndarray = field(init=False)
+    violation: list[str | None] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.end_step = np.full(self.n, -1)
+        self.success = np.zeros(self.n, dtype=bool)
+        self.violation = [None] * self.n
+
+
 def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
     """Run one chunk of episodes to completion (a top-level function: spawn-safe).
 
@@ -179,6 +198,48 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
         job: ``simulator``, ``task``, ``n_envs``, ``sim_config`` (dict), ``policy`` (registry
             name), ``policy_config`` (dict), ``seed``, ``chunk``, ``max_steps`` (or None).
     """
+    env, policy = _chunk_components(job)
+    n = int(job["n_envs"])
+    seed, chunk = int(job["seed"]), int(job["chunk"])
+    episodes = np.arange(chunk * n, chunk * n + n)
+    seeds = np.array([episode_seed(seed, int(e)) for e in episodes], dtype=np.int64)
+    per_env = bool(getattr(env, "seeds_per_env", False))
+    reset_seed: Any = seeds if per_env else chunk_seed(seed, chunk)
+    obs, _ = env.reset(seed=reset_seed)
+    policy.reset(n_envs=n)
+    if hasattr(policy, "seed_episodes"):
+        policy.seed_episodes(seeds)
+    first = env.task_state()
+    layout = {k: np.asarray(first.layout[k]) for k in _EPISODE_KEYS if k in first.layout}
+    run = _ChunkRun(n)
+    _run_to_the_end(env, policy, obs, first, seeds, job, run)
+    replay_of = _replay_info(episodes, seeds, per_env, reset_seed, layout)
+    stacked = {k: np.stack(v, axis=1) for k, v in run.rec.items()}  # (n, T, ...)
+    out_eps = []
+    for i in range(n):
+        t_end = int(run.end_step[i]) + 1
+        dones = np.zeros(t_end, dtype=np.int64)
+        dones[-1] = 1
+        out_eps.append(
+            RecordedEpisode(
+                episode=int(episodes[i]),
+                success=bool(run.success[i]),
+                violation=run.violation[i],
+                obs=stacked["obs"][i, :t_end],
+                next_obs=stacked["next"][i, :t_end],
+                actions=stacked["act"][i, :t_end],
+                rewards=stacked["rew"][i, :t_end],
+                dones=dones,
+                states=stacked["st"][i, :t_end],
+                replay=replay_of(i),
+                phases=[p[i] for p in run.phases[:t_end]],
+            )
+        )
+    return out_eps
+
+
+def _chunk_components(job: Mapping[str, Any]) -> tuple[Any, Any]:
+    """The chunk's env and policy (cached per worker process)."""
     from . import create, make_env
 
     sim, task, n = job["simulator"], job["task"], int(job["n_envs"])
@@ -192,27 +253,25 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
         json.dumps(["policy", job["policy"], pcfg], sort_keys=True),
         lambda: create("backup", job["policy"], **pcfg),
     )
-    seed, chunk = int(job["seed"]), int(job["chunk"])
+    return env, policy
+
+
+def _run_to_the_end(
+    env: Any,
+    policy: Any,
+    obs: np.ndarray,
+    first: Any,
+    seeds: np.ndarray,
+    job: Mapping[str, Any],
+    run: _ChunkRun,
+) -> None:
+    """Step every env until each episode ended (success past the hold, violation, timeout)."""
+    n = run.n
     hold = int(job.get("hold_steps") or 0)
-    episodes = np.arange(chunk * n, chunk * n + n)
-    seeds = np.array([episode_seed(seed, int(e)) for e in episodes], dtype=np.int64)
-    per_env = bool(getattr(env, "seeds_per_env", False))
-    reset_seed: Any = seeds if per_env else chunk_seed(seed, chunk)
-    obs, _ = env.reset(seed=reset_seed)
-    policy.reset(n_envs=n)
-    if hasattr(policy, "seed_episodes"):
-        policy.seed_episodes(seeds)
+    cap = int(job.get("max_steps") or 10_000)
     index = np.arange(n)
     alive = np.ones(n, dtype=bool)
-    cap = int(job.get("max_steps") or 10_000)
-    rec: dict[str, list[np.ndarray]] = {k: [] for k in ("obs", "next", "act", "rew", "st")}
-    phases: list[list[str]] = []
-    end_step = np.full(n, -1)
     first_success = np.full(n, -1)
-    success = np.zeros(n, dtype=bool)
-    violation: list[str | None] = [None] * n
-    first = env.task_state()
-    layout = {k: np.asarray(first.layout[k]) for k in _EPISODE_KEYS if k in first.layout}
     for t in range(cap):
         state = first if t == 0 else env.task_state()
         out = policy.act(state, obs, alive)
@@ -221,12 +280,12 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
         # label (FsmDemonstrator.label_action); other policies record what they executed
         label = np.asarray(getattr(policy, "label_action", action), dtype=np.float64)
         nxt, reward, term, trunc, info = env.step(action)
-        rec["obs"].append(np.asarray(obs, dtype=np.float64))
-        rec["next"].append(np.asarray(nxt, dtype=np.float64))
-        rec["act"].append(label.copy())
-        rec["rew"].append(np.asarray(reward, dtype=np.float64))
-        rec["st"].append(_state_rows(state, seeds, index, action))
-        phases.append(list(out.phase))
+        run.rec["obs"].append(np.asarray(obs, dtype=np.float64))
+        run.rec["next"].append(np.asarray(nxt, dtype=np.float64))
+        run.rec["act"].append(label.copy())
+        run.rec["rew"].append(np.asarray(reward, dtype=np.float64))
+        run.rec["st"].append(_state_rows(state, seeds, index, action))
+        run.phases.append(list(out.phase))
         succ = np.asarray(info["success"], dtype=bool)
         viol = np.asarray(info["safety_violation"], dtype=bool)
         first_success = np.where((first_success < 0) & succ & alive, t, first_success)
@@ -235,26 +294,32 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
         term = np.asarray(term, bool) & ~waiting
         finished = alive & (succ | viol | term | np.asarray(trunc, bool))
         for i in np.flatnonzero(finished).tolist():
-            end_step[i] = t
-            success[i] = bool(succ[i]) and not bool(viol[i])
+            run.end_step[i] = t
+            run.success[i] = bool(succ[i]) and not bool(viol[i])
             if viol[i]:
-                violation[i] = str(info.get("violation_kind", [None] * n)[i] or "violation")
+                run.violation[i] = str(info.get("violation_kind", [None] * n)[i] or "violation")
         alive &= ~finished
         obs = nxt
         if not alive.any():
-            break
-    else:
-        raise SimulationError(
-            f"chunk {chunk}: {int(alive.sum())} episodes neither succeeded nor truncated within "
-            f"{cap} steps. Fix: set the simulator's max_episode_steps."
-        )
-    stacked = {k: np.stack(v, axis=1) for k, v in rec.items()}  # (n, T, ...)
-    out_eps = []
-    for i in range(n):
-        t_end = int(end_step[i]) + 1
-        dones = np.zeros(t_end, dtype=np.int64)
-        dones[-1] = 1
-        replay = {
+            return
+    raise SimulationError(
+        f"chunk {int(job['chunk'])}: {int(alive.sum())} episodes neither succeeded nor "
+        f"truncated within {cap} steps. Fix: set the simulator's max_episode_steps."
+    )
+
+
+def _replay_info(
+    episodes: np.ndarray,
+    seeds: np.ndarray,
+    per_env: bool,
+    reset_seed: Any,
+    layout: dict[str, np.ndarray],
+) -> Callable[[int], dict[str, Any]]:
+    """Env i -> what `replay_demo` needs to replay its episode."""
+    n = len(episodes)
+
+    def info(i: int) -> dict[str, Any]:
+        return {
             "episode": int(episodes[i]),
             "episode_seed": int(seeds[i]),
             "env_index": int(i) if not per_env else 0,
@@ -264,22 +329,8 @@ def run_chunk(job: Mapping[str, Any]) -> list[RecordedEpisode]:
             "seed_mode": "per_env" if per_env else "batch",
             "episode_params": {k: v[i].tolist() for k, v in layout.items()},
         }
-        out_eps.append(
-            RecordedEpisode(
-                episode=int(episodes[i]),
-                success=bool(success[i]),
-                violation=violation[i],
-                obs=stacked["obs"][i, :t_end],
-                next_obs=stacked["next"][i, :t_end],
-                actions=stacked["act"][i, :t_end],
-                rewards=stacked["rew"][i, :t_end],
-                dones=dones,
-                states=stacked["st"][i, :t_end],
-                replay=replay,
-                phases=[p[i] for p in phases[:t_end]],
-            )
-        )
-    return out_eps
+
+    return info
 
 
 def collect_episodes(
