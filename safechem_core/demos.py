@@ -363,7 +363,7 @@ def collect_episodes(
     if hold_steps < 0:
         raise ConfigError(f"hold_steps={hold_steps} must be >= 0. Fix: pass 0 or more steps.")
     if n < 1:
-        raise ConfigError(f"n={n}: ask for at least one demonstration. Fix: -n 1 or more.")
+        raise ConfigError(f"n={n}: ask for at least one demonstration. Fix: --demos 1 or more.")
     if n_envs < 1 or workers < 1:
         raise ConfigError(f"n_envs={n_envs}, workers={workers}: both must be >= 1.")
     limit = max_attempts if max_attempts is not None else 4 * n + 2 * n_envs
