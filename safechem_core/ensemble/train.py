@@ -151,6 +151,45 @@ def train_ensemble(
     threads_before = torch.get_num_threads()
     if config.num_threads is not None:
         torch.set_num_threads(config.num_threads)
+    job, norm, gain, subsets = _prepare(train_eps, valid_eps, config, str(device))
+    callback, bar = _progress(progress, config, job.plans, job)
+    try:
+        if strategy == "sequential":
+            tensors, logs = train_sequential(job, callback)
+        elif strategy == "grouped":
+            tensors, logs = train_grouped(job, callback)
+        else:
+            tensors, logs = train_processes(job, callback, config.n_workers)
+    finally:
+        torch.set_num_threads(threads_before)
+        if bar is not None:
+            bar.close()
+    tensors = _with_normaliser(tensors, norm, gain)
+    seconds = time.perf_counter() - t_start
+    meta = {
+        "obs_dim": job.shape.obs_dim,
+        "raw_obs_dim": int(train_eps[0].obs.shape[1]),
+        "action_dim": job.shape.action_dim,
+        "n_members": config.n_members,
+        "dataset": _dataset_meta(ds, train_eps, valid_eps),
+        "member_demos": [[train_eps[i].name for i in s] for s in subsets],
+        "final": [log.rows[-1] if log.rows else None for log in logs],
+        "strategy": strategy,
+        "device": str(device),
+        "train_seconds": round(seconds, 3),
+        "torch_version": torch.__version__,
+    }
+    ckpt = EnsembleCheckpoint(config=config, tensors=tensors, meta=meta)
+    digest = ckpt.save(out)
+    log_dir = write_logs(out, logs, meta, digest)
+    return TrainResult(Path(out), digest, strategy, str(device), seconds, log_dir, logs)
+
+
+def _prepare(
+    train_eps: list[Episode], valid_eps: list[Episode], config: BcRnnTrainConfig, device: str
+) -> tuple[Job, Normaliser, np.ndarray | None, list[np.ndarray]]:
+    """The training job (what the members learn from, normalised, their plans and the
+    network's shape), the normaliser, the joint_delta_vel gain and the members' subsets."""
     gain = (
         config.vel_gain_scale * velocity_gain(train_eps)
         if config.action_frame == "joint_delta_vel"
@@ -177,19 +216,14 @@ def train_ensemble(
         n_modes=config.n_modes,
     )
     vel_cols = velocity_columns(config.features, int(train_eps[0].obs.shape[1]))
-    job = Job(config, shape, train_data, valid_data, valid_windows, plans, str(device), vel_cols)
-    callback, bar = _progress(progress, config, plans, job)
-    try:
-        if strategy == "sequential":
-            tensors, logs = train_sequential(job, callback)
-        elif strategy == "grouped":
-            tensors, logs = train_grouped(job, callback)
-        else:
-            tensors, logs = train_processes(job, callback, config.n_workers)
-    finally:
-        torch.set_num_threads(threads_before)
-        if bar is not None:
-            bar.close()
+    job = Job(config, shape, train_data, valid_data, valid_windows, plans, device, vel_cols)
+    return job, norm, gain, subsets
+
+
+def _with_normaliser(
+    tensors: dict[str, torch.Tensor], norm: Normaliser, gain: np.ndarray | None
+) -> dict[str, torch.Tensor]:
+    """The members' stacked weights plus the normaliser (and gain), float32 on the CPU."""
     for name, value in (
         ("obs_mean", norm.obs_mean),
         ("obs_std", norm.obs_std),
@@ -199,33 +233,22 @@ def train_ensemble(
         tensors[name] = torch.as_tensor(value, dtype=torch.float32)
     if gain is not None:
         tensors["act_vel_gain"] = torch.as_tensor(gain, dtype=torch.float32)
-    tensors = {k: v.detach().cpu().float().contiguous() for k, v in tensors.items()}
-    seconds = time.perf_counter() - t_start
-    meta = {
-        "obs_dim": shape.obs_dim,
-        "raw_obs_dim": int(train_eps[0].obs.shape[1]),
-        "action_dim": shape.action_dim,
-        "n_members": config.n_members,
-        "dataset": {
-            "path": str(Path(ds.path).resolve()),
-            "sha256": ds.sha256 or None,
-            "arrays_sha256": arrays_sha256(train_eps),
-            "n_demos": len(ds.episodes),
-            "n_train": len(train_eps),
-            "n_valid": len(valid_eps),
-            "env_args": ds.env_args,
-        },
-        "member_demos": [[train_eps[i].name for i in s] for s in subsets],
-        "final": [log.rows[-1] if log.rows else None for log in logs],
-        "strategy": strategy,
-        "device": str(device),
-        "train_seconds": round(seconds, 3),
-        "torch_version": torch.__version__,
+    return {k: v.detach().cpu().float().contiguous() for k, v in tensors.items()}
+
+
+def _dataset_meta(
+    ds: RobomimicDataset, train_eps: list[Episode], valid_eps: list[Episode]
+) -> dict[str, Any]:
+    """What the checkpoint records of the demos it learned from."""
+    return {
+        "path": str(Path(ds.path).resolve()),
+        "sha256": ds.sha256 or None,
+        "arrays_sha256": arrays_sha256(train_eps),
+        "n_demos": len(ds.episodes),
+        "n_train": len(train_eps),
+        "n_valid": len(valid_eps),
+        "env_args": ds.env_args,
     }
-    ckpt = EnsembleCheckpoint(config=config, tensors=tensors, meta=meta)
-    digest = ckpt.save(out)
-    log_dir = write_logs(out, logs, meta, digest)
-    return TrainResult(Path(out), digest, strategy, str(device), seconds, log_dir, logs)
 
 
 def log_dir_for(out: str | os.PathLike[str]) -> Path:
