@@ -47,6 +47,23 @@ STACKS: dict[str, Callable[[NetShape, NetParams], NetStack]] = {
 }
 
 
+def _checked_settings(members: int | None, total: int, action_mode: str, precision: str) -> int:
+    """The number of members to use, after checking the run-time settings."""
+    k = total if members is None else int(members)
+    if not 1 <= k <= total:
+        raise ConfigError(
+            f"members={members} but the checkpoint holds {total} members. Fix: choose "
+            f"1..{total} (the first k are used)."
+        )
+    if action_mode not in ("best_mode", "mixture_mean"):
+        raise ConfigError(f"action_mode={action_mode!r}. Fix: use 'best_mode' or 'mixture_mean'.")
+    if precision not in STACKS:
+        raise ConfigError(
+            f"precision={precision!r}. Fix: use one of {', '.join(map(repr, STACKS))}."
+        )
+    return k
+
+
 class BcRnnEnsemble(UncertaintyEstimator):
     """An ensemble of BC-RNN-GMM policies as an `UncertaintyEstimator`.
 
@@ -86,20 +103,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
         chunk_decay: float = 0.01,
     ) -> None:
         total = checkpoint.n_members
-        k = total if members is None else int(members)
-        if not 1 <= k <= total:
-            raise ConfigError(
-                f"members={members} but the checkpoint holds {total} members. Fix: choose "
-                f"1..{total} (the first k are used)."
-            )
-        if action_mode not in ("best_mode", "mixture_mean"):
-            raise ConfigError(
-                f"action_mode={action_mode!r}. Fix: use 'best_mode' or 'mixture_mean'."
-            )
-        if precision not in STACKS:
-            raise ConfigError(
-                f"precision={precision!r}. Fix: use one of {', '.join(map(repr, STACKS))}."
-            )
+        k = _checked_settings(members, total, action_mode, precision)
         self.precision: Precision = precision
         self.device = resolve_device(device)
         self.shape = checkpoint.shape
