@@ -214,14 +214,17 @@ def train_config(preset: str = "quick", **overrides: Any) -> BcRnnTrainConfig:
 Precision = Literal["float32", "bfloat16", "int8"]
 
 
-class BcRnnEnsembleConfig(StrictModel):
-    """How to load a trained ensemble as an `UncertaintyEstimator` (``create("estimator",
-    "bc-rnn-ensemble", checkpoint=..., n_members=k)``)."""
+class BcRnnEnsembleSettings(StrictModel):
+    """How to run a trained ensemble: every setting of `BcRnnEnsemble` but the checkpoint.
+
+    Why a model of its own: `BcRnnEnsemble(checkpoint, content_hash, settings)` takes an
+    in-memory checkpoint, so its settings are this model; `BcRnnEnsembleConfig` adds the
+    checkpoint's path for the registry and `BcRnnEnsemble.load`.
+    """
 
     #: the field that sets the ensemble size M (the pipeline's sweep sets it)
     size_field: ClassVar[str] = "n_members"
 
-    checkpoint: str = Field(description="path of the ensemble checkpoint (.pt)")
     n_members: int | None = Field(
         None,
         ge=1,
@@ -270,3 +273,11 @@ class BcRnnEnsembleConfig(StrictModel):
     @classmethod
     def _device_valid(cls, v: str) -> str:
         return BcRnnTrainConfig._device_valid(v)
+
+
+class BcRnnEnsembleConfig(BcRnnEnsembleSettings):
+    """How to load a trained ensemble as an `UncertaintyEstimator` (``create("estimator",
+    "bc-rnn-ensemble", checkpoint=..., n_members=k)``): the checkpoint's path and the
+    run-time settings (`BcRnnEnsembleSettings`)."""
+
+    checkpoint: str = Field(description="path of the ensemble checkpoint (.pt)")

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -29,10 +30,11 @@ from ..errors import ConfigError
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
 from ..layout import JOINT_POS, N_JOINTS
 from ..schemas import EstimatorIdentity
+from ..settings import settings_model
 from ..uncertainty import ensemble_variance
 from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
-from .config import ActionMode, BcRnnEnsembleConfig, Precision
+from .config import ActionMode, BcRnnEnsembleConfig, BcRnnEnsembleSettings, Precision
 from .data import command_features, joint_reference
 from .features import features
 from .gmm import best_mode_action, inference_columns, mixture_mean_action, split_means_logits
@@ -47,19 +49,14 @@ STACKS: dict[str, Callable[[NetShape, NetParams], NetStack]] = {
 }
 
 
-def _checked_settings(members: int | None, total: int, action_mode: str, precision: str) -> int:
-    """The number of members to use, after checking the run-time settings."""
-    k = total if members is None else int(members)
+def _members_used(n_members: int | None, total: int) -> int:
+    """The number of members to use (the model checks the other settings; this one needs
+    the checkpoint)."""
+    k = total if n_members is None else n_members
     if not 1 <= k <= total:
         raise ConfigError(
-            f"members={members} but the checkpoint holds {total} members. Fix: choose "
-            f"1..{total} (the first k are used)."
-        )
-    if action_mode not in ("best_mode", "mixture_mean"):
-        raise ConfigError(f"action_mode={action_mode!r}. Fix: use 'best_mode' or 'mixture_mean'.")
-    if precision not in STACKS:
-        raise ConfigError(
-            f"precision={precision!r}. Fix: use one of {', '.join(map(repr, STACKS))}."
+            f"n_members=members={n_members} but the checkpoint holds {total} members. Fix: "
+            f"choose 1..{total} (the first k are used)."
         )
     return k
 
@@ -70,18 +67,16 @@ class BcRnnEnsemble(UncertaintyEstimator):
     Args:
         checkpoint: the trained ensemble (`EnsembleCheckpoint`).
         content_hash: the checkpoint file's content hash.
-        members: use the first k members (None: all).
-        device: 'auto', 'cpu', 'cuda', ...
-        action_mode: 'best_mode' or 'mixture_mean'.
-        hidden_reset: restart an env's LSTM state every this many steps ('seq_length': the
-            training sequence length, as robomimic's rollouts do; 'never').
-        precision: 'float32' (exact) or 'bfloat16' (LSTM and head weights in bfloat16,
-            accumulation, gates and cell state in float32; under half the time per step on CPU
-            at n_envs = 1 and a fifth at 100) or 'int8' (LSTM weights in int8 with a scale per
-            gate row, everything else float32; the fastest at one env: `safechem_core.
-            ensemble.int8`). See bench/bench_ensemble.py.
+        settings: the run-time settings (`BcRnnEnsembleSettings`, or a `BcRnnEnsembleConfig`;
+            None: validated from `fields`): n_members (alias members), device, action_mode,
+            hidden_reset, precision (bfloat16 / int8 timings: bench/bench_ensemble.py),
+            chunk_decay, num_threads. The model is their one source of defaults and bounds.
+        **fields: the settings by name, e.g. ``members=5, device="cpu"``; an unknown name is a
+            `ConfigError` naming it.
 
     Attributes:
+        settings: the validated `BcRnnEnsembleSettings` (``self.config`` is the checkpoint's
+            training config).
         identity: the `EstimatorIdentity` thresholds bind to (content hash, members used,
             precision, action mode, hidden reset, features): thresholds calibrated for one
             variant must not be used with another, their variances differ.
@@ -94,28 +89,32 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self,
         checkpoint: EnsembleCheckpoint,
         content_hash: str,
-        *,
-        members: int | None = None,
-        device: str = "auto",
-        action_mode: ActionMode = "best_mode",
-        hidden_reset: int | str = "seq_length",
-        precision: Precision = "float32",
-        chunk_decay: float = 0.01,
+        settings: BcRnnEnsembleSettings | None = None,
+        **fields: Any,
     ) -> None:
+        self.settings: BcRnnEnsembleSettings = settings_model(
+            BcRnnEnsembleSettings, settings, fields, "BcRnnEnsemble"
+        )
+        cfg = self.settings
+        if cfg.num_threads is not None:
+            torch.set_num_threads(cfg.num_threads)
         total = checkpoint.n_members
-        k = _checked_settings(members, total, action_mode, precision)
+        k = _members_used(cfg.n_members, total)
+        precision = cfg.precision
         self.precision: Precision = precision
-        self.device = resolve_device(device)
+        self.device = resolve_device(cfg.device)
         self.shape = checkpoint.shape
         self.config = checkpoint.config
         self.meta = checkpoint.meta
         self.n_members = k
         self.chunk_length = int(checkpoint.config.chunk_length)
         self.action_dim = self.shape.action_dim // self.chunk_length
-        self.chunk_decay = float(chunk_decay)
+        self.chunk_decay = float(cfg.chunk_decay)
         # the weight of a prediction made a steps before the step it is executed at
         self._chunk_weights = np.exp(self.chunk_decay * np.arange(self.chunk_length))
+        action_mode = cfg.action_mode
         self.action_mode: ActionMode = action_mode
+        hidden_reset = cfg.hidden_reset
         if hidden_reset == "seq_length":
             self.hidden_reset: int | None = checkpoint.config.seq_length
         elif hidden_reset == "never":
@@ -170,41 +169,20 @@ class BcRnnEnsemble(UncertaintyEstimator):
     def load(
         cls,
         path: str | os.PathLike[str],
-        *,
-        members: int | None = None,
-        device: str = "auto",
-        action_mode: ActionMode = "best_mode",
-        hidden_reset: int | str = "seq_length",
-        precision: Precision = "float32",
-        chunk_decay: float = 0.01,
+        settings: BcRnnEnsembleSettings | None = None,
+        **fields: Any,
     ) -> BcRnnEnsemble:
-        """Load a checkpoint file (verified; a bad file is a `CheckpointError`)."""
+        """Load a checkpoint file (verified; a bad file is a `CheckpointError`) with the
+        settings as in the constructor (checked before the file is read)."""
+        checked = settings_model(BcRnnEnsembleSettings, settings, fields, "BcRnnEnsemble.load")
         ckpt, digest = load_checkpoint(path)
-        return cls(
-            ckpt,
-            digest,
-            members=members,
-            device=device,
-            action_mode=action_mode,
-            hidden_reset=hidden_reset,
-            precision=precision,
-            chunk_decay=chunk_decay,
-        )
+        return cls(ckpt, digest, checked)
 
     @classmethod
     def from_config(cls, config: BcRnnEnsembleConfig) -> BcRnnEnsemble:
-        """The registry's factory: ``create("estimator", "bc-rnn-ensemble", checkpoint=...)``."""
-        if config.num_threads is not None:
-            torch.set_num_threads(config.num_threads)
-        return cls.load(
-            config.checkpoint,
-            members=config.n_members,
-            device=config.device,
-            action_mode=config.action_mode,
-            hidden_reset=config.hidden_reset,
-            precision=config.precision,
-            chunk_decay=config.chunk_decay,
-        )
+        """The registry's factory: ``create("estimator", "bc-rnn-ensemble", checkpoint=...)``
+        (the same as ``BcRnnEnsemble.load(config.checkpoint, config)``)."""
+        return cls.load(config.checkpoint, config)
 
     # ------------------------------------------------------------------ state
 

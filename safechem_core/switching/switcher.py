@@ -9,7 +9,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..interfaces import SwitchDecision, Switcher
 from ..schemas import SwitcherConfig
-from ._settings import settings_model
+from ..settings import settings_model
 from .window import CrossingWindow
 
 

@@ -144,7 +144,7 @@ def test_reduced_precisions_track_float32_and_are_bound_to_their_thresholds(
     # bfloat16 keeps 8 mantissa bits (relative 2^-9 per weight), int8 a 255-step grid per
     # gate row: both measured well under 1 % of the scale
     assert 0.0 < max(diffs) < 0.03 * max(scales)
-    with pytest.raises(ConfigError, match="precision='half'"):
+    with pytest.raises(ConfigError, match="'precision' = 'half'"):
         BcRnnEnsemble(ckpt, "abc", device="cpu", precision="half")  # type: ignore[arg-type]
 
 

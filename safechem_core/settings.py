@@ -1,11 +1,15 @@
-"""A component's settings from its config model, or from the model's fields by name."""
+"""A component's settings from its config model, or from the model's fields by name.
+
+The one helper for the keyword form of a constructor (CONVENTIONS: the config model is the
+single source of a component's settings); plugins use it as the core does.
+"""
 
 from __future__ import annotations
 
 from typing import Any, TypeVar
 
-from ..errors import ConfigError
-from ..schemas import StrictModel, validate_model
+from .errors import ConfigError
+from .schemas import StrictModel, validate_model
 
 M = TypeVar("M", bound=StrictModel)
 
