@@ -14,7 +14,8 @@ one line per evaluation to a file.
     python bench/bench_quick_recipe.py --checkpoint /tmp/q.pt --episodes 48 --seed-base 20000
     python bench/bench_quick_recipe.py --posture runs/x/demos/lift.hdf5   # style spread only
 
-Collect the demos with ``safechem-shield collect-demos --sims mujoco --tasks lift --demos 450 --n-envs 16``.
+Collect the demos with
+``safechem-shield collect-demos --sims mujoco --tasks lift --demos 450 --n-envs 16``.
 """
 
 from __future__ import annotations
