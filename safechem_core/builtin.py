@@ -2,10 +2,6 @@
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
-
-from pydantic import Field
-
 from .ensemble.config import BcRnnEnsembleConfig  # torch-free
 from .hookspecs import RegisterFn, hookimpl
 from .policies.config import PolicyEnsembleConfig, SampledPolicyConfig  # torch-free
@@ -13,29 +9,10 @@ from .schemas import (
     CalibratorConfig,
     CombinedSwitcherConfig,
     ConformalCalibratorConfig,
+    EmptyConfig,
     ProgressSwitcherConfig,
-    SimulatorConfig,
-    StrictModel,
     SwitcherConfig,
 )
-
-
-class ToyEstimatorConfig(StrictModel):
-    """Settings of the toy ensemble (a reference double, no learning)."""
-
-    size_field: ClassVar[str] = "n_members"
-
-    n_members: int = Field(5, ge=1, le=64, description="ensemble size M")
-    spread: float = Field(1e-3, ge=0.0, description="members' disagreement scale (rad)")
-    seed: int = Field(0, ge=0, description="seeds the members' offsets")
-
-
-def _toy_estimator(cfg: ToyEstimatorConfig) -> Any:
-    from .toy.estimator import ToyEstimator
-
-    return ToyEstimator(
-        cfg.n_members, spread=lambda obs, step: cfg.spread + 0.0 * step, seed=cfg.seed
-    )
 
 
 @hookimpl
@@ -119,39 +96,37 @@ def _register_estimators(register: RegisterFn) -> None:
 
 def _register_toys(register: RegisterFn) -> None:
     """The reference doubles (`safechem_core.toy`): the whole loop without a physics engine."""
-    from .toy.risky import RiskyToyConfig  # numpy + pydantic only
+    # numpy + pydantic only; each toy's constructor takes its config model
+    from .toy.estimator import ToyEstimatorConfig
+    from .toy.risky import RiskyToyConfig
+    from .toy.task import ToyTaskConfig
 
     toy = "reference double without physics (safechem_core.toy)"
     register(
         kind="simulator",
         name="toy",
-        factory="safechem_core.toy.task:ToyTaskEnv.from_config",
-        config=SimulatorConfig,
+        factory="safechem_core.toy.task:ToyTaskEnv",
+        config=ToyTaskConfig,
         description=f"kinematic carry task; {toy}",
     )
     register(
         kind="estimator",
         name="toy",
-        factory=_toy_estimator,
+        factory="safechem_core.toy.estimator:ToyEstimator",
         config=ToyEstimatorConfig,
         description=f"scripted expert + member offsets; {toy}",
     )
     register(
         kind="backup",
         name="toy",
-        factory="safechem_core.builtin:_toy_backup",
+        factory="safechem_core.toy.backup:ToyBackup",
+        config=EmptyConfig,
         description=f"state-inferred phases for the toy task; {toy}",
     )
     register(
         kind="estimator",
         name="toy-risky",
-        factory="safechem_core.toy.risky:RiskyToyEstimator.from_config",
+        factory="safechem_core.toy.risky:RiskyToyEstimator",
         config=RiskyToyConfig,
         description=f"toy ensemble that drops in a seeded share of episodes; {toy}",
     )
-
-
-def _toy_backup(cfg: object) -> Any:
-    from .toy.backup import ToyBackup
-
-    return ToyBackup()

@@ -10,15 +10,17 @@ interface. The core registers them (simulator, estimator and backup ``toy``; est
 from __future__ import annotations
 
 from .backup import ToyBackup
-from .estimator import ToyEstimator
+from .estimator import ToyEstimator, ToyEstimatorConfig
 from .risky import RiskyToyConfig, RiskyToyEstimator
-from .task import ToyTaskEnv, toy_expert
+from .task import ToyTaskConfig, ToyTaskEnv, toy_expert
 
 __all__ = [
     "RiskyToyConfig",
     "RiskyToyEstimator",
     "ToyBackup",
     "ToyEstimator",
+    "ToyEstimatorConfig",
+    "ToyTaskConfig",
     "ToyTaskEnv",
     "toy_expert",
 ]

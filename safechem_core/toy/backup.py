@@ -6,6 +6,8 @@ import numpy as np
 
 from ..interfaces import BackupController, BackupOutput, TaskState
 from ..layout import GOAL_POS, GRIPPER, OBJECT_POS, OBS_DIM, TCP_POS
+from ..schemas import EmptyConfig
+from ..settings import settings_model
 from .task import toy_expert
 
 
@@ -17,7 +19,8 @@ class ToyBackup(BackupController):
     reach_m = (0.3, 0.9)  # x range the toy arm can serve
     robot = "toy"  # the Shield's envelope enforces the toy robot's limits, not the FP3's
 
-    def __init__(self) -> None:
+    def __init__(self, config: EmptyConfig | None = None) -> None:
+        self.config = settings_model(EmptyConfig, config, {}, "ToyBackup")  # no settings
         self._n = 0
 
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:

@@ -3,13 +3,29 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import Field
 
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
 from ..layout import ACTION_DIM, OBS_DIM
+from ..schemas import StrictModel
+from ..settings import settings_model
 from ..uncertainty import ensemble_variance
 from .task import toy_expert
+
+SpreadFn = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
+class ToyEstimatorConfig(StrictModel):
+    """Settings of the toy ensemble (a reference double, no learning)."""
+
+    size_field: ClassVar[str] = "n_members"
+
+    n_members: int = Field(5, ge=1, le=64, description="ensemble size M")
+    spread: float = Field(1e-3, ge=0.0, description="members' disagreement scale (rad)")
+    seed: int = Field(0, ge=0, description="seeds the members' offsets")
 
 
 def reset_counts(counts: np.ndarray, n_envs: int | None, mask: np.ndarray | None) -> np.ndarray:
@@ -25,21 +41,30 @@ class ToyEstimator(UncertaintyEstimator):
     """A fake ensemble: the toy expert plus a per-member offset scaled by `spread(obs, step)`.
 
     Args:
-        n_members: ensemble size M.
-        spread: callable `(obs (n, 29), step (n,)) -> (n,)` scale of the members' disagreement
-            (rad); default a small constant 1e-3.
-        seed: seeds the members' fixed offset directions.
+        config: the settings (`ToyEstimatorConfig`: n_members, spread, seed; None: validated
+            from `fields`, the model's defaults for the rest).
+        spread_fn: callable `(obs (n, 29), step (n,)) -> (n,)` scale of the members'
+            disagreement (rad), a behaviour rather than a setting; None: the constant
+            ``config.spread``.
+        **fields: the settings by name, e.g. ``n_members=3``.
     """
 
     def __init__(
         self,
-        n_members: int = 5,
-        spread: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
-        seed: int = 0,
+        config: ToyEstimatorConfig | None = None,
+        *,
+        spread_fn: SpreadFn | None = None,
+        **fields: Any,
     ) -> None:
-        self.n_members = n_members
-        self._spread = spread or (lambda obs, step: np.full(obs.shape[0], 1e-3))
-        offsets = np.random.default_rng(seed).standard_normal((n_members, ACTION_DIM))
+        self.config: ToyEstimatorConfig = settings_model(
+            ToyEstimatorConfig, config, fields, type(self).__name__
+        )
+        self.n_members = self.config.n_members
+        spread = self.config.spread
+        self._spread: SpreadFn = spread_fn or (lambda obs, step: np.full(obs.shape[0], spread))
+        offsets = np.random.default_rng(self.config.seed).standard_normal(
+            (self.n_members, ACTION_DIM)
+        )
         offsets[:, 7] = 0.0  # the gripper channel is not perturbed
         self._offsets = offsets - offsets.mean(axis=0)  # the mean action stays the expert's
         self._step = np.zeros(0, dtype=np.int64)

@@ -11,29 +11,39 @@ shield can hand over to the toy backup in time. Outside those episodes the sprea
 from __future__ import annotations
 
 import hashlib
-from typing import ClassVar
+from typing import Any
 
 import numpy as np
 from pydantic import Field
+from pydantic_core import to_json
 
 from ..interfaces import EstimatorOutput
 from ..layout import GOAL_POS, GRIPPER, GRIPPER_OPEN_M, OBJECT_POS, TCP_POS
-from ..schemas import StrictModel
-from .estimator import ToyEstimator, reset_counts
+from ..settings import settings_model
+from .estimator import ToyEstimator, ToyEstimatorConfig, reset_counts
 from .task import CLOSED_BELOW, GRASP_RADIUS
 
 
-class RiskyToyConfig(StrictModel):
-    """Settings of ``toy-risky``."""
+class RiskyToyConfig(ToyEstimatorConfig):
+    """Settings of ``toy-risky``: the toy ensemble's (n_members: the first k members, seed:
+    their offsets) with a larger base spread, and the risky episodes'."""
 
-    size_field: ClassVar[str] = "n_members"
-
-    n_members: int = Field(5, ge=1, le=64, description="ensemble size M (first k members)")
     spread: float = Field(2e-3, gt=0.0, description="base disagreement scale (rad)")
     risk: float = Field(0.3, ge=0.0, le=1.0, description="share of risky episodes")
     drop_after: int = Field(10, ge=1, description="transport steps before a risky drop")
     warning_steps: int = Field(10, ge=0, description="steps of rising spread before the drop")
-    seed: int = Field(0, ge=0, description="members' offsets")
+
+
+#: what the stand-in content hash covers, in the order it was hashed before RiskyToyConfig
+#: extended ToyEstimatorConfig (which moved `seed` first), so that the hash is unchanged
+_HASHED = ("spread", "risk", "drop_after", "warning_steps", "seed")
+
+
+def _stand_in_hash(cfg: RiskyToyConfig) -> str:
+    data = cfg.model_dump(exclude={"n_members"})
+    ordered = {k: data.pop(k) for k in _HASHED} | data  # a subclass's own fields last
+    payload = to_json(ordered)  # pydantic's own serialisation, as model_dump_json wrote it
+    return f"toy-risky-{hashlib.sha256(payload).hexdigest()[:32]}"
 
 
 def _risky(goal: np.ndarray, risk: float) -> np.ndarray:
@@ -49,15 +59,16 @@ class RiskyToyEstimator(ToyEstimator):
     binding is exercised exactly as with a real checkpoint.
     """
 
-    def __init__(self, cfg: RiskyToyConfig) -> None:
-        super().__init__(cfg.n_members, spread=None, seed=cfg.seed)
-        self.cfg = cfg
-        digest = hashlib.sha256(cfg.model_dump_json(exclude={"n_members"}).encode()).hexdigest()
-        self.checkpoint_hash = f"toy-risky-{digest[:32]}+members={cfg.n_members}"
+    config: RiskyToyConfig
+
+    def __init__(self, config: RiskyToyConfig | None = None, **fields: Any) -> None:
+        super().__init__(settings_model(RiskyToyConfig, config, fields, type(self).__name__))
+        self.checkpoint_hash = f"{_stand_in_hash(self.config)}+members={self.config.n_members}"
         self._carry = np.zeros(0, dtype=np.int64)
 
     @classmethod
     def from_config(cls, cfg: RiskyToyConfig) -> RiskyToyEstimator:
+        """The same as ``RiskyToyEstimator(cfg)`` (the registration names it)."""
         return cls(cfg)
 
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
@@ -70,7 +81,7 @@ class RiskyToyEstimator(ToyEstimator):
         if self._carry.shape[0] != n:
             self.reset(n_envs=n)
         step = self._step.copy()
-        c = self.cfg
+        c = self.config
         tcp, obj = obs[:, TCP_POS], obs[:, OBJECT_POS]
         holding = (np.linalg.norm(tcp - obj, axis=1) < GRASP_RADIUS) & (
             obs[:, GRIPPER].sum(axis=1) < CLOSED_BELOW

@@ -9,6 +9,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from pydantic import Field
 
 from ..errors import SimulationError
 from ..interfaces import TaskEnv, TaskState
@@ -23,6 +24,8 @@ from ..layout import (
     OBS_DIM,
     TCP_POS,
 )
+from ..schemas import SimulatorConfig
+from ..settings import settings_model
 
 TOY_TCP0 = np.array([0.5, 0.0, 0.3])  # TCP at q = 0 (m)
 TOY_SCALE = 0.2  # m of TCP travel per rad of joints 1-3
@@ -32,6 +35,14 @@ TABLE_Z = 0.02  # object centre height when resting on the table (m)
 GRASP_RADIUS = 0.02  # m
 CLOSED_BELOW = 0.03  # gripper width that holds the toy object (m)
 OPEN_ABOVE = 0.05  # gripper width that lets it go (m)
+TOY_MAX_STEPS = 200  # the toy task's own episode length (control steps)
+
+
+class ToyTaskConfig(SimulatorConfig):
+    """Settings of the ``toy`` simulator: `SimulatorConfig`'s, with the task named ``toy``
+    unless told otherwise (the toy world is one task whatever its name)."""
+
+    task: str = Field("toy", description="task name (the toy world is the same for any)")
 
 
 def toy_tcp(q: np.ndarray) -> np.ndarray:
@@ -82,15 +93,15 @@ class ToyTaskEnv(TaskEnv):
     simulator = "toy"
     seeds_per_env = True
 
-    def __init__(
-        self, n_envs: int = 1, seed: int | None = None, task: str = "toy", max_steps: int = 200
-    ) -> None:
-        if n_envs < 1:
-            raise ValueError(f"n_envs={n_envs} must be >= 1")
+    def __init__(self, config: ToyTaskConfig | None = None, **fields: Any) -> None:
+        """Args: `config` (`ToyTaskConfig`: task, n_envs, seed, max_episode_steps, None: the
+        task's own 200), or its fields by name, e.g. ``ToyTaskEnv(n_envs=3, seed=0)``."""
+        self.config: ToyTaskConfig = settings_model(ToyTaskConfig, config, fields, "ToyTaskEnv")
+        n_envs = self.config.n_envs
         self.n_envs = n_envs
-        self.task = task
-        self.max_steps = max_steps
-        self._seed_seq = np.random.SeedSequence(seed)
+        self.task = self.config.task
+        self.max_steps = self.config.max_episode_steps or TOY_MAX_STEPS
+        self._seed_seq = np.random.SeedSequence(self.config.seed)
         self._rngs = [np.random.default_rng(s) for s in self._seed_seq.spawn(n_envs)]
         self._q = np.zeros((n_envs, 7))
         self._qd = np.zeros((n_envs, 7))
@@ -100,12 +111,6 @@ class ToyTaskEnv(TaskEnv):
         self._grasped = np.zeros(n_envs, dtype=bool)
         self._step = np.zeros(n_envs, dtype=np.int64)
         self._held = np.zeros(n_envs, dtype=np.int64)
-
-    @classmethod
-    def from_config(cls, cfg: Any) -> ToyTaskEnv:
-        return cls(
-            n_envs=cfg.n_envs, seed=cfg.seed, task=cfg.task, max_steps=cfg.max_episode_steps or 200
-        )
 
     @property
     def action_low(self) -> np.ndarray:

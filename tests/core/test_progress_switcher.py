@@ -149,7 +149,10 @@ def test_the_shield_passes_obs_to_a_switcher_that_needs_it() -> None:
     )
     env = ToyTaskEnv(n_envs=2, seed=0)
     shield = Shield(
-        Frozen(3), safechem_core.create("switcher", "progress", stall_s=0.2), ToyBackup(), thr
+        Frozen(n_members=3),
+        safechem_core.create("switcher", "progress", stall_s=0.2),
+        ToyBackup(),
+        thr,
     )
     obs, _ = env.reset(seed=0)
     shield.reset(2)
@@ -187,7 +190,7 @@ def _quiet_thresholds() -> Thresholds:
 def test_the_shield_gives_obs_only_to_switchers_that_need_it() -> None:
     env = ToyTaskEnv(n_envs=2, seed=1)
     rec = Recorder()
-    shield = Shield(ToyEstimator(3), rec, ToyBackup(), _quiet_thresholds())
+    shield = Shield(ToyEstimator(n_members=3), rec, ToyBackup(), _quiet_thresholds())
     obs, _ = env.reset(seed=1)
     shield.reset(2)
     sent = []
@@ -200,7 +203,7 @@ def test_the_shield_gives_obs_only_to_switchers_that_need_it() -> None:
         np.testing.assert_array_equal(got, want)
     # a switcher without needs_obs has update(sigma2, theta): passing obs would raise
     plain = safechem_core.create("switcher", "peak-window")
-    shield = Shield(ToyEstimator(3), plain, ToyBackup(), _quiet_thresholds())
+    shield = Shield(ToyEstimator(n_members=3), plain, ToyBackup(), _quiet_thresholds())
     obs, _ = env.reset(seed=1)
     shield.reset(2)
     _, info = shield.step(obs, env.task_state())
@@ -209,7 +212,9 @@ def test_the_shield_gives_obs_only_to_switchers_that_need_it() -> None:
 
 def test_a_raising_obs_switcher_hands_over_to_the_backup() -> None:
     env = ToyTaskEnv(n_envs=2, seed=2)
-    shield = Shield(ToyEstimator(3), Recorder(explode=True), ToyBackup(), _quiet_thresholds())
+    shield = Shield(
+        ToyEstimator(n_members=3), Recorder(explode=True), ToyBackup(), _quiet_thresholds()
+    )
     obs, _ = env.reset(seed=2)
     shield.reset(2)
     _, info = shield.step(obs, env.task_state())

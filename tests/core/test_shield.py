@@ -35,7 +35,7 @@ def make_shield(
 ) -> Shield:
     switcher = safechem_core.create("switcher", "peak-window", window=10, n_peaks=8)
     return Shield(
-        estimator or ToyEstimator(5),
+        estimator or ToyEstimator(n_members=5),
         switcher,
         backup or ToyBackup(),
         kw.pop("thr", thresholds()),
@@ -60,7 +60,7 @@ def run(
 
 
 def test_confident_policy_acts_alone_and_succeeds() -> None:
-    infos, success, _ = run(make_shield(), ToyTaskEnv(N, seed=0))
+    infos, success, _ = run(make_shield(), ToyTaskEnv(n_envs=N, seed=0))
     assert all(s == "learned" for i in infos for s in i.source)
     assert np.all(infos[-1].switch_step == -1)
     assert success.all()
@@ -74,7 +74,9 @@ def test_sustained_uncertainty_switches_at_the_window_rule() -> None:
         s[0] = 0.1 if step[0] >= 10 else 1e-3
         return s
 
-    infos, success, _ = run(make_shield(ToyEstimator(5, spread=spread)), ToyTaskEnv(N, seed=0))
+    infos, success, _ = run(
+        make_shield(ToyEstimator(n_members=5, spread_fn=spread)), ToyTaskEnv(n_envs=N, seed=0)
+    )
     last = infos[-1]
     assert last.switch_step.tolist() == [17, -1, -1, -1]
     assert [i.source[0] for i in infos[16:19]] == ["learned", "backup", "backup"]
@@ -87,7 +89,9 @@ def test_a_spike_shorter_than_n_peaks_does_not_switch() -> None:
     def spread(obs: np.ndarray, step: np.ndarray) -> np.ndarray:
         return np.where((step >= 10) & (step < 17), 0.1, 1e-3)  # 7 < n_peaks = 8
 
-    infos, _, _ = run(make_shield(ToyEstimator(5, spread=spread)), ToyTaskEnv(N, seed=0))
+    infos, _, _ = run(
+        make_shield(ToyEstimator(n_members=5, spread_fn=spread)), ToyTaskEnv(n_envs=N, seed=0)
+    )
     assert np.all(infos[-1].switch_step == -1)
 
 
@@ -95,7 +99,7 @@ class FaultyEstimator(ToyEstimator):
     """Misbehaves at `at_step` in the way `mode` names."""
 
     def __init__(self, mode: str, at_step: int = 5, env: int | None = None) -> None:
-        super().__init__(5)
+        super().__init__(n_members=5)
         self.mode, self.at_step, self.env = mode, at_step, env
         self.calls = 0
         self.release = threading.Event()
@@ -143,7 +147,7 @@ def hanging() -> Iterator[FaultyEstimator]:
 def test_estimator_faults_hand_over_to_the_backup(
     mode: str, env: int | None, expected: str
 ) -> None:
-    infos, success, actions = run(make_shield(FaultyEstimator(mode, 5, env)), ToyTaskEnv(N))
+    infos, success, actions = run(make_shield(FaultyEstimator(mode, 5, env)), ToyTaskEnv(n_envs=N))
     affected = list(range(N)) if env is None else [env]
     at = infos[5]
     for i in range(N):
@@ -158,7 +162,7 @@ def test_estimator_faults_hand_over_to_the_backup(
 
 def test_estimator_overrunning_its_budget_is_cut_off(hanging: FaultyEstimator) -> None:
     shield = make_shield(hanging, step_budget_s=0.05)
-    infos, success, _ = run(shield, ToyTaskEnv(N), steps=100)
+    infos, success, _ = run(shield, ToyTaskEnv(n_envs=N), steps=100)
     shield.close()
     assert all(s == "learned" for s in infos[2].source)
     assert all(s == "backup" for s in infos[3].source)
@@ -169,7 +173,7 @@ def test_estimator_overrunning_its_budget_is_cut_off(hanging: FaultyEstimator) -
 
 
 def test_bad_observations() -> None:
-    env = ToyTaskEnv(N)
+    env = ToyTaskEnv(n_envs=N)
     obs, _ = env.reset(seed=0)
     shield = make_shield()
     shield.reset(N)
@@ -190,7 +194,7 @@ class BrokenBackup(ToyBackup):
 
 
 def test_backup_failure_commands_a_safe_hold() -> None:
-    env = ToyTaskEnv(N)
+    env = ToyTaskEnv(n_envs=N)
     shield = make_shield(FaultyEstimator("raise", at_step=5), BrokenBackup())
     infos, _, actions = run(shield, env, steps=12)
     state = env.task_state()
@@ -203,7 +207,7 @@ def test_backup_failure_commands_a_safe_hold() -> None:
 
 
 def test_masked_reset_returns_env_to_the_learned_policy() -> None:
-    env = ToyTaskEnv(N)
+    env = ToyTaskEnv(n_envs=N)
     shield = make_shield(FaultyEstimator("raise", at_step=2))
     run(shield, env, steps=4)
     mask = np.array([True, False, False, False])
@@ -215,13 +219,13 @@ def test_masked_reset_returns_env_to_the_learned_policy() -> None:
 
 
 def test_disabled_shield_never_switches_on_uncertainty() -> None:
-    est = ToyEstimator(5, spread=lambda obs, step: np.full(obs.shape[0], 0.1))
-    infos, _, _ = run(make_shield(est, disabled=True), ToyTaskEnv(N), steps=30)
+    est = ToyEstimator(n_members=5, spread_fn=lambda obs, step: np.full(obs.shape[0], 0.1))
+    infos, _, _ = run(make_shield(est, disabled=True), ToyTaskEnv(n_envs=N), steps=30)
     assert all(s == "learned" for i in infos for s in i.source)
 
 
 def test_thresholds_from_another_checkpoint_are_refused() -> None:
-    est = ToyEstimator(5)
+    est = ToyEstimator(n_members=5)
     est.checkpoint_hash = "aa" * 32
     with pytest.raises(CheckpointError, match="recalibrate"):
         make_shield(est, thr=thresholds("bb" * 32))
@@ -253,10 +257,10 @@ class Stuck(ToyEstimator):
 
 thr = Thresholds(quantiles=[0.95], components=list(range(7)), theta=[[1e-4] * 7],
                  bandwidths=[1e-5] * 7, n_samples=[9] * 7)
-env = ToyTaskEnv(1, seed=0)
+env = ToyTaskEnv(n_envs=1, seed=0)
 obs, _ = env.reset(seed=0)
-shield = Shield(Stuck(3), safechem_core.create("switcher", "peak-window"), ToyBackup(), thr,
-                step_budget_s=0.05)
+switcher = safechem_core.create("switcher", "peak-window")
+shield = Shield(Stuck(n_members=3), switcher, ToyBackup(), thr, step_budget_s=0.05)
 shield.reset(1)
 _, info = shield.step(obs, env.task_state())
 print(info.source[0])

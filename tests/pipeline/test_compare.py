@@ -12,7 +12,7 @@ from safechem_core.datasets import file_sha256
 from safechem_core.hookspecs import hookimpl
 from safechem_core.pipeline.compare import run_compare
 from safechem_core.pipeline.stages import stage_evaluate
-from safechem_core.schemas import SimulatorConfig
+from safechem_core.toy import ToyTaskConfig
 
 
 @hookimpl
@@ -21,8 +21,8 @@ def safechem_register(register) -> None:  # type: ignore[no-untyped-def]
     register(
         kind="simulator",
         name="toy-twin",
-        factory="safechem_core.testing.doubles:ToyTaskEnv.from_config",
-        config=SimulatorConfig,
+        factory="safechem_core.testing.doubles:ToyTaskEnv",
+        config=ToyTaskConfig,
     )
 
 

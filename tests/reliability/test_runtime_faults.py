@@ -16,7 +16,7 @@ class FlakyEnv(ToyTaskEnv):
     """Raises from step() at chosen global step counts (a diverging physics engine)."""
 
     def __init__(self, n_envs: int, fail_at: set[int], fail_resets: bool = False) -> None:
-        super().__init__(n_envs, seed=0)
+        super().__init__(n_envs=n_envs, seed=0)
         self.fail_at, self.fail_resets = fail_at, fail_resets
         self.calls = 0
 
@@ -37,7 +37,9 @@ def test_a_simulator_that_raises_mid_episode_faults_only_the_running_episodes(
     record: bool,
 ) -> None:
     seeds = list(range(10))
-    clean = run_episodes(ToyTaskEnv(3, seed=0), BackupPolicy(ToyBackup()), seeds, record=record)
+    clean = run_episodes(
+        ToyTaskEnv(n_envs=3, seed=0), BackupPolicy(ToyBackup()), seeds, record=record
+    )
     env = FlakyEnv(3, fail_at={20})
     got = run_episodes(env, BackupPolicy(ToyBackup()), seeds, record=record)
     assert [r.seed for r in got] == seeds  # every episode is accounted for, in order

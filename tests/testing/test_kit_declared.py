@@ -54,7 +54,7 @@ class ZeroDtEnv(ToyTaskEnv):
 )
 def test_check_simulator_reads_the_declared_attributes(cls: type, message: str) -> None:
     with pytest.raises(ConformanceError, match=message):
-        check_simulator(lambda: cls(3, seed=0))
+        check_simulator(lambda: cls(n_envs=3, seed=0))
 
 
 class IntHashEstimator(ToyEstimator):
@@ -82,7 +82,7 @@ class MismatchedIdentity(ToyEstimator):
 )
 def test_check_estimator_reads_the_declared_attributes(cls: type, message: str) -> None:
     with pytest.raises(ConformanceError, match=message):
-        check_estimator(lambda: cls(4))
+        check_estimator(lambda: cls(n_members=4))
 
 
 class NoRobotBackup(ToyBackup):
@@ -91,7 +91,7 @@ class NoRobotBackup(ToyBackup):
 
 def test_check_backup_reads_robot() -> None:
     with pytest.raises(ConformanceError, match="robot is None \\(NoneType\\), not str"):
-        check_backup_controller(NoRobotBackup, lambda: ToyTaskEnv(2, seed=0))
+        check_backup_controller(NoRobotBackup, lambda: ToyTaskEnv(n_envs=2, seed=0))
 
 
 class ListGrid(PeakWindowSwitcher):

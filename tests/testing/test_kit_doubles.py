@@ -20,9 +20,9 @@ from safechem_core.testing import (
 
 
 def test_reference_doubles_pass() -> None:
-    check_simulator(lambda: ToyTaskEnv(3, seed=0))
-    check_estimator(lambda: ToyEstimator(4))
-    check_backup_controller(ToyBackup, lambda: ToyTaskEnv(3, seed=0))
+    check_simulator(lambda: ToyTaskEnv(n_envs=3, seed=0))
+    check_estimator(lambda: ToyEstimator(n_members=4))
+    check_backup_controller(ToyBackup, lambda: ToyTaskEnv(n_envs=3, seed=0))
 
 
 # -- simulators breaking one rule each ------------------------------------------------------
@@ -83,7 +83,7 @@ class NoKindEnv(ToyTaskEnv):
 )
 def test_check_simulator_catches(cls: type[ToyTaskEnv], message: str) -> None:
     with pytest.raises(ConformanceError, match=message):
-        check_simulator(lambda: cls(3, seed=0))
+        check_simulator(lambda: cls(n_envs=3, seed=0))
 
 
 # -- estimators breaking one rule each ------------------------------------------------------
@@ -105,7 +105,7 @@ class StickyEstimator(ToyEstimator):
     """Its output depends on a step counter that reset() forgets to clear."""
 
     def __init__(self) -> None:
-        super().__init__(4, spread=lambda obs, step: 1e-3 * (1 + step))
+        super().__init__(n_members=4, spread_fn=lambda obs, step: 1e-3 * (1 + step))
         self._forever = 0
 
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
@@ -123,10 +123,10 @@ class NoShapeCheckEstimator(ToyEstimator):
 @pytest.mark.parametrize(
     ("make", "message"),
     [
-        (lambda: StdEstimator(4), "sigma2 is not the members' variance"),
-        (lambda: FirstMemberEstimator(4), "action is not the mean"),
+        (lambda: StdEstimator(n_members=4), "sigma2 is not the members' variance"),
+        (lambda: FirstMemberEstimator(n_members=4), "action is not the mean"),
         (StickyEstimator, "same observations after reset\\(\\) gave different actions"),
-        (lambda: NoShapeCheckEstimator(4), "wrongly shaped observation .* was accepted"),
+        (lambda: NoShapeCheckEstimator(n_members=4), "wrongly shaped observation .* was accepted"),
     ],
 )
 def test_check_estimator_catches(make: Any, message: str) -> None:
@@ -160,4 +160,4 @@ class SilentBackup(ToyBackup):
 )
 def test_check_backup_catches(cls: type[ToyBackup], message: str) -> None:
     with pytest.raises(ConformanceError, match=message):
-        check_backup_controller(cls, lambda: ToyTaskEnv(2, seed=0))
+        check_backup_controller(cls, lambda: ToyTaskEnv(n_envs=2, seed=0))
