@@ -66,11 +66,6 @@ class RiskyToyEstimator(ToyEstimator):
         self.checkpoint_hash = f"{_stand_in_hash(self.config)}+members={self.config.n_members}"
         self._carry = np.zeros(0, dtype=np.int64)
 
-    @classmethod
-    def from_config(cls, cfg: RiskyToyConfig) -> RiskyToyEstimator:
-        """The same as ``RiskyToyEstimator(cfg)`` (the registration names it)."""
-        return cls(cfg)
-
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
         super().reset(n_envs=n_envs, mask=mask)
         self._carry = reset_counts(self._carry, n_envs, mask)
