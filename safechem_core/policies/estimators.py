@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
 from ..layout import ACTION_DIM
+from ..settings import settings_model
 from ..uncertainty import ensemble_variance
 from .chunking import ChunkExecutor
 from .config import PolicyCallSettings, PolicyEnsembleConfig, SampledPolicyConfig
@@ -172,17 +173,27 @@ class PolicyEnsemble(PolicyEstimator):
     Args:
         policies: the M members, each called on the whole batch of envs (M = 1 has zero
             variance: the pipeline's size-1 baseline; the shield never switches on it).
-        config: `PolicyEnsembleConfig` (how they are called; `factory` is unused here).
+        config: `PolicyEnsembleConfig` (how they are called; `factory` is unused here, and
+            n_members is the number of `policies`); None: validated from `fields`.
+        **fields: the config's fields by name, e.g. ``interface="lerobot"``.
     """
 
-    def __init__(self, policies: Sequence[Any], config: PolicyEnsembleConfig | None = None) -> None:
+    def __init__(
+        self,
+        policies: Sequence[Any],
+        config: PolicyEnsembleConfig | None = None,
+        **fields: Any,
+    ) -> None:
         if len(policies) < 1:
             raise ConfigError(
                 "PolicyEnsemble got no policies. Fix: pass M >= 2 members (M = 1 has zero "
                 "variance: the shield then never switches on uncertainty), or sample one "
                 "stochastic policy with SampledPolicy"
             )
-        cfg = config or PolicyEnsembleConfig(n_members=len(policies))
+        if config is None:
+            fields = {"n_members": len(policies), **fields}
+        cfg = settings_model(PolicyEnsembleConfig, config, fields, "PolicyEnsemble")
+        # M is the number of policies given (the registry's factory builds n_members of them)
         self.config = cfg.model_copy(update={"n_members": len(policies)})
         super().__init__(self.config, len(policies))
         self.members = [
@@ -221,13 +232,16 @@ class SampledPolicy(PolicyEstimator):
 
     Args:
         policy: the stochastic policy (see `SampledPolicyConfig` for ``sample_with``).
-        config: `SampledPolicyConfig`.
+        config: `SampledPolicyConfig`; None: validated from `fields`.
+        **fields: the config's fields by name, e.g. ``n_samples=8, seed=1``.
     """
 
     config: SampledPolicyConfig
 
-    def __init__(self, policy: Any, config: SampledPolicyConfig | None = None) -> None:
-        self.config = config or SampledPolicyConfig()
+    def __init__(
+        self, policy: Any, config: SampledPolicyConfig | None = None, **fields: Any
+    ) -> None:
+        self.config = settings_model(SampledPolicyConfig, config, fields, "SampledPolicy")
         super().__init__(self.config, self.config.n_samples)
         sampled = self.config.sample_with == "noise" and self.config.interface == "callable"
         if self.config.sample_with == "noise" and self.config.interface == "lerobot":
