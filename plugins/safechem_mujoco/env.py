@@ -21,7 +21,8 @@ import numpy as np
 from safechem_core.errors import SimulationError, require
 from safechem_core.layout import GRIPPER_OPEN_M
 from safechem_core.robot import RobotDescription
-from safechem_core.tasks import Episode, TaskSpec
+from safechem_core.settings import settings_model
+from safechem_core.tasks import Episode
 from safechem_core.tasks.batched_env import BatchedTaskEnv, RawState, control_substeps
 
 from .config import MujocoConfig
@@ -36,40 +37,34 @@ class MujocoTaskEnv(BatchedTaskEnv):
     """`n_envs` environments of one task in MuJoCo (see `TaskEnv` for the contract).
 
     Args:
-        task: task name or spec.
-        n_envs: batch size.
-        seed: seed of the first reset without a seed (None: OS entropy).
-        max_episode_steps: truncation (None: the task's own).
-        timestep_s: physics step (s); must divide 0.02 s.
-        description: robot description (None: FP3).
-        rate_limit: rate-limit joint targets (see `BatchedTaskEnv`).
-        render_size: (width, height) of `render` frames (px).
-        camera: camera name of `render` (``"overview"`` or ``"side"``).
+        config: the settings (`MujocoConfig`: task, n_envs, seed, max_episode_steps,
+            timestep_s, rate_limit, render_width / render_height, camera); None: validated from
+            `fields`. The model is their one source of defaults and bounds.
+        description: robot description (None: FP3); an object, not a setting.
+        **fields: the settings by name, e.g. ``MujocoTaskEnv(task="lift", n_envs=2)``.
     """
 
     simulator = "mujoco"
 
     def __init__(
         self,
-        task: str | TaskSpec,
-        n_envs: int = 1,
-        seed: int | None = None,
+        config: MujocoConfig | None = None,
         *,
-        max_episode_steps: int | None = None,
-        timestep_s: float = 0.002,
         description: RobotDescription | None = None,
-        rate_limit: bool = True,
-        render_size: tuple[int, int] = (480, 360),
-        camera: str = "overview",
+        **fields: Any,
     ) -> None:
+        self.config: MujocoConfig = settings_model(MujocoConfig, config, fields, "MujocoTaskEnv")
+        cfg = self.config
         super().__init__(
-            task,
-            n_envs,
-            seed,
-            max_episode_steps=max_episode_steps,
+            cfg.task,
+            cfg.n_envs,
+            cfg.seed,
+            max_episode_steps=cfg.max_episode_steps,
             description=description,
-            rate_limit=rate_limit,
+            rate_limit=cfg.rate_limit,
         )
+        timestep_s, camera = cfg.timestep_s, cfg.camera
+        render_size = (cfg.render_width, cfg.render_height)
         self.substeps = control_substeps(timestep_s)
         mj_spec, self.handles = build_scene(self.spec, self.description, timestep_s=timestep_s)
         mj_spec.visual.global_.offwidth = max(640, render_size[0])
@@ -84,20 +79,6 @@ class MujocoTaskEnv(BatchedTaskEnv):
         self._render_size = render_size
         self._renderer: Any = None
         self._index_model(self.handles)
-
-    @classmethod
-    def from_config(cls, cfg: MujocoConfig) -> MujocoTaskEnv:
-        """The plugin factory: build from a validated `MujocoConfig`."""
-        return cls(
-            cfg.task,
-            cfg.n_envs,
-            cfg.seed,
-            max_episode_steps=cfg.max_episode_steps,
-            timestep_s=cfg.timestep_s,
-            rate_limit=cfg.rate_limit,
-            render_size=(cfg.render_width, cfg.render_height),
-            camera=cfg.camera,
-        )
 
     def _index_model(self, h: SceneHandles) -> None:
         m = self.model

@@ -12,7 +12,7 @@ def safechem_register(register: RegisterFn) -> None:
     register(
         kind="simulator",
         name="mujoco",
-        factory="safechem_mujoco.env:MujocoTaskEnv.from_config",
+        factory="safechem_mujoco.env:MujocoTaskEnv",
         config=MujocoConfig,
         description="MuJoCo FP3 + the lab tasks (lift, pick_place, insertion); n_envs MjData",
         hint="pip install 'safechem-shield[mujoco]'",

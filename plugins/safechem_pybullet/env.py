@@ -26,7 +26,8 @@ import numpy as np
 from safechem_core.errors import SimulationError, require
 from safechem_core.layout import GRIPPER_OPEN_M
 from safechem_core.robot import RobotDescription
-from safechem_core.tasks import Episode, TaskSpec
+from safechem_core.settings import settings_model
+from safechem_core.tasks import Episode
 from safechem_core.tasks.batched_env import BatchedTaskEnv, RawState, control_substeps
 from safechem_core.tasks.scenery import CAMERAS
 
@@ -47,44 +48,37 @@ class PybulletTaskEnv(BatchedTaskEnv):
     """`n_envs` environments of one task in PyBullet (see `TaskEnv` for the contract).
 
     Args:
-        task: task name or spec.
-        n_envs: batch size.
-        seed: seed of the first reset without a seed (None: OS entropy).
-        max_episode_steps: truncation (None: the task's own).
-        timestep_s: physics step (s); must divide 0.02 s (see `PybulletConfig.timestep_s`).
-        solver_iterations: PyBullet solver iterations per physics step.
-        description: robot description (None: FP3).
-        rate_limit: rate-limit the joint targets (`BatchedTaskEnv`; without it PyBullet's
-            servos, which lack MuJoCo's rotor armature, run a joint sent to a far target into
-            its hard stop, seen 0.05 rad past the command band).
-        render_size: (width, height) of `render` frames (px).
-        camera: viewpoint of `render` (``"overview"`` or ``"side"``).
+        config: the settings (`PybulletConfig`: task, n_envs, seed, max_episode_steps,
+            timestep_s, solver_iterations, rate_limit, render_width / render_height, camera);
+            None: validated from `fields`. The model is their one source of defaults and
+            bounds.
+        description: robot description (None: FP3); an object, not a setting.
+        **fields: the settings by name, e.g. ``PybulletTaskEnv(task="lift", n_envs=2)``.
     """
 
     simulator = "pybullet"
 
     def __init__(
         self,
-        task: str | TaskSpec,
-        n_envs: int = 1,
-        seed: int | None = None,
+        config: PybulletConfig | None = None,
         *,
-        max_episode_steps: int | None = None,
-        timestep_s: float = 0.001,
-        solver_iterations: int = 50,
         description: RobotDescription | None = None,
-        rate_limit: bool = True,
-        render_size: tuple[int, int] = (480, 360),
-        camera: str = "overview",
+        **fields: Any,
     ) -> None:
-        super().__init__(
-            task,
-            n_envs,
-            seed,
-            max_episode_steps=max_episode_steps,
-            description=description,
-            rate_limit=rate_limit,
+        self.config: PybulletConfig = settings_model(
+            PybulletConfig, config, fields, "PybulletTaskEnv"
         )
+        cfg = self.config
+        super().__init__(
+            cfg.task,
+            cfg.n_envs,
+            cfg.seed,
+            max_episode_steps=cfg.max_episode_steps,
+            description=description,
+            rate_limit=cfg.rate_limit,
+        )
+        timestep_s, solver_iterations, camera = cfg.timestep_s, cfg.solver_iterations, cfg.camera
+        render_size = (cfg.render_width, cfg.render_height)
         if camera not in CAMERAS:
             raise SimulationError(
                 f"camera {camera!r} is not in the scene; use one of {list(CAMERAS)}"
@@ -122,21 +116,6 @@ class PybulletTaskEnv(BatchedTaskEnv):
         # are its frame's axes in the description); MuJoCo's sensor is at the flange origin
         self._hand_to_flange = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         self._hand_com = self._hand_to_flange @ np.asarray(d.hand.com, dtype=float)
-
-    @classmethod
-    def from_config(cls, cfg: PybulletConfig) -> PybulletTaskEnv:
-        """The plugin factory: build from a validated `PybulletConfig`."""
-        return cls(
-            cfg.task,
-            cfg.n_envs,
-            cfg.seed,
-            max_episode_steps=cfg.max_episode_steps,
-            timestep_s=cfg.timestep_s,
-            solver_iterations=cfg.solver_iterations,
-            rate_limit=cfg.rate_limit,
-            render_size=(cfg.render_width, cfg.render_height),
-            camera=cfg.camera,
-        )
 
     # ------------------------------------------------------------------ engine hooks
     def _reset_env(self, i: int, episode: Episode) -> None:

@@ -12,7 +12,7 @@ def safechem_register(register: RegisterFn) -> None:
     register(
         kind="simulator",
         name="pybullet",
-        factory="safechem_pybullet.env:PybulletTaskEnv.from_config",
+        factory="safechem_pybullet.env:PybulletTaskEnv",
         config=PybulletConfig,
         description="PyBullet FP3 + the lab tasks (lift, pick_place, insertion); a DIRECT "
         "client per env, TinyRenderer frames",
