@@ -136,14 +136,14 @@ def add_component_flags(p: argparse.ArgumentParser) -> None:
         help="override a field by its dotted path (repeatable; VALUE parsed as JSON when it "
         "can be), e.g. evaluation.n_groups=3",
     )
-    g.add_argument(
-        "--calibrator", default=None, help=f"registered calibrator {_default('calibrator.name')}"
-    )
-    g.add_argument("--calibrator-config", default=None, help="JSON (or @file)")
-    g.add_argument(
-        "--switcher", default=None, help=f"registered switcher {_default('switcher.name')}"
-    )
-    g.add_argument("--switcher-config", default=None, help="JSON (or @file)")
+    _component_flags(g, "calibrator")
+    _component_flags(g, "switcher")
+
+
+def _component_flags(g: Any, kind: str, config_help: str = "JSON (or @file)") -> None:
+    """``--<kind>`` (a registered name) and ``--<kind>-config`` (its config)."""
+    g.add_argument(f"--{kind}", default=None, help=f"registered {kind} {_default(kind + '.name')}")
+    g.add_argument(f"--{kind}-config", default=None, help=config_help)
 
 
 def add_config_flags(p: argparse.ArgumentParser, *, components: bool = True) -> None:
@@ -155,14 +155,8 @@ def add_config_flags(p: argparse.ArgumentParser, *, components: bool = True) -> 
             "--sims", default=None, help=f"simulators, comma-separated {_default('simulators')}"
         )
         g.add_argument("--tasks", default=None, help=f"tasks, comma-separated {_default('tasks')}")
-        g.add_argument(
-            "--estimator", default=None, help=f"registered estimator {_default('estimator.name')}"
-        )
-        g.add_argument("--estimator-config", default=None, help="JSON (or @file); {task} fills")
-        g.add_argument(
-            "--backup", default=None, help=f"registered backup {_default('backup.name')}"
-        )
-        g.add_argument("--backup-config", default=None, help="JSON (or @file)")
+        _component_flags(g, "estimator", "JSON (or @file); {task} fills")
+        _component_flags(g, "backup")
         g.add_argument(
             "--max-steps",
             type=int,
