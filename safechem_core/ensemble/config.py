@@ -23,9 +23,9 @@ LrSchedule = Literal["constant", "cosine"]
 class BcRnnTrainConfig(StrictModel):
     """How to train an ensemble of robomimic-style BC-RNN-GMM policies.
 
-    Defaults are the paper's (SAFE-CHEM.tex, Experimental setup: 15 members, 2-layer LSTM of
-    hidden 400, sequences of 16, GMM with 10 modes, Adam 1e-4, batch 100, 1000 epochs, 25 %
-    subsets); the presets in `PRESETS` scale them down for CPUs.
+    Defaults are the paper's (the SAFE-CHEM paper, "Experimental setup": 15 members, 2-layer
+    LSTM of hidden 400, sequences of 16, GMM with 10 modes, Adam 1e-4, batch 100, 1000 epochs,
+    25 % subsets); the presets in `PRESETS` scale them down for CPUs.
     """
 
     n_members: int = Field(15, ge=1, le=256, description="ensemble size M")

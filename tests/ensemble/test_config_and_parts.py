@@ -29,8 +29,8 @@ from safechem_core.errors import ConfigError  # noqa: E402
 
 
 def test_paper_preset_has_the_papers_numbers() -> None:
-    # SAFE-CHEM.tex, Experimental setup: 15 members, 2 x 400 LSTM, seq 16, 10 modes, Adam 1e-4,
-    # batch 100, 1000 epochs, 25 % subsets
+    # the SAFE-CHEM paper, "Experimental setup": 15 members, 2 x 400 LSTM, seq 16, 10 modes,
+    # Adam 1e-4, batch 100, 1000 epochs, 25 % subsets
     cfg = train_config("paper")
     assert (cfg.n_members, cfg.n_layers, cfg.hidden_dim, cfg.seq_length, cfg.n_modes) == (
         15,
