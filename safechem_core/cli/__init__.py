@@ -31,6 +31,7 @@ COMMANDS: list[str] = [
     "safechem_core.cli.demo_cmd",
     "safechem_core.cli.version_cmd",
     "safechem_core.cli.train_cmd",
+    "safechem_core.cli.select_cmd",
     "safechem_core.cli.bridge_cmd",
     "safechem_core.cli.export_cmd",
 ]

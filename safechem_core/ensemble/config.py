@@ -126,6 +126,13 @@ class BcRnnTrainConfig(StrictModel):
         None, ge=1, description="torch CPU threads in the training process (None: CPU count)"
     )
     valid_every: int = Field(1, ge=1, description="validation loss every this many epochs")
+    snapshot_every: int | None = Field(
+        None,
+        ge=1,
+        description="also keep every member's weights every this many epochs, written as "
+        "<checkpoint stem>.snapshots/epoch_NNNN.pt (candidates for `safechem-shield select`, "
+        "checkpoint selection by validation rollouts); None: the final weights only",
+    )
     valid_max_windows: int = Field(
         2000, ge=1, description="at most this many mask/valid windows per validation (seeded)"
     )

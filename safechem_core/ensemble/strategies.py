@@ -43,10 +43,12 @@ class MemberPlan:
 
 @dataclass
 class MemberLog:
-    """One member's training curve: a row per epoch."""
+    """One member's training curve (a row per epoch) and its weights at the snapshot epochs
+    (`BcRnnTrainConfig.snapshot_every`; the stacked layout without the member axis, CPU)."""
 
     member: int
     rows: list[dict[str, float | int | None]] = field(default_factory=list)
+    snapshots: dict[int, dict[str, torch.Tensor]] = field(default_factory=dict)
 
 
 @dataclass
@@ -178,6 +180,8 @@ def train_sequential(
                     progress(plan.member, 1, losses[-1])
             valid = _valid_loss_sequential(net, job) if _validate_now(epoch, cfg) else None
             log.rows.append(_row(epoch, done, losses, valid, t0))
+            if _snapshot_now(epoch, cfg):
+                log.snapshots[epoch] = {k: v[0].cpu() for k, v in stack_members([net]).items()}
         nets.append(net.cpu())
         logs.append(log)
     return stack_members(nets), logs
@@ -213,9 +217,12 @@ def train_grouped(
                 progress(-1, len(job.plans), float(losses[-1].mean()))
         valid = _valid_loss_grouped(net, job) if _validate_now(epoch, cfg) else None
         stacked = np.stack(losses)
+        snap = net.tensors() if _snapshot_now(epoch, cfg) else None
         for i, log in enumerate(logs):
             v = None if valid is None else float(valid[i])
             log.rows.append(_row(epoch, done, list(stacked[:, i]), v, t0))
+            if snap is not None:
+                log.snapshots[epoch] = {k: t[i].cpu().clone() for k, t in snap.items()}
     return {k: v.cpu() for k, v in net.tensors().items()}, logs
 
 
@@ -249,6 +256,12 @@ def _validate_now(epoch: int, cfg: BcRnnTrainConfig) -> bool:
     return epoch % cfg.valid_every == 0 or epoch == cfg.epochs
 
 
+def _snapshot_now(epoch: int, cfg: BcRnnTrainConfig) -> bool:
+    """Every `snapshot_every` epochs before the last (the last is the checkpoint itself)."""
+    every = cfg.snapshot_every
+    return every is not None and epoch % every == 0 and epoch < cfg.epochs
+
+
 def _row(
     epoch: int, steps: int, losses: list[float], valid: float | None, t0: float
 ) -> dict[str, float | int | None]:
@@ -271,6 +284,8 @@ def _worker(job: Job, threads: int, queue: Any) -> tuple[dict[str, np.ndarray], 
         queue.put((member, n, loss))
 
     tensors, logs = train_sequential(job, report)
+    for log in logs:  # numpy across the process boundary, as the final weights
+        log.snapshots = {e: {k: v.numpy() for k, v in t.items()} for e, t in log.snapshots.items()}  # type: ignore[misc]
     return {k: v.numpy() for k, v in tensors.items()}, logs
 
 
@@ -308,6 +323,12 @@ def train_processes(
     for share, (tensors, logs) in zip(shares, results):
         for j, (plan, log) in enumerate(zip(share, logs)):
             by_member[plan.member] = (tensors, j, log)
+    for _, logs in results:
+        for log in logs:
+            log.snapshots = {
+                e: {k: torch.from_numpy(np.asarray(v)) for k, v in t.items()}
+                for e, t in log.snapshots.items()
+            }
     order = [p.member for p in job.plans]
     names = list(results[0][0])
     stacked = {

@@ -55,6 +55,8 @@ class TrainResult:
     seconds: float
     log_dir: Path
     logs: list[MemberLog] = field(default_factory=list)
+    #: the snapshot checkpoints (`BcRnnTrainConfig.snapshot_every`), oldest first
+    snapshots: list[Path] = field(default_factory=list)
 
     def final(self) -> list[dict[str, Any]]:
         """Per member, the last epoch's row of its log."""
@@ -181,8 +183,9 @@ def train_ensemble(
     }
     ckpt = EnsembleCheckpoint(config=config, tensors=tensors, meta=meta)
     digest = ckpt.save(out)
+    snapshots = write_snapshots(out, logs, config, meta, (norm, gain))
     log_dir = write_logs(out, logs, meta, digest)
-    return TrainResult(Path(out), digest, strategy, str(device), seconds, log_dir, logs)
+    return TrainResult(Path(out), digest, strategy, str(device), seconds, log_dir, logs, snapshots)
 
 
 def _prepare(
@@ -249,6 +252,43 @@ def _dataset_meta(
         "n_valid": len(valid_eps),
         "env_args": ds.env_args,
     }
+
+
+def snapshot_dir_for(out: str | os.PathLike[str]) -> Path:
+    """``ENSEMBLE.pt`` -> ``ENSEMBLE.snapshots/`` beside it."""
+    p = Path(out)
+    return p.with_name(p.stem + ".snapshots")
+
+
+def write_snapshots(
+    out: str | os.PathLike[str],
+    logs: list[MemberLog],
+    config: BcRnnTrainConfig,
+    meta: dict[str, Any],
+    normaliser: tuple[Normaliser, np.ndarray | None],
+) -> list[Path]:
+    """One checkpoint per snapshot epoch, ``<stem>.snapshots/epoch_NNNN.pt``, each a complete
+    ensemble (every member at that epoch, the same normaliser) that loads like the final one;
+    snapshot files of an earlier training into the same directory are removed. Returns the
+    paths, oldest first, and frees the members' copies."""
+    directory = snapshot_dir_for(out)
+    epochs = sorted(set.intersection(*(set(log.snapshots) for log in logs))) if logs else []
+    for stale in directory.glob("epoch_*.pt") if directory.is_dir() else ():
+        stale.unlink()
+    paths = []
+    for epoch in epochs:
+        stacked = {
+            k: torch.stack([log.snapshots[epoch][k] for log in logs])
+            for k in logs[0].snapshots[epoch]
+        }
+        rows = [next(r for r in log.rows if r["epoch"] == epoch) for log in logs]
+        snap_meta = {**meta, "final": rows, "snapshot_epoch": epoch}
+        path = directory / f"epoch_{epoch:04d}.pt"
+        EnsembleCheckpoint(config, _with_normaliser(stacked, *normaliser), snap_meta).save(path)
+        paths.append(path)
+    for log in logs:
+        log.snapshots = {}
+    return paths
 
 
 def log_dir_for(out: str | os.PathLike[str]) -> Path:
