@@ -39,6 +39,7 @@ What a demo stores beyond robomimic's required keys:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -51,6 +52,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ConfigError, SimulationError
+from .workers import map_jobs, process_pool
 
 #: the per-step columns of a demo's ``states`` dataset
 STATE_COLUMNS: tuple[tuple[str, int], ...] = (
@@ -72,6 +74,11 @@ STATE_DIM = sum(w for _, w in STATE_COLUMNS)
 #: rest at the goal, short enough not to teach standing still (25 steps did: the learned
 #: policy then stalled before the grasp; docs/results/policy_recipe.md)
 DEFAULT_HOLD_STEPS = 14
+#: what a `WorkerProcessDied` from demo collection tells the user to do
+_POOL_FIX = (
+    "collect with fewer workers (--workers) or fewer envs per worker (--n-envs), or with "
+    "--workers 1 to run in this process."
+)
 _EPISODE_KEYS = ("object_start_m", "goal_m", "start_fixture_m", "goal_fixture_m", "slot_m")
 
 
@@ -377,23 +384,15 @@ def collect_episodes(
     n_success = 0
     attempts = 0
     violations = 0
-    bar = _progress(n, f"{simulator}/{task}", progress)
-    pool = None
-    if workers > 1:
-        import multiprocessing as mp
-
-        from .workers import exit_with_parent
-
-        pool = mp.get_context("spawn").Pool(
-            workers, initializer=exit_with_parent, initargs=(os.getpid(),)
-        )
-    try:
+    with contextlib.ExitStack() as stack:
+        bar = stack.enter_context(contextlib.closing(_progress(n, f"{simulator}/{task}", progress)))
+        pool = stack.enter_context(process_pool(workers)) if workers > 1 else None
         chunk = 0
         while n_success < n and chunk < n_chunks_max:
             wave = list(range(chunk, min(chunk + workers, n_chunks_max)))
             chunk += len(wave)
             jobs = [{**base, "chunk": c} for c in wave]
-            results = pool.map(run_chunk, jobs) if pool else [run_chunk(j) for j in jobs]
+            results = map_jobs(pool, run_chunk, jobs, what="demo-collection", fix=_POOL_FIX)
             for eps in results:
                 for ep in eps:
                     if n_success >= n:
@@ -405,11 +404,6 @@ def collect_episodes(
                         bar.update(1)
                     if ep.success or keep_failures:
                         kept.append(ep)
-    finally:
-        bar.close()
-        if pool is not None:
-            pool.close()
-            pool.join()
     return kept, {"attempts": attempts, "violations": violations}
 
 

@@ -1,17 +1,40 @@
-"""Worker processes that do not outlive the process that started them.
+"""Worker processes: one way to start them, and they neither hang nor outlive their owner.
 
-A `concurrent.futures.ProcessPoolExecutor` worker keeps running its current task when its
-parent is killed (SIGKILL, or SIGTERM before the pool could shut down): measured here, the two
-evaluation workers of a killed `safechem-shield demo` went on using the cores for 40 minutes.
-`exit_with_parent` is the pools' initializer: a daemon thread that ends the worker as soon as
-its parent is gone.
+`process_pool(workers)` is the SDK's one process pool: a `concurrent.futures.ProcessPoolExecutor`
+on the "spawn" start method (no forked copies of torch / MuJoCo state) whose workers run
+`exit_with_parent`. It is an executor, not a `multiprocessing.Pool`, because a worker killed
+mid-task (out of memory, SIGKILL) makes `multiprocessing.Pool.map` wait forever for a result
+that never comes, while the executor marks the pool broken and every pending future raises
+`BrokenProcessPool`. `map_jobs` runs jobs on such a pool in order and turns a broken pool into
+`WorkerProcessDied`, whose message names the fix.
+
+A worker also keeps running its current task when its parent is killed (SIGKILL, or SIGTERM
+before the pool could shut down): measured here, the two evaluation workers of a killed
+`safechem-shield demo` went on using the cores for 40 minutes. `exit_with_parent` is the pools'
+initializer: a daemon thread that ends the worker as soon as its parent is gone.
 """
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing as mp
 import os
 import threading
 import time
+from collections.abc import Callable, Iterable, Iterator
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from typing import TypeVar
+
+from .errors import SafechemError
+
+J = TypeVar("J")
+R = TypeVar("R")
+
+
+class WorkerProcessDied(SafechemError, RuntimeError):
+    """A worker process of a pool died before it returned (killed by the OS, SIGKILL, a crash
+    in native code); the pool is unusable and the work is lost."""
 
 
 def exit_with_parent(owner_pid: int | None = None, poll_s: float = 0.5) -> None:
@@ -41,3 +64,60 @@ def exit_with_parent(owner_pid: int | None = None, poll_s: float = 0.5) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
+
+
+@contextlib.contextmanager
+def process_pool(workers: int, *, start_method: str = "spawn") -> Iterator[ProcessPoolExecutor]:
+    """A `ProcessPoolExecutor` of `workers` processes whose workers end with this process.
+
+    Leaving the block waits for the submitted tasks (``shutdown(wait=True)``); a pool whose
+    worker died is already torn down, so that does not wait either.
+
+    Args:
+        workers: number of worker processes, >= 1.
+        start_method: the multiprocessing start method ("spawn" unless a setting says
+            otherwise: the pipeline's ``executor.start_method``).
+    """
+    ctx = mp.get_context(start_method)
+    with ProcessPoolExecutor(
+        workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
+    ) as pool:
+        yield pool
+
+
+def map_jobs(
+    pool: ProcessPoolExecutor | None,
+    fn: Callable[[J], R],
+    jobs: Iterable[J],
+    *,
+    what: str = "pool",
+    fix: str = "use fewer workers, or workers=1 to run in this process.",
+) -> list[R]:
+    """``[fn(job) for job in jobs]`` on the pool's workers, results in the order of `jobs`.
+
+    With `pool` None the jobs run here, one after the other. A job's own exception is
+    re-raised unchanged (the first one in job order).
+
+    Args:
+        fn: a module-level (picklable) function.
+        what: what the workers do, for the message (``"demo-collection"``: "a demo-collection
+            worker process died ...").
+        fix: the fix the message names.
+
+    Raises:
+        WorkerProcessDied: a worker died before its job returned; the remaining jobs are
+            cancelled.
+    """
+    if pool is None:
+        return [fn(job) for job in jobs]
+    futures: list[Future[R]] = [pool.submit(fn, job) for job in jobs]
+    try:
+        return [f.result() for f in futures]
+    except BrokenProcessPool as exc:
+        raise WorkerProcessDied(
+            f"a {what} worker process died before it returned ({exc}); it may have run out of "
+            f"memory or been killed. Fix: {fix}"
+        ) from exc
+    finally:
+        for f in futures:
+            f.cancel()  # no-op for the finished and the running ones

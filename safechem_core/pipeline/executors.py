@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import functools
-import multiprocessing as mp
-import os
 import socket
 import threading
 import traceback
@@ -24,7 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from ..errors import ConfigError, DependencyNotInstalled, require
-from ..workers import exit_with_parent
+from ..workers import process_pool
 from .config import ExecutorSettings
 
 #: seconds to reach a Ray cluster (TCP, then ray.init) before the run fails
@@ -102,12 +100,9 @@ def _run_pool(
     on_done: Callable[[TaskOutcome], None] | None,
 ) -> dict[str, TaskOutcome]:
     out: dict[str, TaskOutcome] = {}
-    ctx = mp.get_context(settings.start_method)
     workers = max(1, min(settings.workers, len(tasks)))
     # a worker that dies breaks the pool: every unfinished task is reported and retried
-    with cf.ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
-    ) as pool:
+    with process_pool(workers, start_method=settings.start_method) as pool:
         futures = {pool.submit(fn, *args): key for key, fn, args in tasks}
         for fut in cf.as_completed(futures):
             _settle(out, futures[fut], fut.result, on_done)
