@@ -51,6 +51,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--members", type=int, default=None, help="ensemble size M (the preset's)")
     p.add_argument("--epochs", type=int, default=None, help="training epochs (the preset's)")
     p.add_argument(
+        "--select-episodes",
+        type=int,
+        default=0,
+        help="choose the checkpoint among the training's snapshots by this many validation "
+        "rollouts of the ensemble alone (0: keep the final weights)",
+    )
+    p.add_argument(
         "--rollout-episodes", type=int, default=None, help="rollouts per size (demo: 50, toy 60)"
     )
     p.add_argument("--sizes", default=None, help="sweep sizes (demo: 1,5)")
@@ -106,8 +113,16 @@ def run(args: argparse.Namespace) -> int:
             f"memory until written). Fix: pass --demos {MAX_DEMOS} or less."
         )
     rd = demo_dir(args.out)
+    if args.select_episodes < 0:
+        raise ConfigError(
+            f"--select-episodes {args.select_episodes}: must be >= 0. Fix: 0 (off) or e.g. 48."
+        )
     sizes = DemoSizes(
-        demos=args.demos, members=args.members, epochs=args.epochs, preset=args.preset
+        demos=args.demos,
+        members=args.members,
+        epochs=args.epochs,
+        preset=args.preset,
+        select_episodes=args.select_episodes,
     )
     before = None
     sims = _sims(args.sims)

@@ -32,14 +32,23 @@ class DemoSizes:
     sizes: tuple[int, ...] = (1, 5)
     groups: int = 2
     episodes: int = 20
+    #: validation episodes per candidate for checkpoint selection (0: keep the final weights)
+    select_episodes: int = 0
 
     def train_overrides(self) -> dict[str, Any]:
-        """The preset fields these counts replace."""
+        """The preset fields these counts replace (with selection: four snapshots, unless the
+        preset keeps its own)."""
+        from ..ensemble.config import train_config
+
         out: dict[str, Any] = {}
         if self.members is not None:
             out["n_members"] = self.members
         if self.epochs is not None:
             out["epochs"] = self.epochs
+        if self.select_episodes > 0:
+            base = train_config(self.preset, **out)
+            if base.snapshot_every is None:
+                out["snapshot_every"] = max(1, base.epochs // 4)
         return out
 
     def n_members(self) -> int:
@@ -131,11 +140,32 @@ def make_demos_and_train(
             rep = collect_demos(sim, task, sizes.demos, demos, n_envs=16, progress=progress)
             say(f"demos: {rep.n_demos} of {rep.n_attempts} attempts in {rep.seconds:.0f} s")
         if not ckpt.exists():
-            tcfg = train_config(sizes.preset, **sizes.train_overrides())
-            say(f"train: {tcfg.n_members} members x {tcfg.epochs} epochs ({sizes.preset} preset)")
-            train_ensemble(demos, tcfg, ckpt, progress=progress)
+            # with selection the training's final weights are one candidate among its snapshots
+            trained = ckpt.with_name(f"{task}.trained.pt") if sizes.select_episodes else ckpt
+            if not trained.exists():
+                tcfg = train_config(sizes.preset, **sizes.train_overrides())
+                say(f"train: {tcfg.n_members} members x {tcfg.epochs} epochs ({sizes.preset} "
+                    "preset)")  # fmt: skip
+                train_ensemble(demos, tcfg, trained, progress=progress)
+            if sizes.select_episodes:
+                _select(trained, ckpt, sim, task, sizes.select_episodes, say)
         if not done_before:  # a resumed run keeps the record of the run that made them
             run.record_stage(f"train:{task}", [demos, ckpt], time.perf_counter() - t0)
+
+
+def _select(
+    trained: Path, ckpt: Path, sim: str, task: str, episodes: int, say: Callable[[str], None]
+) -> None:
+    """`ckpt` := the candidate (snapshots of `trained`, then `trained`) that succeeds most
+    often alone on validation seeds disjoint from the calibration and test seeds."""
+    from .selection import candidates_of, select_by_rollouts, write_selection
+
+    candidates = candidates_of(trained)
+    say(f"select: {len(candidates)} candidates x {episodes} validation episodes in {sim}")
+    selection = select_by_rollouts(candidates, sim, task, episodes=episodes)
+    write_selection(selection, ckpt)
+    scores = ", ".join(f"{s.successes}" for s in selection.scores)
+    say(f"select: successes {scores} of {episodes}; kept {Path(selection.chosen.path).name}")
 
 
 def run_demo(

@@ -90,3 +90,24 @@ def test_real_rollouts_are_scored(candidates: list[Path]) -> None:
         assert s.successes == 0 and 0 <= s.violations <= 2
         assert len(s.content_hash) == 64
     assert result.chosen is result.scores[1]  # a tie: the later candidate
+
+
+@pytest.mark.sim
+@pytest.mark.slow
+def test_the_demo_trains_snapshots_and_keeps_the_selected_one(tmp_path: Path) -> None:
+    pytest.importorskip("mujoco")
+    from safechem_core.pipeline.demo import DemoSizes, make_demos_and_train
+    from safechem_core.pipeline.run_dir import RunDir
+
+    run = RunDir(tmp_path / "run")
+    sizes = DemoSizes(demos=4, members=2, epochs=2, select_episodes=2)
+    assert sizes.train_overrides()["snapshot_every"] == 1  # four snapshots at most: 2 // 4 -> 1
+    said: list[str] = []
+    make_demos_and_train(run, "mujoco", ["lift"], sizes, said.append, progress=False)
+    ckpts = tmp_path / "run" / "checkpoints"
+    record = json.loads((ckpts / "lift.selection.json").read_text())
+    names = [Path(c["path"]).name for c in record["candidates"]]
+    assert names == ["epoch_0001.pt", "lift.trained.pt"]
+    assert (ckpts / "lift.pt").read_bytes() == Path(record["chosen"]["path"]).read_bytes()
+    assert record["seeds"][0] == sel.DEFAULT_SEED and record["n_seeds"] == 2
+    assert any(line.startswith("select: successes") for line in said)
