@@ -1,0 +1,78 @@
+"""The base of every SDK model, and reading one from a file or a dict with readable errors.
+
+`StrictModel` forbids unknown keys (a typo is an error, not a silent default) and validates on
+assignment. `load_model` / `validate_model` turn pydantic's `ValidationError` into a
+`ConfigError` that names the file, each bad field and its value. Re-exported by
+`safechem_core.schemas`, where most code imports them from.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, ValidationError
+
+from .errors import ConfigError
+
+
+class StrictModel(BaseModel):
+    """Base of every SDK model: unknown keys are an error."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+def load_model(model: type[StrictModel], path: str | Path) -> Any:
+    """Read a JSON file into `model`, with errors that name the file and the field."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: file not found. Fix: check the path.") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(
+            f"{p}: not a UTF-8 text file (byte {exc.start}); it is corrupted or not JSON. "
+            "Fix: regenerate it."
+        ) from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read ({exc})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ConfigError(
+            f"{p}: not valid JSON (line {exc.lineno}, column {exc.colno}: {exc.msg}); the file "
+            "may be truncated or hand-edited. Fix: regenerate it."
+        ) from None
+    return validate_model(model, data, source=str(p))
+
+
+def validate_model(model: type[StrictModel], data: Any, *, source: str = "config") -> Any:
+    """`model.model_validate(data)` with a `ConfigError` naming each bad field and its value."""
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(exc, source=source, model=model)) from None
+
+
+def format_validation_error(
+    exc: ValidationError, *, source: str, model: type[BaseModel] | None = None
+) -> str:
+    """One readable paragraph per pydantic error: where, what value, what is expected."""
+    name = model.__name__ if model is not None else exc.title
+    lines = [f"{source}: invalid {name} ({exc.error_count()} problem(s)):"]
+    for err in exc.errors():
+        loc = ".".join(str(part) for part in err["loc"]) or "(top level)"
+        value = err.get("input")
+        shown = repr(value)
+        if len(shown) > 80:
+            shown = shown[:77] + "..."
+        hint = ""
+        if err["type"] == "missing":
+            lines.append(f"  - field {loc!r} is missing. Fix: add this field.")
+            continue
+        if err["type"] == "extra_forbidden":
+            known = sorted(model.model_fields) if model is not None else []
+            hint = f" Fix: remove it or use one of {known}."
+        lines.append(f"  - field {loc!r} = {shown}: {err['msg']}.{hint}")
+    return "\n".join(lines)
