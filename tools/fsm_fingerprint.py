@@ -181,7 +181,7 @@ class _FakeEnsemble:
         self.backup.reset(n_envs=n_envs, mask=mask)
         self.estimator_s += 0.001
 
-    def act(self, obs: np.ndarray, state: Any) -> Any:
+    def step(self, obs: np.ndarray, state: Any) -> Any:
         from safechem_core.pipeline.runner import StepOut
 
         out = self.backup.act(state, obs, np.ones(state.n_envs, dtype=bool))

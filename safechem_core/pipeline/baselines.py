@@ -121,5 +121,5 @@ class TriggerPolicy(ShieldPolicy):
         if seeds:
             self.trigger.assign(seeds)
 
-    def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
-        return super().act(obs, state)
+    def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
+        return super().step(obs, state)

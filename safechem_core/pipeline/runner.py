@@ -10,7 +10,8 @@ runs in, so results do not depend on `n_envs`.
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -43,7 +44,13 @@ class StepOut:
 
 
 class Policy(Protocol):
-    """What `run_episodes` drives: an ensemble alone, a Shield, or a backup alone."""
+    """What `run_episodes` drives: an ensemble alone, a Shield, or a backup alone.
+
+    `step(obs, state)` takes its arguments in `Shield.step`'s order (observation first); a
+    `BackupController`'s `act(state, obs, mask)` is the other way round, which is why this
+    method is no longer called `act` (deprecated alias on the classes here; a policy of your
+    own that has only ``act(obs, state)`` still runs, with a `DeprecationWarning`).
+    """
 
     #: seconds spent in the estimator so far (0 for a policy without one)
     estimator_s: float
@@ -57,7 +64,7 @@ class Policy(Protocol):
         """Start episodes: all envs, or those in `mask`; `seeds` maps each starting slot to
         its episode seed (policies whose behaviour is fixed per episode in advance use it)."""
 
-    def act(self, obs: np.ndarray, state: TaskState) -> StepOut: ...
+    def step(self, obs: np.ndarray, state: TaskState) -> StepOut: ...
 
 
 @dataclass
@@ -76,7 +83,25 @@ class Timings:
             setattr(self, name, getattr(self, name) + getattr(other, name))
 
 
-class EnsemblePolicy:
+class _ActAlias:
+    """``act(obs, state)``: the name `step` had before (deprecated; `act` is the backup's,
+    ``act(state, obs, mask)``)."""
+
+    def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
+        raise NotImplementedError
+
+    def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
+        warnings.warn(_ACT_DEPRECATED.format(type(self).__name__), DeprecationWarning, stacklevel=2)
+        return self.step(obs, state)
+
+
+_ACT_DEPRECATED = (
+    "{}.act(obs, state) is deprecated; call step(obs, state) (same arguments, same result): "
+    "`act` is the backup controller's act(state, obs, mask), whose order is the reverse"
+)
+
+
+class EnsemblePolicy(_ActAlias):
     """The ensemble acting alone (no intervention): its mean action every step."""
 
     def __init__(self, estimator: UncertaintyEstimator) -> None:
@@ -91,7 +116,7 @@ class EnsemblePolicy:
     ) -> None:
         self.estimator.reset(n_envs=n_envs, mask=mask)
 
-    def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
+    def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
         t0 = time.perf_counter()
         out = self.estimator.predict(obs)
         self.estimator_s += time.perf_counter() - t0
@@ -100,7 +125,7 @@ class EnsemblePolicy:
         )
 
 
-class ShieldPolicy:
+class ShieldPolicy(_ActAlias):
     """The Shield (estimator + switcher + backup)."""
 
     def __init__(self, shield: Any) -> None:
@@ -115,7 +140,7 @@ class ShieldPolicy:
     ) -> None:
         self.shield.reset(n_envs=n_envs, mask=mask)
 
-    def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
+    def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
         action, info = self.shield.step(obs, state)
         self.estimator_s += info.estimator_time_s
         return StepOut(
@@ -123,7 +148,7 @@ class ShieldPolicy:
         )
 
 
-class BackupPolicy:
+class BackupPolicy(_ActAlias):
     """The backup controller alone, from the first step (the baseline row)."""
 
     def __init__(self, backup: BackupController) -> None:
@@ -138,7 +163,7 @@ class BackupPolicy:
     ) -> None:
         self.backup.reset(n_envs=n_envs, mask=mask)
 
-    def act(self, obs: np.ndarray, state: TaskState) -> StepOut:
+    def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
         out = self.backup.act(state, obs, np.ones(state.n_envs, dtype=bool))
         n = state.n_envs
         return StepOut(
@@ -216,6 +241,28 @@ def reset_slots(env: TaskEnv, seeds_by_slot: dict[int, int]) -> np.ndarray:
     return np.asarray(last)
 
 
+def _step_of(policy: Policy) -> Callable[[np.ndarray, TaskState], StepOut]:
+    """`policy.step`; for a policy written against the old protocol (only ``act(obs,
+    state)``), its `act`, with a `DeprecationWarning`."""
+    if isinstance(policy, _ActAlias) and type(policy).act is not _ActAlias.act:
+        # a subclass of the classes here that overrides the old name: its override runs
+        warnings.warn(
+            _ACT_DEPRECATED.format(type(policy).__name__), DeprecationWarning, stacklevel=3
+        )
+        return policy.act
+    if hasattr(policy, "step"):
+        return policy.step
+    legacy: Any = policy
+    if not hasattr(legacy, "act"):
+        raise TypeError(
+            f"{type(policy).__name__} has no step(obs, state) method: run_episodes drives "
+            "a Policy (see safechem_core.pipeline.runner.Policy)"
+        )
+    warnings.warn(_ACT_DEPRECATED.format(type(policy).__name__), DeprecationWarning, stacklevel=3)
+    step: Callable[[np.ndarray, TaskState], StepOut] = legacy.act
+    return step
+
+
 def run_episodes(
     env: TaskEnv,
     policy: Policy,
@@ -249,10 +296,11 @@ def run_episodes(
     policy.reset(n_envs=n, seeds=first)
     tm.reset_s += time.perf_counter() - t0
     est0 = policy.estimator_s
+    step = _step_of(policy)
     while any(s.episode >= 0 for s in run.slots):
         t1 = time.perf_counter()
         state = env.task_state()
-        out = policy.act(obs, state)
+        out = step(obs, state)
         t2 = time.perf_counter()
         action = run.hold_idle(np.asarray(out.action, dtype=np.float64), state)
         run.record_step(obs, action, out, state)

@@ -57,7 +57,7 @@ class _Sway:
     def reset(self, n_envs: Any = None, mask: Any = None, seeds: Any = None) -> None:
         pass
 
-    def act(self, obs: np.ndarray, state: Any) -> StepOut:
+    def step(self, obs: np.ndarray, state: Any) -> StepOut:
         action = np.concatenate([state.joint_pos, state.finger_pos.sum(axis=1, keepdims=True)], 1)
         action[:, 0] += 0.02 * np.asarray(state.step)
         return StepOut(action)
