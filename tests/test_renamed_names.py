@@ -1,7 +1,9 @@
-"""Renamed public names keep working under their old name, with a `DeprecationWarning`.
+"""Renamed and moved public names keep working under their old name.
 
 `run_episodes`' policies: ``act(obs, state)`` is now ``step(obs, state)`` (`act` is the backup
-controller's, ``act(state, obs, mask)``, the other way round).
+controller's, ``act(state, obs, mask)``, the other way round); the old name warns
+(`DeprecationWarning`). `safechem_core.schemas` was split into `schemas`, `thresholds` and
+`schema_base`; every name it had is still importable from it.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from safechem_core import schema_base, schemas, thresholds
 from safechem_core.pipeline.runner import BackupPolicy, EpisodeResult, StepOut, run_episodes
 from safechem_core.testing.doubles import ToyBackup, ToyTaskEnv
 
@@ -79,3 +82,23 @@ def test_a_subclass_overriding_act_keeps_its_override() -> None:
     assert _OverridesAct.calls > 0
     clean = run_episodes(ToyTaskEnv(n_envs=2, seed=0), BackupPolicy(ToyBackup()), SEEDS)
     assert _outcomes(got) == _outcomes(clean)
+
+
+#: the public names `safechem_core.schemas` defined before the split
+SCHEMAS_NAMES = (
+    "Kind KINDS StrictModel EmptyConfig SimulatorConfig SwitcherConfig ProgressSwitcherConfig "
+    "SwitcherRef CombinedSwitcherConfig CalibratorConfig ConformalCalibratorConfig "
+    "FalseAlarmBound THETA_MAX THETA_RANGE_FACTOR EstimatorIdentity Thresholds Registration "
+    "FR3_JOINT_ACC_LIMIT_RAD_S2 EnvelopeConfig DEFAULT_BUDGET_S DEFAULT_BACKUP_BUDGET_S "
+    "ShieldConfig load_model validate_model format_validation_error"
+).split()
+
+
+def test_schemas_still_has_every_name_it_had() -> None:
+    assert sorted(schemas.__all__) == sorted(SCHEMAS_NAMES)
+    for name in SCHEMAS_NAMES:
+        assert hasattr(schemas, name), name
+    for module in (thresholds, schema_base):
+        for name in SCHEMAS_NAMES:
+            if hasattr(module, name):
+                assert getattr(schemas, name) is getattr(module, name), name
