@@ -14,7 +14,6 @@ import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,7 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from ..workers import exit_with_parent
+from ..workers import process_pool
 from .config import BcRnnTrainConfig
 from .data import BatchStream, SequenceData, member_torch_seed
 from .gmm import gmm_nll, split_head
@@ -301,11 +300,9 @@ def train_processes(
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:
         queue = manager.Queue()
-        # a ProcessPoolExecutor (not mp.Pool) so that a worker killed mid-training (e.g. out
+        # the SDK's one pool (`safechem_core.workers`): a worker killed mid-training (e.g. out
         # of memory) fails the run with BrokenProcessPool instead of hanging it
-        with ProcessPoolExecutor(
-            workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
-        ) as pool:
+        with process_pool(workers) as pool:
             futures = [
                 pool.submit(_worker, _sub_job(job, share), threads, queue) for share in shares
             ]
