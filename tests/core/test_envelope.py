@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from envelope_helpers import FP3, HOME, LOWER, STEP, UPPER, VMAX, fp3_state
 
 from safechem_core.envelope import Envelope, real_array, resolve_limits
 from safechem_core.errors import ConfigError
 from safechem_core.layout import CONTROL_DT_S
 from safechem_core.schemas import EnvelopeConfig, ShieldConfig
+from tests.core.envelope_helpers import FP3, HOME, LOWER, STEP, UPPER, VMAX, fp3_state
 
 
 def envelope(n: int = 1, **cfg: object) -> Envelope:

@@ -7,7 +7,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from envelope_helpers import (
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from safechem_core.interfaces import BackupOutput, EstimatorOutput, TaskState
+from safechem_core.schemas import Thresholds
+from safechem_core.shield import Shield
+from tests.core.envelope_helpers import (
     LOWER,
     STEP,
     UPPER,
@@ -19,12 +25,6 @@ from envelope_helpers import (
     good_output,
     toward,
 )
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
-
-from safechem_core.interfaces import BackupOutput, EstimatorOutput, TaskState
-from safechem_core.schemas import Thresholds
-from safechem_core.shield import Shield
 
 N = 2
 ADVERSARIAL = [np.nan, np.inf, -np.inf, 1e308, -1e308, 100.0, -100.0, 5.0, 3.0, -3.0, 0.0]

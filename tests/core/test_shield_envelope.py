@@ -13,7 +13,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from envelope_helpers import (
+
+from safechem_core.interfaces import BackupOutput, EstimatorOutput, TaskState
+from safechem_core.schemas import Thresholds
+from safechem_core.shield import Shield, ShieldInfo
+from tests.core.envelope_helpers import (
     HOME,
     LOWER,
     STEP,
@@ -28,10 +32,6 @@ from envelope_helpers import (
     home_backup,
     toward,
 )
-
-from safechem_core.interfaces import BackupOutput, EstimatorOutput, TaskState
-from safechem_core.schemas import Thresholds
-from safechem_core.shield import Shield, ShieldInfo
 
 N = 3
 GOAL = HOME + 0.3

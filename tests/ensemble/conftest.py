@@ -11,7 +11,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from ensemble_helpers import has_loop, random_checkpoint
+from tests.ensemble.ensemble_helpers import has_loop, random_checkpoint
 
 
 @pytest.fixture

@@ -9,10 +9,14 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint, smooth_policy, synthetic_episodes, write_synthetic  # noqa: E402
-
 from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
 from safechem_core.ensemble.data import chunk_labels, in_action_frame  # noqa: E402
+from tests.ensemble.ensemble_helpers import (  # noqa: E402
+    random_checkpoint,
+    smooth_policy,
+    synthetic_episodes,
+    write_synthetic,
+)
 
 
 def test_chunk_labels_against_their_definition() -> None:

@@ -9,14 +9,13 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
-
 from safechem_core.datasets import Episode, read_robomimic  # noqa: E402
 from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint, load_checkpoint  # noqa: E402
 from safechem_core.ensemble.data import in_action_frame  # noqa: E402
 from safechem_core.errors import DatasetError  # noqa: E402
 from safechem_core.layout import JOINT_POS  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
 
 
 def _episode(seed: int, length: int = 7) -> Episode:

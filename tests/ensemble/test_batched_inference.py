@@ -11,11 +11,10 @@ from hypothesis import strategies as st
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint  # noqa: E402
-
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
 from safechem_core.errors import ConfigError  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint  # noqa: E402
 
 
 def reference_actions(

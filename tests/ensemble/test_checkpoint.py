@@ -10,8 +10,6 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint  # noqa: E402
-
 import safechem_core  # noqa: E402
 from safechem_core.ensemble.checkpoint import (  # noqa: E402
     FORMAT,
@@ -22,6 +20,7 @@ from safechem_core.ensemble.checkpoint import (  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
 from safechem_core.errors import CheckpointError, ConfigError  # noqa: E402
 from safechem_core.testing import check_estimator  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint  # noqa: E402
 
 
 def _outputs(est: BcRnnEnsemble, steps: int = 5) -> np.ndarray:

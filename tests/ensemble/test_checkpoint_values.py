@@ -9,8 +9,6 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint  # noqa: E402
-
 from safechem_core.ensemble.checkpoint import (  # noqa: E402
     FORMAT,
     FORMAT_VERSION,
@@ -23,6 +21,7 @@ from safechem_core.ensemble.checkpoint import (  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
 from safechem_core.errors import CheckpointError  # noqa: E402
 from safechem_core.schemas import EstimatorIdentity, Thresholds  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint  # noqa: E402
 
 
 def _poisoned(value: float) -> EnsembleCheckpoint:

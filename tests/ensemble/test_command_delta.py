@@ -9,8 +9,6 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
-
 from safechem_core.datasets import Episode  # noqa: E402
 from safechem_core.demos import STATE_DIM  # noqa: E402
 from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
@@ -18,6 +16,7 @@ from safechem_core.ensemble.checkpoint import EnsembleCheckpoint, load_checkpoin
 from safechem_core.ensemble.data import learning_view, previous_commands  # noqa: E402
 from safechem_core.ensemble.diagnostics import teacher_forced_actions  # noqa: E402
 from safechem_core.ensemble.features import features  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
 
 EXECUTED = slice(32, 40)  # states' executed_action block (safechem_core.demos.STATE_COLUMNS)
 

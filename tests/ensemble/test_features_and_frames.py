@@ -10,8 +10,6 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
-
 from safechem_core.datasets import Episode  # noqa: E402
 from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint, load_checkpoint  # noqa: E402
@@ -20,6 +18,7 @@ from safechem_core.ensemble.features import feature_dim, features, rotation_6d  
 from safechem_core.ensemble.strategies import lr_factor  # noqa: E402
 from safechem_core.errors import ConfigError  # noqa: E402
 from safechem_core.robot.rotations import matrix_from_quat  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
 
 
 def _unit_quats(n: int, seed: int = 0) -> np.ndarray:

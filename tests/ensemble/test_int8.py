@@ -7,10 +7,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import has_loop, random_checkpoint  # noqa: E402
-
 from safechem_core.ensemble import int8, native  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
+from tests.ensemble.ensemble_helpers import has_loop, random_checkpoint  # noqa: E402
 
 
 def test_quantise_rows_is_within_half_a_step_of_each_weight() -> None:

@@ -10,10 +10,9 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import has_loop, random_checkpoint  # noqa: E402
-
 from safechem_core.ensemble import native  # noqa: E402
 from safechem_core.ensemble.estimator import BcRnnEnsemble  # noqa: E402
+from tests.ensemble.ensemble_helpers import has_loop, random_checkpoint  # noqa: E402
 
 LOOPS = ["avx512", "generic"]
 

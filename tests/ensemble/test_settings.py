@@ -10,14 +10,13 @@ import pytest
 
 pytest.importorskip("torch")
 
-from ensemble_helpers import random_checkpoint
-
 from safechem_core.ensemble.config import (
     BcRnnEnsembleConfig,
     BcRnnEnsembleSettings,
 )
 from safechem_core.ensemble.estimator import BcRnnEnsemble
 from safechem_core.errors import ConfigError
+from tests.ensemble.ensemble_helpers import random_checkpoint
 
 
 def test_no_settings_are_the_models_defaults() -> None:

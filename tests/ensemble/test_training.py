@@ -11,11 +11,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from ensemble_helpers import write_synthetic  # noqa: E402
-
 from safechem_core.datasets import read_robomimic  # noqa: E402
 from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
 from safechem_core.ensemble.checkpoint import load_checkpoint  # noqa: E402
+from tests.ensemble.ensemble_helpers import write_synthetic  # noqa: E402
 
 TINY = {
     "features": "raw",  # these tests check the mechanics on the raw observation

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fsm_states import quat_tilted, synthetic_state
 
 from safechem_core.robot import kinematics
 from safechem_core.tasks import load_task
+from tests.fsm.fsm_states import quat_tilted, synthetic_state
 
 pytest.importorskip("casadi")
 

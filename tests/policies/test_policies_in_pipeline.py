@@ -23,9 +23,18 @@ def _config(estimator: dict[str, Any], **extra: Any) -> dict[str, Any]:
 @pytest.mark.parametrize(
     ("estimator", "extra"),
     [
-        ({"name": "policy-ensemble", "config": {"factory": "policy_doubles:MlpPolicy"}}, {}),
         (
-            {"name": "sampled-policy", "config": {"factory": "policy_doubles:GaussianPolicy"}},
+            {
+                "name": "policy-ensemble",
+                "config": {"factory": "tests.policies.policy_doubles:MlpPolicy"},
+            },
+            {},
+        ),
+        (
+            {
+                "name": "sampled-policy",
+                "config": {"factory": "tests.policies.policy_doubles:GaussianPolicy"},
+            },
             {"size_field": "n_samples"},  # the pipeline's size guess knows members / n_members
         ),
     ],

@@ -10,8 +10,6 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-import policy_doubles as pd  # noqa: E402  (tests/policies is on sys.path)
-
 import safechem_core  # noqa: E402
 from safechem_core.errors import ConfigError  # noqa: E402
 from safechem_core.policies import (  # noqa: E402
@@ -22,6 +20,7 @@ from safechem_core.policies import (  # noqa: E402
     SampledPolicyConfig,
 )
 from safechem_core.testing import check_estimator  # noqa: E402
+from tests.policies import policy_doubles as pd  # noqa: E402
 
 TEMPORAL = ChunkExecution(mode="temporal_ensemble", temporal_decay=0.1)
 RECEDING = ChunkExecution(mode="receding_horizon", n_action_steps=2)
@@ -93,20 +92,20 @@ def test_registered_estimators_build_from_a_factory() -> None:
     est = safechem_core.create(
         "estimator",
         "policy-ensemble",
-        factory="policy_doubles:linear_member",
+        factory="tests.policies.policy_doubles:linear_member",
         n_members=4,
         factory_kwargs={"scale": 0.2},
     )
     assert est.n_members == 4
     check_estimator(
         lambda: safechem_core.create(
-            "estimator", "policy-ensemble", factory="policy_doubles:lerobot_member",
+            "estimator", "policy-ensemble", factory="tests.policies.policy_doubles:lerobot_member",
             n_members=3, **LEROBOT,
         )
     )  # fmt: skip
     check_estimator(
         lambda: safechem_core.create(
-            "estimator", "sampled-policy", factory="policy_doubles:noisy_lerobot",
+            "estimator", "sampled-policy", factory="tests.policies.policy_doubles:noisy_lerobot",
             n_samples=4, sample_with="torch_rng", **LEROBOT,
         )
     )  # fmt: skip

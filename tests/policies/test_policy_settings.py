@@ -9,8 +9,6 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-import policy_doubles as pd  # noqa: E402  (tests/policies is on sys.path)
-
 from safechem_core.errors import ConfigError  # noqa: E402
 from safechem_core.policies import (  # noqa: E402
     PolicyEnsemble,
@@ -18,6 +16,7 @@ from safechem_core.policies import (  # noqa: E402
     SampledPolicy,
     SampledPolicyConfig,
 )
+from tests.policies import policy_doubles as pd  # noqa: E402
 
 
 def test_no_settings_are_the_models_defaults() -> None:

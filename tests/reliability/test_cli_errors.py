@@ -15,7 +15,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-ENSEMBLE_HELPERS = Path(__file__).resolve().parents[1] / "ensemble"
+from tests.ensemble.ensemble_helpers import random_checkpoint
 
 
 def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -40,12 +40,7 @@ def assert_clean_error(proc: subprocess.CompletedProcess[str], *needles: str) ->
 @pytest.fixture(scope="module")
 def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("cli")
-    code = (
-        f"import sys; sys.path.insert(0, {str(ENSEMBLE_HELPERS)!r});"
-        "from ensemble_helpers import random_checkpoint;"
-        "random_checkpoint(n_members=3)[0].save('ens.pt')"
-    )
-    subprocess.run([sys.executable, "-c", code], cwd=root, check=True)
+    random_checkpoint(n_members=3)[0].save(root / "ens.pt")
     return root
 
 

@@ -22,8 +22,8 @@ pytest.importorskip("torch")
 from safechem_core.cli import main
 from safechem_core.datasets import Episode, write_robomimic
 from safechem_core.pipeline.run_dir import RunDir
+from tests.ensemble.ensemble_helpers import random_checkpoint
 
-ENSEMBLE_HELPERS = Path(__file__).resolve().parents[1] / "ensemble"
 TINY = ["--set", "hidden_dim=8", "--set", "n_modes=2", "--set", "steps_per_epoch=2"]
 TINY += ["--set", "batch_size=4", "--set", "seq_length=4", "--no-progress"]
 
@@ -51,12 +51,7 @@ def refused(proc: subprocess.CompletedProcess[str], *needles: str, code: int = 2
 def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """ens.pt (3 members), demos.hdf5 (8 finite demos) and run/ (rollouts of ens.pt)."""
     root = tmp_path_factory.mktemp("io")
-    code = (
-        f"import sys; sys.path.insert(0, {str(ENSEMBLE_HELPERS)!r});"
-        "from ensemble_helpers import random_checkpoint;"
-        "random_checkpoint(n_members=3)[0].save('ens.pt')"
-    )
-    subprocess.run([sys.executable, "-c", code], cwd=root, check=True)
+    random_checkpoint(n_members=3)[0].save(root / "ens.pt")
     rng = np.random.default_rng(0)
     eps = [
         Episode(f"demo_{i}", rng.normal(size=(6, 29)), rng.normal(size=(6, 8))) for i in range(8)

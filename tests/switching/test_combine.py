@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from switching_helpers import obs_with_potential, random_potential
 
 import safechem_core
 from safechem_core.errors import ConfigError
 from safechem_core.schemas import CombinedSwitcherConfig
 from safechem_core.switching import AllOfSwitcher, AnyOfSwitcher, PeakWindowSwitcher
+from tests.switching.switching_helpers import obs_with_potential, random_potential
 
 PW = {"name": "peak-window", "config": {"window": 3, "n_peaks": 2, "min_components": 2}}
 PROGRESS = {"name": "progress", "config": {"stall_s": 0.1}}

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from switching_helpers import obs_with_potential, random_potential
 
 import safechem_core
 from safechem_core.errors import ConfigError
@@ -16,6 +15,7 @@ from safechem_core.schemas import ProgressSwitcherConfig, Thresholds
 from safechem_core.shield import Shield
 from safechem_core.switching import ProgressSwitcher, stall_steps
 from safechem_core.testing.doubles import ToyBackup, ToyEstimator, ToyTaskEnv
+from tests.switching.switching_helpers import obs_with_potential, random_potential
 
 
 def reference(

@@ -1,0 +1,1 @@
+"""Tests of `safechem_core.ensemble`."""

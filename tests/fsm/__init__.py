@@ -1,0 +1,1 @@
+"""Tests of the FSM plugin, `plugins/safechem_fsm`."""

@@ -1,0 +1,1 @@
+"""Tests of the MuJoCo plugin, `plugins/safechem_mujoco`."""

@@ -1,0 +1,1 @@
+"""The two engines, MuJoCo and PyBullet, compared."""

@@ -1,0 +1,1 @@
+"""Tests of the PyBullet plugin, `plugins/safechem_pybullet`."""

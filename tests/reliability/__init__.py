@@ -1,0 +1,1 @@
+"""Faults, bad inputs and kills, fed through the whole stack."""
