@@ -27,9 +27,10 @@ from ..errors import CalibrationError
 from ..plugins import get_host
 from ..schemas import Thresholds, validate_model
 from ..switching import detect
-from .components import make_switcher
+from .components import switcher_spec
 from .config import CalibrationReport, GridCell, PipelineConfig
 from .grid import cell_of, switcher_grid
+from .plan import Plan, SizePlan, size_plan
 from .rollouts import RolloutSet, load_rollouts
 from .tables import csv_table, markdown_table
 
@@ -93,15 +94,22 @@ def with_demo_negatives(rollouts: RolloutSet, traces: list[np.ndarray]) -> Rollo
     )
 
 
-def _nominal_from_demos(
-    cfg: PipelineConfig, ro: RolloutSet, root: Path
-) -> tuple[RolloutSet, list[np.ndarray], Path]:
-    """(the grid's episode set, the nominal traces, the demos file) (`NominalSettings`)."""
-    from .components import make_estimator
-
-    nom = cfg.nominal
+def _size_of(cfg: PipelineConfig, ro: RolloutSet, plan: Plan | None) -> SizePlan:
+    """The plan's entry of the (simulator, task, size) the rollouts were recorded for
+    (resolved here when there is no plan or it has none)."""
     sim, task = str(ro.attrs.get("simulator", "")), str(ro.attrs.get("task", ""))
     size = int(ro.attrs.get("size", 0))
+    if plan is not None and plan.has(sim, task, size):
+        return plan.size(sim, task, size)
+    return size_plan(cfg, sim, task, size)
+
+
+def _nominal_from_demos(
+    cfg: PipelineConfig, ro: RolloutSet, root: Path, plan: Plan | None = None
+) -> tuple[RolloutSet, list[np.ndarray], Path]:
+    """(the grid's episode set, the nominal traces, the demos file) (`NominalSettings`)."""
+    nom = cfg.nominal
+    task = str(ro.attrs.get("task", ""))
     path = Path(str(nom.demos).replace("{task}", task))
     path = path if path.is_absolute() else root / path
     if not path.exists():
@@ -110,7 +118,7 @@ def _nominal_from_demos(
             f"{path} (nominal.demos) does not exist. Fix: point nominal.demos at the "
             "demonstrations the ensemble was trained on."
         )
-    est = make_estimator(cfg, sim, task, size)
+    est: UncertaintyEstimator = _size_of(cfg, ro, plan).estimator.build()
     got = est.checkpoint_hash
     if ro.estimator is not None and est.identity is not None and est.identity != ro.estimator:
         raise CalibrationError(
@@ -191,8 +199,12 @@ def calibrate_rollouts(
     out_dir: str | os.PathLike[str],
     run_root: str | os.PathLike[str] | None = None,
     figure: bool = True,
+    *,
+    plan: Plan | None = None,
 ) -> CalibrationReport:
     """Calibrate one rollouts file; write thresholds.json, grid.{md,csv}, calibration.json.
+
+    `plan`: the run's plan, whose estimator and switcher are used (resolved here without).
 
     Returns:
         The `CalibrationReport` (also written as ``calibration.json`` in `out_dir`).
@@ -206,7 +218,9 @@ def calibrate_rollouts(
     from_demos = nom.source == "demos" or (
         nom.source == "auto" and int(ro.success.sum()) < nom.min_success
     )
-    episodes, traces, demos = _nominal_from_demos(cfg, ro, root) if from_demos else (ro, [], None)
+    episodes, traces, demos = (
+        _nominal_from_demos(cfg, ro, root, plan) if from_demos else (ro, [], None)
+    )
     samples = _samples(traces, comps) if from_demos else success_samples(ro, comps)
     nominal_eps = (
         [t[:, comps] for t in traces]
@@ -218,7 +232,8 @@ def calibrate_rollouts(
     )
     thresholds = _bind(thresholds, ro, samples)
     theta = thresholds.theta_for(cfg.grid.quantile)
-    obs = None if from_demos or not make_switcher(cfg).needs_obs else _rollout_obs(ro)
+    switcher = plan.switcher if plan is not None else switcher_spec(cfg)
+    obs = None if from_demos or not switcher.build().needs_obs else _rollout_obs(ro)
     cells = switcher_grid(cfg, episodes, theta, comps, obs)
     best = choose(cells)
     thresholds = thresholds.model_copy(

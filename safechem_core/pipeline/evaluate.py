@@ -15,6 +15,7 @@ import json
 import os
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +27,7 @@ from ..errors import ConfigError
 from ..plugins import get_host
 from ..schemas import Thresholds, validate_model
 from .baselines import ScheduledSwitcher, TriggerPolicy, matched_schedule
-from .components import estimator_config, make_backup, make_env, make_estimator, make_switcher
+from .components import ComponentSpec, SwitcherSpec
 from .config import (
     CellResult,
     EvaluationReport,
@@ -41,6 +42,7 @@ from .detection_figures import write_detection_figures
 from .executors import run_tasks
 from .grid import chosen_settings
 from .outputs import write_detection_outputs, write_figures, write_tables
+from .plan import Plan
 from .runner import BackupPolicy, EnsemblePolicy, ShieldPolicy, run_episodes
 from .summary import (
     calibration_checks,
@@ -52,6 +54,23 @@ from .summary import (
 from .traces import TRACES_SUFFIX, write_traces
 
 ThresholdsSource = dict[tuple[str, str, int], Path]  # (simulator, task, size) -> thresholds.json
+
+
+@dataclass(frozen=True)
+class CellParts:
+    """What a cell's worker builds (from the plan; picklable): the simulator, the backup, the
+    estimator (None for the backup alone) and the configured switcher."""
+
+    env: ComponentSpec
+    backup: ComponentSpec
+    estimator: ComponentSpec | None
+    switcher: SwitcherSpec
+
+    @classmethod
+    def of(cls, plan: Plan, spec: dict[str, Any]) -> CellParts:
+        tp = plan.task(spec["simulator"], spec["task"])
+        est = None if spec["mode"] == "backup" else tp.sizes[int(spec["size"])].estimator
+        return cls(tp.env, tp.backup, est, plan.switcher)
 
 
 def _q_label(q: float | str | None) -> str:
@@ -108,89 +127,120 @@ def random_specs(
 
 
 def cell_specs(
-    cfg: PipelineConfig, thresholds: ThresholdsSource, strict: bool = False
+    cfg: PipelineConfig,
+    thresholds: ThresholdsSource,
+    strict: bool = False,
+    *,
+    plan: Plan | None = None,
 ) -> list[dict[str, Any]]:
     """Every cell of the sweep, each a JSON-able spec that fully determines its result.
 
     A hybrid row whose thresholds are missing raises with `strict`, else is left out (and is
-    listed by `uncalibrated_rows`, which the report and the tables show).
+    listed by `uncalibrated_rows`, which the report and the tables show). `plan`: the run's
+    (`Plan.from_config(cfg)` without).
     """
-    ev = cfg.evaluation
+    plan = plan if plan is not None else Plan.from_config(cfg)
     specs = []
-    for sim in cfg.simulators:
-        for task in cfg.tasks:
-            rows: list[tuple[str, int | None, float | str | None]] = []
-            for k in ev.sizes:
-                for q in ev.thresholds:
-                    if q == "none":
-                        rows.append(("ensemble", k, "none"))
-                    elif k >= 2:  # one member has zero variance: nothing to threshold
-                        rows.append(("hybrid", k, float(q)))
-                if ev.progress_baseline is not None and k >= 2:
-                    rows.append(("progress", k, None))
-            if ev.backup_only:
-                rows.append(("backup", None, None))
-            for mode, size, thr in rows:
-                needs_th = mode in ("hybrid", "progress")
-                th_path = thresholds.get((sim, task, size)) if needs_th and size else None
-                if needs_th and (th_path is None or not th_path.exists()):
-                    if strict:
-                        raise ConfigError(
-                            f"no thresholds for {sim}/{task} with M={size}. Fix: run "
-                            "`safechem-shield calibrate --grid` for this size (or drop the "
-                            "size from --sizes)."
-                        )
-                    continue  # reported by `uncalibrated_rows`
-                for g in range(ev.n_groups):
-                    base = ev.seed + g * ev.episodes_per_group
-                    spec: dict[str, Any] = {
-                        "simulator": sim,
-                        "task": task,
-                        "mode": mode,
-                        "size": size,
-                        "threshold": thr,
-                        "group": g,
-                        "seeds": [base + i for i in range(ev.episodes_per_group)],
-                        "n_envs": ev.n_envs,
-                        "n_traces": ev.n_traces if g == 0 else 0,
-                        "max_episode_steps": cfg.max_episode_steps,
-                        "simulator_config": cfg.simulator_config.get(sim, {}),
-                        "backup": cfg.backup_for(sim).model_dump(mode="json"),
-                        "components": cfg.components,
-                        "latch": cfg.latch,
-                        "switcher": cfg.switcher.model_dump(mode="json")
-                        if mode != "progress"
-                        else ev.progress_baseline.model_dump(mode="json")
-                        if ev.progress_baseline is not None
-                        else None,
-                        "switcher_settings": chosen_settings(th_path) if mode == "hybrid" else None,
-                        "test_traces": mode == "ensemble",
-                        "min_components": cfg.grid.min_components,
-                        "estimator": None
-                        if mode == "backup"
-                        else {
-                            "name": cfg.estimator.name,
-                            "config": estimator_config(cfg, sim, task, int(size or 1)),
-                        },
-                        "thresholds": str(th_path) if th_path else None,
-                        "thresholds_sha256": file_sha256(th_path) if th_path else None,
-                    }
-                    spec["cell_id"] = f"{sim}__{task}__{mode}__m{size or 0}__{_q_label(thr)}__g{g}"
-                    spec["config_hash"] = config_hash(
-                        {key: v for key, v in spec.items() if key not in ("thresholds", "cell_id")}
+    for tp in plan.tasks:
+        for mode, size, thr in _rows(cfg):
+            needs_th = mode in ("hybrid", "progress")
+            th_path = thresholds.get((tp.simulator, tp.task, size)) if needs_th and size else None
+            if needs_th and (th_path is None or not th_path.exists()):
+                if strict:
+                    raise ConfigError(
+                        f"no thresholds for {tp.simulator}/{tp.task} with M={size}. Fix: run "
+                        "`safechem-shield calibrate --grid` for this size (or drop the "
+                        "size from --sizes)."
                     )
-                    specs.append(spec)
+                continue  # reported by `uncalibrated_rows`
+            row = _row_spec(cfg, plan, tp.simulator, tp.task, mode, size, thr, th_path)
+            specs += [_group_spec(cfg, row, g) for g in range(cfg.evaluation.n_groups)]
     return specs
 
 
-def _policy(cfg: PipelineConfig, spec: dict[str, Any], backup: Any) -> tuple[Any, Any, Any]:
+def _rows(cfg: PipelineConfig) -> list[tuple[str, int | None, float | str | None]]:
+    """The sweep's rows of one (simulator, task): `(mode, size, threshold)`."""
+    ev = cfg.evaluation
+    rows: list[tuple[str, int | None, float | str | None]] = []
+    for k in ev.sizes:
+        for q in ev.thresholds:
+            if q == "none":
+                rows.append(("ensemble", k, "none"))
+            elif k >= 2:  # one member has zero variance: nothing to threshold
+                rows.append(("hybrid", k, float(q)))
+        if ev.progress_baseline is not None and k >= 2:
+            rows.append(("progress", k, None))
+    if ev.backup_only:
+        rows.append(("backup", None, None))
+    return rows
+
+
+def _row_spec(
+    cfg: PipelineConfig,
+    plan: Plan,
+    sim: str,
+    task: str,
+    mode: str,
+    size: int | None,
+    thr: float | str | None,
+    th_path: Path | None,
+) -> dict[str, Any]:
+    """What the groups of one row share (the thresholds file read once per row)."""
+    ev = cfg.evaluation
+    tp = plan.task(sim, task)
+    return {
+        "simulator": sim,
+        "task": task,
+        "mode": mode,
+        "size": size,
+        "threshold": thr,
+        "n_envs": ev.n_envs,
+        "max_episode_steps": cfg.max_episode_steps,
+        "simulator_config": cfg.simulator_config.get(sim, {}),
+        "backup": tp.backup_ref,
+        "components": cfg.components,
+        "latch": cfg.latch,
+        "switcher": cfg.switcher.model_dump(mode="json")
+        if mode != "progress"
+        else ev.progress_baseline.model_dump(mode="json")
+        if ev.progress_baseline is not None
+        else None,
+        "switcher_settings": chosen_settings(th_path) if mode == "hybrid" else None,
+        "test_traces": mode == "ensemble",
+        "min_components": cfg.grid.min_components,
+        "estimator": None if mode == "backup" else tp.sizes[int(size or 1)].estimator.as_dict(),
+        "thresholds": str(th_path) if th_path else None,
+        "thresholds_sha256": file_sha256(th_path) if th_path else None,
+    }
+
+
+def _group_spec(cfg: PipelineConfig, row: dict[str, Any], g: int) -> dict[str, Any]:
+    """Group `g` of a row: its seeds, its id and the hash that marks its result current (over
+    the keys every run has hashed, in sorted order: a resumed run finds its cells)."""
+    ev = cfg.evaluation
+    base = ev.seed + g * ev.episodes_per_group
+    spec: dict[str, Any] = {
+        **row,
+        "group": g,
+        "seeds": [base + i for i in range(ev.episodes_per_group)],
+        "n_traces": ev.n_traces if g == 0 else 0,
+    }
+    sim, task, mode, size = row["simulator"], row["task"], row["mode"], row["size"]
+    spec["cell_id"] = f"{sim}__{task}__{mode}__m{size or 0}__{_q_label(row['threshold'])}__g{g}"
+    spec["config_hash"] = config_hash(
+        {key: v for key, v in spec.items() if key not in ("thresholds", "cell_id")}
+    )
+    return spec
+
+
+def _policy(parts: CellParts, spec: dict[str, Any], backup: Any) -> tuple[Any, Any, Any]:
     """The cell's controller: `(policy, window, n_peaks)`."""
-    mode, sim, task = spec["mode"], spec["simulator"], spec["task"]
-    if mode == "backup":
+    mode = spec["mode"]
+    if mode == "backup" or parts.estimator is None:
         return BackupPolicy(backup), None, None
     from ..shield import Shield
 
-    est = make_estimator(cfg, sim, task, int(spec["size"]))
+    est = parts.estimator.build()
     if mode == "ensemble":
         return EnsemblePolicy(est), None, None
     th = Thresholds.load(spec["thresholds"]) if spec.get("thresholds") else None
@@ -207,7 +257,7 @@ def _policy(cfg: PipelineConfig, spec: dict[str, Any], backup: Any) -> tuple[Any
         settings = spec.get("switcher_settings")
         if settings is None:  # thresholds from before the grid recorded its settings
             settings = {"window": window or 10, "n_peaks": n_peaks or 8}
-        switcher = make_switcher(cfg, settings)
+        switcher = parts.switcher.build(settings)
     shield = Shield(
         est,
         switcher,
@@ -231,20 +281,20 @@ def _any_q(th: Thresholds | None) -> float:
     return float(th.quantiles[0]) if th is not None and th.quantiles else 0.95
 
 
-def run_cell(cfg_data: dict[str, Any], spec: dict[str, Any], out_dir: str) -> dict[str, Any]:
-    """Run one cell and write its result file (a picklable executor task).
+def run_cell(parts: CellParts, spec: dict[str, Any], out_dir: str) -> dict[str, Any]:
+    """Run one cell and write its result file (a picklable executor task: `parts` are the
+    plan's specs of what to build).
 
     An ensemble-alone cell also writes its episodes' per-step records (`traces`): they are the
     held-out test set of the detector metrics.
     """
-    cfg = PipelineConfig.model_validate(cfg_data)
     t0 = time.perf_counter()
     sim, task, mode = spec["simulator"], spec["task"], spec["mode"]
     seeds = list(spec["seeds"])
-    env = make_env(cfg, sim, task, min(int(spec["n_envs"]), len(seeds)))
+    env = parts.env.build(n_envs=min(int(spec["n_envs"]), len(seeds)))
     record = mode == "ensemble" and bool(spec.get("test_traces"))
     try:
-        policy, window, n_peaks = _policy(cfg, spec, make_backup(cfg, sim, task))
+        policy, window, n_peaks = _policy(parts, spec, parts.backup.build())
         trace_seeds = seeds[: int(spec["n_traces"])]
         episodes = run_episodes(env, policy, seeds, trace_seeds=trace_seeds, record=record)
     finally:
@@ -376,6 +426,7 @@ def summarise(
 
 def _run_specs(
     cfg: PipelineConfig,
+    plan: Plan,
     specs: list[dict[str, Any]],
     cell_dir: Path,
     reuse: Sequence[str | os.PathLike[str]],
@@ -383,7 +434,6 @@ def _run_specs(
     progress: Callable[[Any], None] | None,
 ) -> dict[str, str]:
     """Run the cells of `specs` without a current result (filling `have`); their errors."""
-    data = cfg.model_dump(mode="json")
     todo = []
     for spec in specs:
         name = f"{spec['cell_id']}.json"
@@ -400,7 +450,8 @@ def _run_specs(
         if cell is not None:
             have[spec["cell_id"]] = cell
         else:
-            todo.append((spec["cell_id"], run_cell, (data, spec, str(cell_dir))))
+            parts = CellParts.of(plan, spec)
+            todo.append((spec["cell_id"], run_cell, (parts, spec, str(cell_dir))))
     outcomes = run_tasks(todo, cfg.executor, on_done=progress)
     for o in outcomes:
         if o.ok:
@@ -424,6 +475,7 @@ def _copy_traces(src_dir: Path, dst_dir: Path, cell_id: str) -> None:
 
 def _run_cells(
     cfg: PipelineConfig,
+    plan: Plan,
     thresholds: ThresholdsSource,
     cell_dir: Path,
     reuse: Sequence[str | os.PathLike[str]],
@@ -432,14 +484,15 @@ def _run_cells(
     """Run (or reuse) every cell of the sweep: the grid, then the random-trigger cells that
     need the hybrid cells' switch steps. Returns the specs, the results by cell id and the
     errors by cell id."""
-    specs = cell_specs(cfg, thresholds)
+    specs = cell_specs(cfg, thresholds, plan=plan)
     have: dict[str, CellResult] = {}
-    errors = _run_specs(cfg, specs, cell_dir, reuse, have, progress)
+    errors = _run_specs(cfg, plan, specs, cell_dir, reuse, have, progress)
     if cfg.evaluation.random_trigger:  # phase 2: needs the hybrid cells' switch steps
         randoms = random_specs(specs, have)
         errors.update(
             _run_specs(
                 cfg,
+                plan,
                 [r for r in randoms if r["schedule"] is not None],
                 cell_dir,
                 reuse,
@@ -459,16 +512,20 @@ def run_sweep(
     figures: bool = True,
     reuse: Sequence[str | os.PathLike[str]] = (),
     rollouts_of: Callable[[str, str, int], Path] | None = None,
+    *,
+    plan: Plan | None = None,
 ) -> EvaluationReport:
     """Run (or resume) the sweep into `out_dir`; write the report, tables and figures.
 
     A cell whose result is already in `out_dir` (or in one of the `reuse` cell directories,
     e.g. the run's evaluation when comparing simulators) with the same spec hash is not run
-    again; a reused one is copied into `out_dir`, which stays self-contained.
+    again; a reused one is copied into `out_dir`, which stays self-contained. `plan`: the
+    run's (`Plan.from_config(cfg)` without).
     """
     out = Path(out_dir)
     cell_dir = out / "cells"
-    specs, have, errors = _run_cells(cfg, thresholds, cell_dir, reuse, progress)
+    plan = plan if plan is not None else Plan.from_config(cfg)
+    specs, have, errors = _run_cells(cfg, plan, thresholds, cell_dir, reuse, progress)
     missing = [s["cell_id"] for s in specs if s["cell_id"] not in have]
     cells = [have[s["cell_id"]] for s in specs if s["cell_id"] in have]
     rows = summarise(cells, specs)

@@ -24,9 +24,11 @@ from ..atomic import atomic_path
 from ..calibration.rollouts import read_rollouts_hdf5, write_rollouts_identity
 from ..errors import ConfigError, DatasetError, SafechemError
 from ..schemas import EstimatorIdentity
-from .components import estimator_config, make_env, make_estimator
-from .config import PipelineConfig, config_hash
+from .components import ComponentSpec, env_spec
+from .config import PipelineConfig
 from .executors import run_tasks
+from .plan import SizePlan, size_plan
+from .plan import rollouts_hash as rollouts_hash  # re-exported: it was defined here
 from .runner import EnsemblePolicy, EpisodeResult, run_episodes
 
 #: rollouts are held in memory until written (obs, actions, sigma2, member actions per step:
@@ -87,16 +89,26 @@ class RolloutSet:
 def rollout_shard(
     cfg_data: dict[str, Any], simulator: str, task: str, size: int, seeds: list[int]
 ) -> tuple[tuple[str | None, dict[str, Any] | None], list[EpisodeResult]]:
-    """One shard of rollouts (a picklable executor task):
+    """One shard of rollouts from a config (`shard_episodes` with its specs resolved here):
     `((checkpoint_hash, identity as a dict or None), episodes)`."""
     cfg = PipelineConfig.model_validate(cfg_data)
-    env = make_env(cfg, simulator, task, min(cfg.rollouts.n_envs, len(seeds)))
+    est = size_plan(cfg, simulator, task, size).estimator
+    n_envs = min(cfg.rollouts.n_envs, len(seeds))
+    return shard_episodes(env_spec(cfg, simulator, task), est, n_envs, seeds)
+
+
+def shard_episodes(
+    env: ComponentSpec, estimator: ComponentSpec, n_envs: int, seeds: list[int]
+) -> tuple[tuple[str | None, dict[str, Any] | None], list[EpisodeResult]]:
+    """One shard of rollouts (a picklable executor task; the specs are the plan's):
+    `((checkpoint_hash, identity as a dict or None), episodes)`."""
+    sim = env.build(n_envs=n_envs)
     try:
-        est = make_estimator(cfg, simulator, task, size)
-        episodes = run_episodes(env, EnsemblePolicy(est), seeds, record=True)
+        est = estimator.build()
+        episodes = run_episodes(sim, EnsemblePolicy(est), seeds, record=True)
         return _identity_of(est), episodes
     finally:
-        env.close()
+        sim.close()
 
 
 def _identity_of(est: Any) -> tuple[str | None, dict[str, Any] | None]:
@@ -115,25 +127,27 @@ def collect_rollouts(
     size: int,
     out: str | os.PathLike[str],
     progress: Any = None,
+    *,
+    plan: SizePlan | None = None,
+    env: ComponentSpec | None = None,
 ) -> Path:
     """Run `cfg.rollouts.n_episodes` episodes of the size-`size` ensemble alone; write `out`.
 
-    Episode i uses seed ``cfg.rollouts.seed + i``. Shards run on `cfg.executor`.
+    Episode i uses seed ``cfg.rollouts.seed + i``. Shards run on `cfg.executor`. `plan` /
+    `env`: this size's entry and its simulator from the run's plan (resolved here without).
     """
     check_counts(cfg)
+    sp = plan if plan is not None else size_plan(cfg, simulator, task, size)
+    sim = env if env is not None else env_spec(cfg, simulator, task)
     r = cfg.rollouts
     seeds = [r.seed + i for i in range(r.n_episodes)]
     n_shards = min(r.shards, len(seeds))
     bounds = np.linspace(0, len(seeds), n_shards + 1).astype(int)
-    data = cfg.model_dump(mode="json")
-    tasks = [
-        (
-            f"{simulator}/{task}/m{size}/shard{i}",
-            rollout_shard,
-            (data, simulator, task, size, seeds[bounds[i] : bounds[i + 1]]),
-        )
-        for i in range(n_shards)
-    ]
+    tasks = []
+    for i in range(n_shards):
+        shard = seeds[bounds[i] : bounds[i + 1]]
+        args = (sim, sp.estimator, min(r.n_envs, len(shard)), shard)
+        tasks.append((f"{simulator}/{task}/m{size}/shard{i}", shard_episodes, args))
     outcomes = run_tasks(tasks, cfg.executor, on_done=progress)
     failed = [o for o in outcomes if not o.ok]
     if failed:
@@ -143,24 +157,10 @@ def collect_rollouts(
         )
     episodes = [ep for o in outcomes for ep in o.result[1]]
     est_hash, ident = outcomes[0].result[0]
-    tag = rollouts_hash(cfg, simulator, task, size)
+    tag = sp.rollouts_hash or rollouts_hash(cfg, simulator, task, size, sp.estimator)
     identity = EstimatorIdentity.model_validate(ident) if ident is not None else None
-    return write_rollouts(out, episodes, cfg, simulator, task, size, est_hash, tag, identity)
-
-
-def rollouts_hash(cfg: PipelineConfig, simulator: str, task: str, size: int) -> str:
-    """The hash of every setting that determines a rollouts file."""
-    r = cfg.rollouts
-    return config_hash(
-        {
-            "seeds": [r.seed, r.n_episodes],
-            "simulator": simulator,
-            "task": task,
-            "size": size,
-            "estimator": [cfg.estimator.name, estimator_config(cfg, simulator, task, size)],
-            "sim": cfg.simulator_config.get(simulator, {}),
-            "max_steps": cfg.max_episode_steps,
-        }
+    return write_rollouts(
+        out, episodes, cfg, simulator, task, size, est_hash, tag, identity, plan=sp
     )
 
 
@@ -187,12 +187,16 @@ def write_rollouts(
     checkpoint_hash: str | None,
     tag: str = "",
     estimator: EstimatorIdentity | None = None,
+    *,
+    plan: SizePlan | None = None,
 ) -> Path:
     """Write recorded episodes atomically (robomimic layout + the extra datasets).
 
     `tag` (stored as ``data.attrs['pipeline_hash']``) identifies the settings that made them;
     `checkpoint_hash` / `estimator` go to the root attributes (spec/CALIBRATION.md §3).
+    `plan`: this size's entry of the run's plan (resolved here without).
     """
+    sp = plan if plan is not None else size_plan(cfg, simulator, task, size)
     import h5py
 
     from ..datasets import write_robomimic
@@ -208,10 +212,7 @@ def write_rollouts(
             **cfg.simulator_config.get(simulator, {}),
         },
         "config": {"state_columns": state_columns()},
-        "estimator": {
-            "name": cfg.estimator.name,
-            "config": estimator_config(cfg, simulator, task, size),
-        },
+        "estimator": sp.estimator.as_dict(),
     }
     with atomic_path(target) as tmp:
         write_robomimic(tmp, demos, env_args, masks=outcome_masks(episodes))

@@ -3,6 +3,7 @@
 Layout::
 
     RUN/config.json                         the resolved PipelineConfig
+    RUN/plan.json                           what the stages build and where (`Plan.as_dict`)
     RUN/manifest.json                       versions, config hash, sha256 of every artifact
     RUN/demos/<task>.hdf5, RUN/checkpoints/<task>.pt         (demo on real components)
     RUN/rollouts/<sim>/<task>/m<k>.hdf5     the ensemble alone (robomimic layout + extras)
@@ -26,7 +27,7 @@ import datetime as dt
 import json
 import os
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -35,12 +36,14 @@ from ..datasets import file_sha256
 from ..errors import ConfigError
 from ..schemas import load_model, validate_model
 from .config import PipelineConfig, RunManifest, StageRecord, config_hash
+from .plan import Plan
 
 LOCK_NAME = ".lock"
 #: entries whose presence marks a directory as a run (or one being started)
 _RUN_ENTRIES = {
     "config.json",
     "manifest.json",
+    "plan.json",
     LOCK_NAME,
     "demos",
     "checkpoints",
@@ -91,6 +94,7 @@ class RunDir:
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = Path(root)
+        self._plan: Plan | None = None
 
     # ------------------------------------------------------------------ paths
 
@@ -101,6 +105,10 @@ class RunDir:
     @property
     def manifest_path(self) -> Path:
         return self.root / "manifest.json"
+
+    @property
+    def plan_path(self) -> Path:
+        return self.root / "plan.json"
 
     def inside(self, *parts: str) -> Path:
         """`root / parts...`, refusing any path that would leave the run directory.
@@ -255,8 +263,8 @@ class RunDir:
                         f"the previous one is kept as {keep}"
                     )
         write_json(self.config_path, new)
+        h = self.plan(cfg).config_hash
         man = self.manifest() if self.manifest_path.exists() else None
-        h = config_hash(cfg.model_dump(mode="json"))
         if man is None or man.config_hash != h:
             man = RunManifest(
                 created_utc=_now(),
@@ -268,6 +276,16 @@ class RunDir:
         else:
             man = man.model_copy(update={"versions": versions()})
         write_json(self.manifest_path, man.model_dump(mode="json"))
+
+    def plan(self, cfg: PipelineConfig) -> Plan:
+        """The plan of `cfg` for this run: resolved once, then kept (for as long as this
+        object lives, i.e. one command; keyed by the config's hash, so a changed config is
+        planned again) and recorded as ``plan.json``."""
+        h = config_hash(cfg.model_dump(mode="json"))
+        if self._plan is None or self._plan.config_hash != h:
+            self._plan = Plan.from_config(cfg, self)
+            write_json(self.plan_path, self._plan.as_dict())
+        return self._plan
 
     def config(self) -> PipelineConfig:
         """The run's resolved config."""
@@ -288,9 +306,11 @@ class RunDir:
         name: str,
         artifacts: list[Path],
         wall_s: float = 0.0,
-        inputs: list[Path] | None = None,
+        inputs: list[Path] | Mapping[str, str] | None = None,
     ) -> None:
-        """Add a stage with the sha256 of its artifacts (and inputs) to the manifest."""
+        """Add a stage with the sha256 of its artifacts (and inputs) to the manifest.
+
+        `inputs`: files to hash, or their sha256 by path already (a plan's `inputs`)."""
         man = (
             self.manifest()
             if self.manifest_path.exists()
@@ -302,9 +322,10 @@ class RunDir:
             name=name, finished_utc=_now(), artifacts=files, wall_s=round(wall_s, 3)
         )
         ins = dict(man.inputs)
-        for p in inputs or []:
-            if p.is_file():
-                ins[str(p)] = file_sha256(p)
+        if isinstance(inputs, Mapping):
+            ins.update(inputs)
+        else:
+            ins.update({str(p): file_sha256(p) for p in inputs or [] if p.is_file()})
         man = man.model_copy(update={"stages": stages, "inputs": ins})
         write_json(
             self.manifest_path,

@@ -1,4 +1,8 @@
-"""The pipeline's stages on a run directory: rollouts -> calibrate -> evaluate (resumable)."""
+"""The pipeline's stages on a run directory: rollouts -> calibrate -> evaluate (resumable).
+
+Each stage reads the run's plan (`RunDir.plan`: the config resolved once, `pipeline/plan.py`)
+and passes its entries down; none resolves the config again.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +17,8 @@ from ..errors import CalibrationError
 from .calibrate import calibrate_rollouts
 from .config import CalibrationReport, EvaluationReport, PipelineConfig
 from .evaluate import ThresholdsSource, run_sweep
-from .rollouts import collect_rollouts, rollouts_current, rollouts_hash
+from .plan import input_files as input_files  # re-exported: it was defined here
+from .rollouts import collect_rollouts, rollouts_current
 from .run_dir import RunDir
 
 Say = Callable[[str], None]
@@ -23,39 +28,29 @@ def _quiet(_: str) -> None:
     pass
 
 
-def input_files(cfg: PipelineConfig) -> list[Path]:
-    """Files the components read (e.g. checkpoints): every config string naming a file."""
-    refs = [cfg.estimator, cfg.backup, *cfg.backup_by_simulator.values()]
-    out = []
-    for sim in cfg.simulators:
-        for task in cfg.tasks:
-            for ref in refs:
-                for value in ref.resolved(task, sim).values():
-                    if isinstance(value, str) and Path(value).is_file():
-                        out.append(Path(value))
-    return sorted(set(out))
-
-
 def stage_rollouts(
     run: RunDir, cfg: PipelineConfig, say: Say = _quiet, progress: Any = None
 ) -> list[Path]:
     """Rollouts of every calibrated size (M >= 2) per simulator and task; skips current files."""
     t0 = time.perf_counter()
+    plan = run.plan(cfg)
     paths = []
-    for sim in cfg.simulators:
-        for task in cfg.tasks:
-            for k in cfg.calibration_sizes():
-                path = run.rollouts(sim, task, k)
-                if rollouts_current(path, rollouts_hash(cfg, sim, task, k)):
-                    say(f"rollouts {sim}/{task} M={k}: up to date ({path})")
-                else:
-                    collect_rollouts(cfg, sim, task, k, path, progress=progress)
-                    say(
-                        f"rollouts {sim}/{task} M={k}: {cfg.rollouts.n_episodes} episodes -> {path}"
-                    )
-                paths.append(path)
-    run.record_stage("rollouts", paths, time.perf_counter() - t0, inputs=input_files(cfg))
+    for sp in plan.calibrated():
+        sim, task, k = sp.simulator, sp.task, sp.size
+        path = sp.files().rollouts
+        if rollouts_current(path, str(sp.rollouts_hash)):
+            say(f"rollouts {sim}/{task} M={k}: up to date ({path})")
+        else:
+            env = plan.task(sim, task).env
+            collect_rollouts(cfg, sim, task, k, path, progress=progress, plan=sp, env=env)
+            say(f"rollouts {sim}/{task} M={k}: {cfg.rollouts.n_episodes} episodes -> {path}")
+        paths.append(path)
+    run.record_stage("rollouts", paths, time.perf_counter() - t0, inputs=plan.inputs)
     return paths
+
+
+#: what calibration writes per size (the manifest's artifacts)
+CALIBRATION_FILES = ("thresholds.json", "grid.csv", "grid.md", "calibration.json", "density.png")
 
 
 def stage_calibrate(
@@ -63,35 +58,26 @@ def stage_calibrate(
 ) -> list[CalibrationReport]:
     """KDE thresholds + grid per rollouts file of the run."""
     t0 = time.perf_counter()
+    plan = run.plan(cfg)
     reports, files = [], []
-    for sim in simulators or cfg.simulators:
-        for task in cfg.tasks:
-            for k in cfg.calibration_sizes():
-                out = run.calibration(sim, task, k)
-                try:
-                    rep = calibrate_rollouts(cfg, run.rollouts(sim, task, k), out, run.root)
-                except CalibrationError as exc:
-                    # no thresholds for this size: its hybrid rows are reported as n/c
-                    (out / "thresholds.json").unlink(missing_ok=True)
-                    write_text(out / "calibration_error.txt", f"{exc}\n")
-                    say(f"NOT calibrated {sim}/{task} M={k}: {exc}")
-                    continue
-                (out / "calibration_error.txt").unlink(missing_ok=True)
-                reports.append(rep)
-                files += [
-                    out / n
-                    for n in (
-                        "thresholds.json",
-                        "grid.csv",
-                        "grid.md",
-                        "calibration.json",
-                        "density.png",
-                    )
-                ]
-                say(
-                    f"calibrated {sim}/{task} M={k}: {rep.n_success} ok / {rep.n_failed} "
-                    f"failed; window={rep.window} n_peaks={rep.n_peaks} F1={rep.chosen_f1:.3f}"
-                )
+    for sp in plan.calibrated(simulators):
+        sim, task, k = sp.simulator, sp.task, sp.size
+        out = sp.files().calibration
+        try:
+            rep = calibrate_rollouts(cfg, sp.files().rollouts, out, run.root, plan=plan)
+        except CalibrationError as exc:
+            # no thresholds for this size: its hybrid rows are reported as n/c
+            (out / "thresholds.json").unlink(missing_ok=True)
+            write_text(out / "calibration_error.txt", f"{exc}\n")
+            say(f"NOT calibrated {sim}/{task} M={k}: {exc}")
+            continue
+        (out / "calibration_error.txt").unlink(missing_ok=True)
+        reports.append(rep)
+        files += [out / n for n in CALIBRATION_FILES]
+        say(
+            f"calibrated {sim}/{task} M={k}: {rep.n_success} ok / {rep.n_failed} "
+            f"failed; window={rep.window} n_peaks={rep.n_peaks} F1={rep.chosen_f1:.3f}"
+        )
     run.record_stage("calibrate", files, time.perf_counter() - t0)
     return reports
 
@@ -101,10 +87,12 @@ def thresholds_of(
 ) -> ThresholdsSource:
     """(sim, task, size) -> thresholds file; with `source_simulator`, that one's for all."""
     out: ThresholdsSource = {}
-    for sim in cfg.simulators:
-        for task in cfg.tasks:
-            for k in cfg.calibration_sizes():
-                out[(sim, task, k)] = run.thresholds(source_simulator or sim, task, k)
+    for sp in run.plan(cfg).calibrated():
+        key = (sp.simulator, sp.task, sp.size)
+        if source_simulator is None:
+            out[key] = sp.files().thresholds
+        else:  # the source need not be among the config's simulators
+            out[key] = run.thresholds(source_simulator, sp.task, sp.size)
     return out
 
 
@@ -113,11 +101,17 @@ def stage_evaluate(
 ) -> EvaluationReport:
     """The sweep into RUN/evaluation (resumes from existing cell files)."""
     t0 = time.perf_counter()
+    plan = run.plan(cfg)
     report = run_sweep(
-        cfg, thresholds_of(run, cfg), run.evaluation, progress=progress, rollouts_of=run.rollouts
+        cfg,
+        thresholds_of(run, cfg),
+        run.evaluation,
+        progress=progress,
+        rollouts_of=run.rollouts,
+        plan=plan,
     )
     files = sorted(p for p in run.evaluation.rglob("*") if p.is_file())
-    run.record_stage("evaluate", files, time.perf_counter() - t0, inputs=input_files(cfg))
+    run.record_stage("evaluate", files, time.perf_counter() - t0, inputs=plan.inputs)
     if report.missing_cells:
         errors_file = run.evaluation / "errors.json"
         reasons: list[str] = []

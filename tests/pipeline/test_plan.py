@@ -1,0 +1,145 @@
+"""The pipeline resolves its config once, into a plan (`pipeline/plan.py`) the stages consume
+and the run directory records; the hashes by which a rerun recognises its work are unchanged."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import h5py
+import pytest
+
+from safechem_core.cli import main
+from safechem_core.pipeline import components
+from safechem_core.pipeline.config import ComponentRef, config_hash
+from safechem_core.pipeline.evaluate import cell_specs
+from safechem_core.pipeline.plan import Plan
+from safechem_core.pipeline.rollouts import rollouts_hash
+from safechem_core.pipeline.run_dir import RunDir
+from safechem_core.pipeline.stages import stage_calibrate, stage_evaluate, stage_rollouts
+
+#: what resolves the config: a stage that calls one of these re-derives what the plan knows
+RESOLVERS = ("size_field", "estimator_config", "estimator_spec", "env_spec", "backup_spec")
+
+#: computed by the code before the plan existed (commit 658d903) for `small_config`; a rerun
+#: finds its rollouts and cells by these, so a change would recompute every resumed run
+PINNED_ROLLOUTS_M4 = "383d3b4b648ebd0d3c2a92dd085aa4067b1ed4f01b8ad219e252533852a357c2"
+PINNED_CELLS = {
+    "toy__toy__ensemble__m1__none__g0": (
+        "47164e2c146b7b7865d428c48d2cc0a128211520faa2d82b8f1661463622457b"
+    ),
+    "toy__toy__ensemble__m4__none__g1": (
+        "67c9b5e7ee00b231afbee6e840ad6bfcd17a50a948e8f4bdced3e7ca3f42419f"
+    ),
+    "toy__toy__backup__m0__none__g0": (
+        "1a55cb79341eb9e69918cc352190d65f6295eece009adffddfb39b492b3ca944"
+    ),
+}
+
+DEMO_FLAGS = [
+    "--rollout-episodes", "30", "--groups", "2", "--episodes", "6", "--n-envs", "4",
+    "--thresholds", "none,0.9", "--no-progress",
+]  # fmt: skip
+
+
+def test_the_hashes_are_the_ones_runs_have_recorded(host, small_config) -> None:
+    cfg = small_config()
+    plan = Plan.from_config(cfg)
+    assert plan.size("toy", "toy", 4).rollouts_hash == PINNED_ROLLOUTS_M4
+    assert rollouts_hash(cfg, "toy", "toy", 4) == PINNED_ROLLOUTS_M4  # without a plan
+    for specs in (cell_specs(cfg, {}, plan=plan), cell_specs(cfg, {})):
+        hashes = {s["cell_id"]: s["config_hash"] for s in specs}
+        assert {k: hashes[k] for k in PINNED_CELLS} == PINNED_CELLS
+
+
+def test_the_plan_resolves_each_entry_once(host, small_config, monkeypatch) -> None:
+    calls: dict[str, int] = {}
+    for name in ("size_field", "estimator_config", "backup_spec"):
+        real = getattr(components, name)
+
+        def counted(*args: Any, _real: Any = real, _name: str = name, **kw: Any) -> Any:
+            calls[_name] = calls.get(_name, 0) + 1
+            return _real(*args, **kw)
+
+        monkeypatch.setattr(components, name, counted)
+    cfg = small_config()
+    plan = Plan.from_config(cfg)
+    # one size field; an estimator config per (simulator, task, size); a backup per task
+    assert calls == {"size_field": 1, "estimator_config": 2, "backup_spec": 1}
+    assert plan.size("toy", "toy", 4).estimator.config["n_members"] == 4
+    assert [sp.size for sp in plan.calibrated()] == [4]
+
+
+def test_stages_do_not_resolve_the_config_again(tmp_path, host, small_config, monkeypatch):
+    run = RunDir(tmp_path / "run")
+    cfg = small_config()
+    run.write_config(cfg)  # plans the run
+
+    def forbidden(*_: Any, **__: Any) -> Any:
+        raise AssertionError("a stage resolved the config again instead of reading the plan")
+
+    for name in RESOLVERS:
+        monkeypatch.setattr(components, name, forbidden)
+    monkeypatch.setattr(ComponentRef, "resolved", forbidden)
+    stage_rollouts(run, cfg)
+    assert len(stage_calibrate(run, cfg)) == 1
+    report = stage_evaluate(run, cfg)
+    assert report.complete and report.rows
+
+
+@pytest.mark.slow
+def test_a_demo_resolves_only_while_planning(tmp_path, host, monkeypatch) -> None:
+    planning: list[bool] = []
+    outside: list[str] = []
+    real_from_config = Plan.from_config.__func__  # type: ignore[attr-defined]
+
+    def from_config(cls: type[Plan], *args: Any, **kw: Any) -> Plan:
+        planning.append(True)
+        try:
+            plan: Plan = real_from_config(cls, *args, **kw)
+            return plan
+        finally:
+            planning.pop()
+
+    monkeypatch.setattr(Plan, "from_config", classmethod(from_config))
+    for name in RESOLVERS:
+        real = getattr(components, name)
+
+        def watched(*args: Any, _real: Any = real, _name: str = name, **kw: Any) -> Any:
+            if not planning:
+                outside.append(_name)
+            return _real(*args, **kw)
+
+        monkeypatch.setattr(components, name, watched)
+    assert main(["demo", "--sims", "toy", "--out", str(tmp_path / "run"), *DEMO_FLAGS]) == 0
+    assert outside == []
+
+
+@pytest.mark.slow
+def test_plan_json_records_the_run_and_a_resumed_run_is_identical(tmp_path, host) -> None:
+    root = tmp_path / "run"
+    assert main(["demo", "--sims", "toy", "--out", str(root), *DEMO_FLAGS]) == 0
+    plan = json.loads((root / "plan.json").read_text())
+    manifest = json.loads((root / "manifest.json").read_text())
+    cfg = json.loads((root / "config.json").read_text())
+    assert plan["config_hash"] == manifest["config_hash"] == config_hash(cfg)
+    assert plan["inputs"] == manifest["inputs"]
+    (entry,) = plan["tasks"]
+    sizes = {s["size"]: s for s in entry["sizes"]}
+    assert sorted(sizes) == cfg["evaluation"]["sizes"]
+    m5 = sizes[5]
+    assert m5["estimator"]["config"]["n_members"] == 5
+    with h5py.File(root / m5["rollouts"], "r") as fh:
+        assert fh["data"].attrs["pipeline_hash"] == m5["rollouts_hash"]
+        env_args = json.loads(fh["data"].attrs["env_args"])
+    assert env_args["estimator"] == m5["estimator"]
+    assert (root / m5["thresholds"]).is_file()
+    assert "rollouts" not in sizes[1]  # M = 1 is never calibrated
+
+    cells = sorted((root / plan["cells"]).glob("*.json"))
+    before = {p.name: p.read_bytes() for p in cells}
+    report = (root / "evaluation" / "report.json").read_bytes()
+    assert main(["demo", "--sims", "toy", "--out", str(root), *DEMO_FLAGS]) == 0
+    assert {p.name: p.read_bytes() for p in cells} == before  # no cell ran again
+    assert (root / "evaluation" / "report.json").read_bytes() == report
+    assert json.loads((root / "plan.json").read_text()) == plan
