@@ -239,6 +239,17 @@ def config_from_args(
     data: dict[str, Any] = base.model_dump(mode="json") if base is not None else {}
     if getattr(args, "config", None):
         data.update(read_config_file(args.config))
+    _apply_component_flags(data, args)
+    _apply_count_flags(data, args)
+    apply_sets(data, getattr(args, "set", None))
+    cfg: PipelineConfig = validate_model(PipelineConfig, data, source=_source_of(args))
+    if base is None or not keep:
+        return cfg
+    return _keep_fixed(cfg, base, keep, args)
+
+
+def _apply_component_flags(data: dict[str, Any], args: argparse.Namespace) -> None:
+    """--sims / --tasks, the components' --<kind> / --<kind>-config pairs and --max-steps."""
     get = lambda name: getattr(args, name, None)  # noqa: E731
     for kind in ("calibrator", "switcher"):
         if get(kind):
@@ -265,6 +276,11 @@ def config_from_args(
         data["backup"]["config"] = _json(args.backup_config, "--backup-config")
     if get("max_steps") is not None:
         data["max_episode_steps"] = args.max_steps
+
+
+def _apply_count_flags(data: dict[str, Any], args: argparse.Namespace) -> None:
+    """The counts, seeds, sizes, thresholds and executor flags into their sections."""
+    get = lambda name: getattr(args, name, None)  # noqa: E731
     ro = data.setdefault("rollouts", {})
     ev = data.setdefault("evaluation", {})
     ex = data.setdefault("executor", {})
@@ -288,15 +304,22 @@ def config_from_args(
         ev["thresholds"] = [v if v == "none" else float(v) for v in _csv(args.thresholds)]
     if ex.get("kind") == "ray" and get("address") and ex.get("workers") is None:
         ex["workers"] = 0
-    apply_sets(data, get("set"))
+
+
+def _source_of(args: argparse.Namespace) -> str:
+    """What the settings came from, for a validation error's first line."""
     source = "pipeline settings"
     if getattr(args, "config", None):
         source += f" (--config {args.config} and the command-line flags)"
-    elif get("set"):
+    elif getattr(args, "set", None):
         source += " (the command-line flags and --set)"
-    cfg: PipelineConfig = validate_model(PipelineConfig, data, source=source)
-    if base is None or not keep:
-        return cfg
+    return source
+
+
+def _keep_fixed(
+    cfg: PipelineConfig, base: PipelineConfig, keep: tuple[str, ...], args: argparse.Namespace
+) -> PipelineConfig:
+    """`cfg` with the `keep` fields of `base` (each differing one ignored with a warning)."""
     mine, theirs = cfg.model_dump(mode="json"), base.model_dump(mode="json")
     ignored = [k for k in keep if mine.get(k) != theirs.get(k)]
     for k in ignored:

@@ -214,10 +214,7 @@ def calibrate_rollouts(
     root = Path(run_root) if run_root is not None else out
     comps = list(cfg.components)
     calibrator = get_host().create("calibrator", cfg.calibrator.name, **cfg.calibrator.config)
-    nom = cfg.nominal
-    from_demos = nom.source == "demos" or (
-        nom.source == "auto" and int(ro.success.sum()) < nom.min_success
-    )
+    from_demos = _from_demos(cfg, ro)
     episodes, traces, demos = (
         _nominal_from_demos(cfg, ro, root, plan) if from_demos else (ro, [], None)
     )
@@ -232,8 +229,7 @@ def calibrate_rollouts(
     )
     thresholds = _bind(thresholds, ro, samples)
     theta = thresholds.theta_for(cfg.grid.quantile)
-    switcher = plan.switcher if plan is not None else switcher_spec(cfg)
-    obs = None if from_demos or not switcher.build().needs_obs else _rollout_obs(ro)
+    obs = None if from_demos or not _needs_obs(cfg, plan) else _rollout_obs(ro)
     cells = switcher_grid(cfg, episodes, theta, comps, obs)
     best = choose(cells)
     thresholds = thresholds.model_copy(
@@ -277,6 +273,20 @@ def calibrate_rollouts(
         label = "success + demos (teacher-forced)" if from_demos else "success"
         density_figure(episodes, thresholds, comps, out / "density.png", nominal_label=label)
     return report
+
+
+def _from_demos(cfg: PipelineConfig, ro: RolloutSet) -> bool:
+    """Whether the nominal variances come from the demonstrations (`NominalSettings`)."""
+    nom = cfg.nominal
+    return nom.source == "demos" or (
+        nom.source == "auto" and int(ro.success.sum()) < nom.min_success
+    )
+
+
+def _needs_obs(cfg: PipelineConfig, plan: Plan | None) -> bool:
+    """Whether the run's switcher reads observations (the plan's, else resolved here)."""
+    switcher = plan.switcher if plan is not None else switcher_spec(cfg)
+    return bool(switcher.build().needs_obs)
 
 
 def _bind(th: Thresholds, ro: RolloutSet, samples: list[np.ndarray]) -> Thresholds:
