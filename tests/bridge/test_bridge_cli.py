@@ -60,6 +60,7 @@ def test_text_output_without_packets(capsys: pytest.CaptureFixture[str]) -> None
     assert out[-1].startswith("counters: received=0 applied=0 dropped=0")
 
 
+@pytest.mark.slow
 def test_listen_applies_drops_and_holds() -> None:
     root = Path(__file__).resolve().parents[2]
     env = {**os.environ, "PYTHONPATH": str(root)}

@@ -44,6 +44,7 @@ def first_event(proc: subprocess.Popen[str], kind: str) -> dict[str, Any]:
             return event
 
 
+@pytest.mark.slow
 def test_sigterm_prints_the_final_counters_and_a_key_demands_version_2(tmp_path: Path) -> None:
     key_file = tmp_path / "bridge.key"
     key_file.write_text(KEY.hex() + "\n")
@@ -80,6 +81,7 @@ def test_sigterm_prints_the_final_counters_and_a_key_demands_version_2(tmp_path:
     assert (counters["applied"], counters["unauthenticated"], counters["resumes"]) == (2, 1, 1)
 
 
+@pytest.mark.slow
 def test_listening_on_all_interfaces_warns() -> None:
     proc = listen("--host", "0.0.0.0", "--port", "0", "--duration", "0.2")
     out, err = proc.communicate(timeout=20)

@@ -58,6 +58,7 @@ def fires(ep: np.ndarray, theta: np.ndarray, window: int, k: int, burn_in: int) 
     return int(det.first_switch) >= 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("config", "n_cal", "n_trials"),
     [

@@ -11,6 +11,8 @@ from safechem_core.cli import main
 SMALL = ["--rollout-episodes", "30", "--groups", "1", "--episodes", "6", "--n-envs", "6",
          "--thresholds", "none,0.9", "--no-progress"]  # fmt: skip
 
+pytestmark = pytest.mark.slow  # each test runs the demo or a calibration grid
+
 
 @pytest.mark.usefixtures("host")
 def test_demo_takes_a_yaml_config_set_overrides_and_a_switcher(tmp_path, capsys) -> None:

@@ -95,6 +95,7 @@ def test_asking_for_zero_demos_is_refused(
     assert rc == 2 and "at least one" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_collection_keeps_successes_in_episode_order_whatever_the_workers(tmp_path: Path) -> None:
     from safechem_core.demos import collect_demos, collect_episodes
 

@@ -28,6 +28,7 @@ def _cli(*argv: str, env: dict[str, str] | None = None) -> subprocess.CompletedP
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("argv", "says"),
     [
@@ -117,6 +118,7 @@ def test_quiet_drops_more_than_half_of_the_default_lines(
     assert len(quiet.splitlines()) < len(default.splitlines())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("level", "printed"), [("ERROR", False), ("WARNING", True)])
 def test_a_worker_process_follows_the_exported_level(level: str, printed: bool) -> None:
     code = (
@@ -133,6 +135,7 @@ def test_a_worker_process_follows_the_exported_level(level: str, printed: bool) 
     assert ("clamped in a worker" in out.stderr) is printed, out.stderr
 
 
+@pytest.mark.slow
 def test_a_bad_exported_level_is_named_and_ignored() -> None:
     code = "import logging, safechem_core; print(logging.getLogger('safechem').level)"
     out = subprocess.run(

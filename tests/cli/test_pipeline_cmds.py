@@ -11,6 +11,7 @@ import pytest
 from safechem_core.cli import main
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("host")
 def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
     run = tmp_path / "run"
@@ -64,6 +65,7 @@ def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
     assert "Cross-simulator comparison" in (run / "report.html").read_text()
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("host")
 def test_demo_twice_with_the_same_seeds_gives_identical_reports(tmp_path) -> None:
     flags = [

@@ -45,6 +45,7 @@ def dataset(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_train_writes_checkpoint_and_logs(
     dataset: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -80,6 +81,7 @@ def test_train_writes_checkpoint_and_logs(
     assert lines[0] == "epoch,steps,train_nll,valid_nll,elapsed_s" and len(lines) == 3
 
 
+@pytest.mark.slow
 def test_config_file_and_obs_keys(dataset: Path, tmp_path: Path) -> None:
     cfg = tmp_path / "cfg.json"
     cfg.write_text(

@@ -123,6 +123,7 @@ def test_old_and_new_spellings_that_disagree_are_refused() -> None:
         resolve_aliases(args)
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("host")
 def test_an_old_spelling_runs_end_to_end_and_the_warning_reaches_stderr(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
@@ -140,6 +141,7 @@ def test_an_old_spelling_runs_end_to_end_and_the_warning_reaches_stderr(
 # --- bad input: exit 2, one message, no traceback --------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("argv", "says"),
     [
@@ -189,6 +191,7 @@ def toy_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, di
         set_host(previous)
 
 
+@pytest.mark.slow
 def test_demo_json_is_the_only_thing_on_stdout(toy_run: tuple[Path, dict[str, Any]]) -> None:
     run, record = toy_run
     assert record["run_dir"] == str(run) and record["complete"] is True
@@ -196,6 +199,7 @@ def test_demo_json_is_the_only_thing_on_stdout(toy_run: tuple[Path, dict[str, An
     assert record["report"]["simulators"] == ["toy"] and record["report"]["rows"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "argv",
     [
@@ -225,6 +229,7 @@ def test_json_output_parses(
     assert parsed
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("host")
 def test_evaluate_json_matches_the_report_file(
     toy_run: tuple[Path, dict[str, Any]], capsys: pytest.CaptureFixture[str]
@@ -240,6 +245,7 @@ def test_evaluate_json_matches_the_report_file(
 # --- evaluate does not rewrite what it does not use ------------------------------------------
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("host")
 def test_evaluate_config_keeps_the_fields_it_does_not_use(
     toy_run: tuple[Path, dict[str, Any]], tmp_path: Path, capsys: pytest.CaptureFixture[str]

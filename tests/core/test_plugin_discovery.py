@@ -12,6 +12,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # pip-installs two plugins, then runs subprocesses
+
 
 def _package(root: Path, dist: str, module: str, body: str) -> Path:
     pkg = root / dist

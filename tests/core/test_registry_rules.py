@@ -184,6 +184,7 @@ def _cli(site: Path, *args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
+@pytest.mark.slow
 def test_installed_conflicts_are_reported_and_check_fails(site: Path) -> None:
     out = _cli(site, "plugins", "--json")
     assert out.returncode == 0, out.stderr
@@ -210,6 +211,7 @@ def test_installed_conflicts_are_reported_and_check_fails(site: Path) -> None:
     assert clean.returncode == 0, clean.stdout + clean.stderr
 
 
+@pytest.mark.slow
 def test_installed_duplicate_refused_bare_and_picked_explicitly(site: Path) -> None:
     code = textwrap.dedent("""
         import safechem_core as s

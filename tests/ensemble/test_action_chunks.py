@@ -79,6 +79,7 @@ def test_reset_mask_drops_an_envs_pending_predictions() -> None:
     assert after.sigma2.shape == (2, 8) and after.member_actions.shape == (2, 2, 8)
 
 
+@pytest.mark.slow
 def test_trained_chunks_round_trip_and_bind_the_decay(tmp_path: Path) -> None:
     path, eps = write_synthetic(tmp_path / "d.hdf5", n_demos=10, length=8, n_valid=2)
     cfg = train_config("quick", hidden_dim=8, n_modes=2, n_members=2, epochs=2,

@@ -24,6 +24,7 @@ def _always_failing(small_config, **nominal) -> PipelineConfig:
     return PipelineConfig.model_validate(data)
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("host")
 def test_auto_falls_back_to_the_demos_and_the_hybrid_runs(tmp_path, small_config) -> None:
     run = RunDir(tmp_path / "run")

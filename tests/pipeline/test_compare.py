@@ -14,6 +14,8 @@ from safechem_core.pipeline.compare import run_compare
 from safechem_core.pipeline.stages import stage_evaluate
 from safechem_core.toy import ToyTaskConfig
 
+pytestmark = pytest.mark.slow  # each test calibrates and evaluates a toy run
+
 
 @hookimpl
 def safechem_register(register) -> None:  # type: ignore[no-untyped-def]

@@ -14,6 +14,8 @@ from safechem_core.pipeline.run_dir import RunDir
 from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thresholds_of
 from safechem_core.schemas import Thresholds
 
+pytestmark = pytest.mark.slow  # every test runs a toy pipeline (rollouts, calibration, evaluation)
+
 
 def _plain_first_fire(sig: np.ndarray, theta: np.ndarray, w: int, k: int, m: int) -> tuple:
     """The paper's rule, written out: D[i,t] = #{j in [t-w, t]: s[j,i] >= θ_i} >= k; switch

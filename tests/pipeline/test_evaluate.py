@@ -17,6 +17,7 @@ from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thres
 from safechem_core.pipeline.toy import RiskyToyConfig, RiskyToyEstimator
 
 
+@pytest.mark.slow
 def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(calibrated, tmp_path) -> None:
     run, cfg = calibrated
     th = thresholds_of(run, cfg)
@@ -43,6 +44,7 @@ def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(calibrated, tmp
     assert rows[("ensemble", 4, "none")].intervention_rate.mean == 0
 
 
+@pytest.mark.slow
 def test_rerun_skips_current_cells_and_reruns_changed_ones(calibrated, tmp_path) -> None:
     run, cfg = calibrated
     th = thresholds_of(run, cfg)
@@ -121,6 +123,7 @@ def test_a_killed_worker_is_resumed_or_reported(host, tmp_path, retries, small_c
         host.unregister_plugin("crash-test")
 
 
+@pytest.mark.slow
 def test_sizes_without_thresholds_are_reported_not_dropped(tmp_path, host, small_config) -> None:
     from safechem_core.cli.calibrate_cmd import calibrate_cli
     from safechem_core.pipeline.stages import stage_evaluate

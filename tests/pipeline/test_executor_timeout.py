@@ -23,6 +23,7 @@ def test_address_forms() -> None:
         _host_port("head:port")
 
 
+@pytest.mark.slow
 def test_silent_address_times_out() -> None:
     pytest.importorskip("ray")
     srv = socket.socket()  # accepts TCP connections, never speaks Ray

@@ -23,6 +23,8 @@ from safechem_core.hookspecs import RegisterFn, hookimpl
 from safechem_core.interfaces import SwitchDecision, Switcher, ThresholdCalibrator
 from safechem_core.schemas import StrictModel, Thresholds
 
+pytestmark = pytest.mark.slow  # runs the pipeline with third-party components
+
 
 class PooledQuantileConfig(StrictModel):
     scale: float = Field(1.0, ge=1.0, description="theta = scale x the empirical quantile")

@@ -63,6 +63,7 @@ def at_once(host) -> Iterator[None]:
         host.unregister_plugin("at-once-test")
 
 
+@pytest.mark.slow
 @pytest.mark.usefixtures("at_once")
 def test_the_grid_searches_exactly_the_settings_a_switcher_declares(tmp_path) -> None:
     cfg = PipelineConfig.model_validate(

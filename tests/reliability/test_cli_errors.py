@@ -17,6 +17,8 @@ pytest.importorskip("torch")
 
 from tests.ensemble.ensemble_helpers import random_checkpoint
 
+pytestmark = pytest.mark.slow  # each test runs CLI commands as subprocesses
+
 
 def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     return subprocess.run(

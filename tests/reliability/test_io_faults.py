@@ -27,6 +27,8 @@ from tests.ensemble.ensemble_helpers import random_checkpoint
 TINY = ["--set", "hidden_dim=8", "--set", "n_modes=2", "--set", "steps_per_epoch=2"]
 TINY += ["--set", "batch_size=4", "--set", "seq_length=4", "--no-progress"]
 
+pytestmark = pytest.mark.slow  # a toy run through CLI subprocesses, then CLI subprocesses
+
 
 def cli(*args: str, cwd: Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     return subprocess.run(

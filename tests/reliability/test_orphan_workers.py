@@ -9,6 +9,8 @@ import time
 
 import pytest
 
+pytestmark = pytest.mark.slow  # starts worker processes and kills their parents
+
 PARENT = r"""
 import concurrent.futures as cf, multiprocessing as mp, os, sys, time
 from safechem_core.workers import exit_with_parent

@@ -29,6 +29,7 @@ def test_grasp_orientations() -> None:
     np.testing.assert_allclose(matrix_from_quat(top_grasp_quat())[:, 2], [0, 0, -1], atol=1e-12)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", TASK_NAMES)
 def test_plans_reach_every_waypoint_within_the_limits(name: str) -> None:
     spec = load_task(name)
