@@ -8,6 +8,7 @@ from collections.abc import Iterator
 import pytest
 from hypothesis import settings
 
+from safechem_core.pipeline.videos import VIDEOS_ENV
 from safechem_core.plugins import PluginHost, set_host
 
 # CI runs the property tests on a fixed sequence of examples (a submission's verdict must not
@@ -26,3 +27,12 @@ def host() -> Iterator[PluginHost]:
         yield h
     finally:
         set_host(previous)
+
+
+@pytest.fixture(autouse=True)
+def _no_report_videos(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The report's MP4 videos off (`SAFECHEM_REPORT_VIDEOS=0`, inherited by CLI subprocesses)
+    for every test but tests/pipeline/test_videos.py, which tests them: replaying and encoding
+    them costs seconds per report and no other test looks at them."""
+    if request.path.name != "test_videos.py":
+        monkeypatch.setenv(VIDEOS_ENV, "0")
