@@ -94,7 +94,7 @@ class RunDir:
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = Path(root)
-        self._plan: Plan | None = None
+        self._plans: dict[str, Plan] = {}  # by config hash
 
     # ------------------------------------------------------------------ paths
 
@@ -263,7 +263,9 @@ class RunDir:
                         f"the previous one is kept as {keep}"
                     )
         write_json(self.config_path, new)
-        h = self.plan(cfg).config_hash
+        plan = self.plan(cfg)
+        write_json(self.plan_path, plan.as_dict())
+        h = plan.config_hash
         man = self.manifest() if self.manifest_path.exists() else None
         if man is None or man.config_hash != h:
             man = RunManifest(
@@ -278,14 +280,13 @@ class RunDir:
         write_json(self.manifest_path, man.model_dump(mode="json"))
 
     def plan(self, cfg: PipelineConfig) -> Plan:
-        """The plan of `cfg` for this run: resolved once, then kept (for as long as this
-        object lives, i.e. one command; keyed by the config's hash, so a changed config is
-        planned again) and recorded as ``plan.json``."""
+        """The plan of `cfg` for this run, resolved once and then kept for as long as this
+        object lives (one command), by the config's hash: a changed config is planned again.
+        `write_config` records the plan of the config it stores as ``plan.json``."""
         h = config_hash(cfg.model_dump(mode="json"))
-        if self._plan is None or self._plan.config_hash != h:
-            self._plan = Plan.from_config(cfg, self)
-            write_json(self.plan_path, self._plan.as_dict())
-        return self._plan
+        if h not in self._plans:
+            self._plans[h] = Plan.from_config(cfg, self)
+        return self._plans[h]
 
     def config(self) -> PipelineConfig:
         """The run's resolved config."""

@@ -85,15 +85,19 @@ def stage_calibrate(
 def thresholds_of(
     run: RunDir, cfg: PipelineConfig, source_simulator: str | None = None
 ) -> ThresholdsSource:
-    """(sim, task, size) -> thresholds file; with `source_simulator`, that one's for all."""
-    out: ThresholdsSource = {}
-    for sp in run.plan(cfg).calibrated():
-        key = (sp.simulator, sp.task, sp.size)
-        if source_simulator is None:
-            out[key] = sp.files().thresholds
-        else:  # the source need not be among the config's simulators
-            out[key] = run.thresholds(source_simulator, sp.task, sp.size)
-    return out
+    """(sim, task, size) -> thresholds file; with `source_simulator`, that one's for all.
+
+    Without a source, the run's plan's paths; with one (a comparison's config, which is not
+    the run's and resolves no component here), the source's files by the run's layout."""
+    if source_simulator is None:
+        plan = run.plan(cfg)
+        return {(sp.simulator, sp.task, sp.size): sp.files().thresholds for sp in plan.calibrated()}
+    return {
+        (sim, task, k): run.thresholds(source_simulator, task, k)
+        for sim in cfg.simulators
+        for task in cfg.tasks
+        for k in cfg.calibration_sizes()
+    }
 
 
 def stage_evaluate(

@@ -70,6 +70,7 @@ def test_the_plan_resolves_each_entry_once(host, small_config, monkeypatch) -> N
     assert [sp.size for sp in plan.calibrated()] == [4]
 
 
+@pytest.mark.slow
 def test_stages_do_not_resolve_the_config_again(tmp_path, host, small_config, monkeypatch):
     run = RunDir(tmp_path / "run")
     cfg = small_config()
@@ -142,4 +143,7 @@ def test_plan_json_records_the_run_and_a_resumed_run_is_identical(tmp_path, host
     assert main(["demo", "--sims", "toy", "--out", str(root), *DEMO_FLAGS]) == 0
     assert {p.name: p.read_bytes() for p in cells} == before  # no cell ran again
     assert (root / "evaluation" / "report.json").read_bytes() == report
+    assert json.loads((root / "plan.json").read_text()) == plan
+    # a comparison plans its own config (not the run's): the run's plan.json stays
+    assert main(["compare", str(root), "--source", "toy", "--sims", "toy"]) == 0
     assert json.loads((root / "plan.json").read_text()) == plan
