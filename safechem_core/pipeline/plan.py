@@ -6,8 +6,9 @@ paths in the run directory; the hash that marks a rollouts file current; and the
 the input files the components read (checkpoints). The stages (`pipeline/stages.py`) and the
 steps under them (`rollouts`, `calibrate`, `evaluate`) read what they need from it and never
 resolve the config again; worker processes get the specs they build from (`ComponentSpec`,
-small and picklable), not the config. `RunDir.plan` builds it for a run and records it as
-``RUN/plan.json`` (`Plan.as_dict`).
+small and picklable), not the config. `RunDir.plan` builds it for a run (once per command);
+`RunDir.write_config` records the plan of the run's config as ``RUN/plan.json``
+(`Plan.as_dict`).
 
 What the plan cannot know at the start stays with the stage that makes it: the thresholds'
 content (calibration writes them) is read when the evaluation's cells are laid out.
