@@ -43,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     say, progress = say_for(args), show_progress(args)
     with rd.session(create=False):
         rd.write_config(cfg, say)  # a changed config is kept beside, and said
-        n_cells = len(cell_specs(cfg, thresholds_of(rd, cfg)))
+        n_cells = len(cell_specs(cfg, thresholds_of(rd, cfg), plan=rd.plan(cfg)))
         bar = Bar(n_cells, "evaluate", progress, force=progress)
         report = stage_evaluate(rd, cfg, say, bar)
         bar.close()

@@ -194,7 +194,12 @@ def run_demo(
     from .evaluate import cell_specs
     from .stages import thresholds_of
 
-    bar = Bar(len(cell_specs(cfg, thresholds_of(run, cfg))), "evaluate", progress, force_progress)
+    bar = Bar(
+        len(cell_specs(cfg, thresholds_of(run, cfg), plan=run.plan(cfg))),
+        "evaluate",
+        progress,
+        force_progress,
+    )
     report = stage_evaluate(run, cfg, say, bar)
     bar.close()
     build_report(run)
