@@ -181,14 +181,17 @@ PRESETS: dict[str, dict[str, Any]] = {
         "num_threads": 1,
         "valid_every": 10,
     },
-    # 15 members so that the paper's sizes 1/5/10/15 can be evaluated. Until 2026-12-17: raw
-    # 29-D features, constant lr, 25 % subsets, 1,500 steps (~45 s a member on the shared
-    # 2-core machine, one thread): lift alone 45-55 %, pick_place and insertion 0 %
-    # (docs/results/cpu_run/). Now the quick preset's measured changes (features, cosine
-    # schedule, clipped gradients, half-demo subsets: docs/results/policy_recipe.md) with
-    # 3,000 steps; remade in docs/results/cpu_run_v2/
+    # Until 2026-12-17 (morning): 15 members, raw 29-D features, constant lr, 25 % subsets,
+    # 1,500 steps: lift alone 45-55 %, pick_place and insertion 0 % (docs/results/cpu_run/);
+    # then the quick preset's changes at 3,000 steps: lift 31 % (docs/results/cpu_run_v2/).
+    # Steps are what it lacked: with 9,000 steps a member, M = 5 alone lifts in 86 of 100
+    # held-out MuJoCo episodes (its snapshots after 3,000 / 6,000 steps, mid-schedule: 54 /
+    # 82; docs/results/policy_recipe.md, "Third pass"). 5 members (the paper's sizes 1/5/10/15 need --members 15: 3x the time),
+    # two worker processes (59 min of training on the loaded 2-core machine, 30 min of CPU
+    # for the busier worker: about 30 min on 2 idle cores, not timed idle), a snapshot
+    # every 30 epochs for `safechem-shield select` / `demo --select-episodes`
     "cpu": {
-        "n_members": 15,
+        "n_members": 5,
         "action_frame": "joint_delta",
         "features": "rel_rot6d_v1",
         "hidden_dim": 128,
@@ -196,12 +199,14 @@ PRESETS: dict[str, dict[str, Any]] = {
         "lr": 1e-3,
         "lr_schedule": "cosine",
         "max_grad_norm": 1.0,
-        "epochs": 60,
+        "epochs": 180,
         "steps_per_epoch": 50,
         "batch_size": 100,
         "subset_fraction": 0.5,
+        "strategy": "processes",
         "num_threads": 1,
         "valid_every": 5,
+        "snapshot_every": 30,
     },
     # the paper's sizes (for a GPU)
     "paper": {"valid_every": 10},

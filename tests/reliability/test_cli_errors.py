@@ -147,5 +147,5 @@ def test_demo_sizes_follow_the_preset() -> None:
     from safechem_core.pipeline.demo import DemoSizes
 
     assert DemoSizes().n_members() == 5  # quick
-    assert DemoSizes(preset="cpu").n_members() == 15
+    assert DemoSizes(preset="cpu").n_members() == 5
     assert DemoSizes(preset="cpu", members=10).train_overrides() == {"n_members": 10}
