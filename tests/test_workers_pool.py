@@ -16,6 +16,8 @@ from safechem_core import demos
 from safechem_core.errors import SafechemError
 from safechem_core.workers import WorkerProcessDied, map_jobs, process_pool
 
+pytestmark = pytest.mark.slow  # worker processes: seconds each, outside the fast lane
+
 #: generous: two spawned workers import numpy and this module on a loaded 2-core machine. The
 #: test only asks that the call returns; a hang is what it guards against.
 RETURN_WITHIN_S = 240.0

@@ -8,6 +8,8 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+pytestmark = pytest.mark.slow  # trains small ensembles: seconds each, outside the fast lane
+
 from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
 from safechem_core.ensemble.checkpoint import load_checkpoint  # noqa: E402
 from safechem_core.ensemble.train import snapshot_dir_for  # noqa: E402
