@@ -186,10 +186,11 @@ PRESETS: dict[str, dict[str, Any]] = {
     # then the quick preset's changes at 3,000 steps: lift 31 % (docs/results/cpu_run_v2/).
     # Steps are what it lacked: with 9,000 steps a member, M = 5 alone lifts in 86 of 100
     # held-out MuJoCo episodes (its snapshots after 3,000 / 6,000 steps, mid-schedule: 54 /
-    # 82; docs/results/policy_recipe.md, "Third pass"). 5 members (the paper's sizes 1/5/10/15 need --members 15: 3x the time),
-    # two worker processes (59 min of training on the loaded 2-core machine, 30 min of CPU
-    # for the busier worker: about 30 min on 2 idle cores, not timed idle), a snapshot
-    # every 30 epochs for `safechem-shield select` / `demo --select-episodes`
+    # 82; docs/results/cpu_recipe_9k/). 5 members (the paper's sizes 1/5/10/15 need
+    # --members 15: 3x the time), two worker processes (59 min of training on the loaded
+    # 2-core machine, 30 min of CPU for the busier worker: about 30 min on 2 idle cores, not
+    # timed idle), a snapshot every 30 epochs for `safechem-shield select` / `demo
+    # --select-episodes`
     "cpu": {
         "n_members": 5,
         "action_frame": "joint_delta",
