@@ -127,6 +127,12 @@ def run(args: argparse.Namespace) -> int:
     before = None
     sims = _sims(args.sims)
     say, progress = say_for(args), show_progress(args)
+    if sims == ["toy"] and args.select_episodes:
+        raise ConfigError(
+            f"--select-episodes {args.select_episodes} with --sims toy: the toy chain trains "
+            "nothing, so there are no checkpoints to select. Fix: drop --select-episodes, or "
+            "run a real simulator (--sims mujoco)."
+        )
     if sims == ["toy"]:
         base = toy_config()
     else:

@@ -52,3 +52,14 @@ def test_a_missing_candidate_or_an_out_over_one_is_refused(
     assert "nope.pt" in capsys.readouterr().err
     assert main(["select", str(checkpoint), "--tasks", "lift", "--out", str(checkpoint)]) == 2
     assert "e.pt" in capsys.readouterr().err
+
+
+def test_demo_refuses_selection_on_the_toy_chain(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run"
+    rc = main(["demo", "--sims", "toy", "--select-episodes", "4", "--out", str(run)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "--select-episodes 4 with --sims toy" in err and "Traceback" not in err
+    assert not (run / "config.json").exists()
