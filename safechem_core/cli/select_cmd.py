@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import ConfigError
-from .common import add_json_flag, emit_json, say_for
+from .common import add_json_flag, emit_json, names, say_for
 
 
 def add_parser(sub: Any) -> None:
@@ -40,28 +40,31 @@ def add_parser(sub: Any) -> None:
 
 
 def _one(value: str, flag: str) -> str:
-    names = [v.strip() for v in value.split(",") if v.strip()]
-    if len(names) != 1:
+    given = names(value)
+    if len(given) != 1:
         raise ConfigError(
             f"{flag} {value!r}: select scores on one simulator and one task. Fix: run it once "
-            f"per name, e.g. {flag} {names[0] if names else 'lift'}."
+            f"per name, e.g. {flag} {given[0] if given else 'lift'}."
         )
-    return names[0]
+    return given[0]
 
 
 def run(args: argparse.Namespace) -> int:
     from ..atomic import check_output_file
     from ..errors import require
-    from ..pipeline.selection import candidates_of, select_by_rollouts, write_selection
+    from ..pipeline.selection import (
+        candidates_of,
+        require_checkpoint,
+        select_by_rollouts,
+        write_selection,
+    )
 
     simulator, task = _one(args.sims, "--sims"), _one(args.tasks, "--tasks")
     require("torch", "torch")
     if len(args.checkpoints) == 1:
         candidates = candidates_of(args.checkpoints[0])
     else:
-        candidates = list(args.checkpoints)
-        for c in candidates:
-            candidates_of(c)  # each must be a file
+        candidates = [require_checkpoint(c) for c in args.checkpoints]
     check_output_file(args.out, inputs=candidates)  # before any rollout
     say = say_for(args)
     say(f"scoring {len(candidates)} candidates on {args.episodes} {simulator}/{task} episodes")

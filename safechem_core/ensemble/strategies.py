@@ -319,13 +319,11 @@ def train_processes(
     by_member: dict[int, tuple[dict[str, np.ndarray], int, MemberLog]] = {}
     for share, (tensors, logs) in zip(shares, results):
         for j, (plan, log) in enumerate(zip(share, logs)):
-            by_member[plan.member] = (tensors, j, log)
-    for _, logs in results:
-        for log in logs:
-            log.snapshots = {
+            log.snapshots = {  # back from numpy (`_worker`)
                 e: {k: torch.from_numpy(np.asarray(v)) for k, v in t.items()}
                 for e, t in log.snapshots.items()
             }
+            by_member[plan.member] = (tensors, j, log)
     order = [p.member for p in job.plans]
     names = list(results[0][0])
     stacked = {

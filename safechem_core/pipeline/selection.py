@@ -68,16 +68,22 @@ class Selection:
         }
 
 
-def candidates_of(checkpoint: str | Path) -> list[Path]:
-    """A training's snapshots (``<stem>.snapshots/epoch_*.pt``, oldest first) then `checkpoint`."""
-    from ..ensemble.train import snapshot_dir_for
-
+def require_checkpoint(checkpoint: str | Path) -> Path:
+    """`checkpoint` as a path, refused (`ConfigError`) unless it is a file: before any rollout."""
     path = Path(checkpoint)
     if not path.is_file():
         raise ConfigError(
             f"checkpoint {str(path)!r} is not a file. Fix: pass a checkpoint written by "
             "`safechem-shield train` (with --set snapshot_every=N for snapshots)."
         )
+    return path
+
+
+def candidates_of(checkpoint: str | Path) -> list[Path]:
+    """A training's snapshots (``<stem>.snapshots/epoch_*.pt``, oldest first) then `checkpoint`."""
+    from ..ensemble.train import snapshot_dir_for
+
+    path = require_checkpoint(checkpoint)
     snaps = snapshot_dir_for(path)
     return [*sorted(snaps.glob("epoch_*.pt")), path] if snaps.is_dir() else [path]
 
