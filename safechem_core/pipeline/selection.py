@@ -148,6 +148,11 @@ def select_by_rollouts(
         raise ConfigError("no candidate checkpoints to select from. Fix: pass at least one.")
     if episodes < 1:
         raise ConfigError(f"episodes={episodes}: must be >= 1. Fix: --episodes 48 or so.")
+    if n_envs < 1 or seed < 0:
+        raise ConfigError(
+            f"n_envs={n_envs}, seed={seed}: n_envs must be >= 1 and seed >= 0. Fix: e.g. "
+            f"--n-envs 16 --seed {DEFAULT_SEED}."
+        )
     seeds = [seed + i for i in range(episodes)]
     scores = [
         score_checkpoint(

@@ -26,6 +26,8 @@ def checkpoint(tmp_path: Path) -> Path:
         (["--tasks", "lift,insertion"], "select scores on one simulator and one task"),
         (["--tasks", "lift", "--sims", "mujoco,pybullet"], "--sims 'mujoco,pybullet'"),
         (["--tasks", "lift", "--episodes", "0"], "episodes=0"),
+        (["--tasks", "lift", "--n-envs", "0"], "n_envs=0"),
+        (["--tasks", "lift", "--seed", "-1"], "seed=-1"),
     ],
 )
 def test_bad_input_is_one_clear_error(
