@@ -106,3 +106,17 @@ class FsmDemoConfig(FsmConfig):
         "executed, the expert's correction is the label) or 'executed' the noisy command",
     )
     noise_corr_s: float = Field(0.3, gt=0.0, description="noise correlation time (s)")
+    # DART for the gripper (pick_place, insertion): the release is the one decision the
+    # observation shows only at its single step (the fingers open at once, and every later
+    # state shows them open), so a policy that reaches the release pose a few millimetres past
+    # it, fingers still closed, is where no demo ever was and keeps holding (measured: 0 of
+    # 100 held-out pick_place episodes released the beaker, 85 carried it within 2 cm).
+    release_lag_steps: int = Field(
+        10,
+        ge=0,
+        le=50,
+        description="execute the release up to this many control steps late (drawn per "
+        "episode, uniform in 0..N) while the label opens on time: demos then show the closed "
+        "hand at the release pose labelled 'open'. 0: off; lift has no release, so its demos "
+        "are the same either way",
+    )

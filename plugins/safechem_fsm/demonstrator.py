@@ -53,6 +53,9 @@ class FsmDemonstrator(FsmController):
         self.noise = np.zeros((n, 7))
         self.noise_gain = np.zeros(n)
         self.label_action = np.zeros((n, 8))
+        self._lag = np.full(n, -1, dtype=np.int64)  # -1: this episode's lag not drawn yet
+        self._held_grip = np.zeros(n)
+        self._last_grip = np.zeros(n)
 
     def seed_episodes(self, seeds: np.ndarray, mask: np.ndarray | None = None) -> None:
         """Re-seed the envs in `mask` from explicit per-episode seeds `(n_envs,)` int.
@@ -82,6 +85,7 @@ class FsmDemonstrator(FsmController):
         self._u[i] = self._rngs[i].uniform(-1.0, 1.0, size=8)
         self.noise[i] = 0.0
         self.noise_gain[i] = 0.0
+        self._lag[i] = -1
         self._apply(i)
 
     def _on_task(self, spec: TaskSpec) -> None:
@@ -121,8 +125,28 @@ class FsmDemonstrator(FsmController):
             driven = ~(~active & (self.phase == INFER))  # idle rows hold the measured joints
             clean = np.clip(self.q_cmd, self._lower, self._upper)
             label[driven, :7] = clean[driven]
+        self._late_release(out.action, mask)
         self.label_action = label
         return out
+
+    def _late_release(self, action: np.ndarray, mask: np.ndarray | None) -> None:
+        """Keep the gripper closed for the episode's drawn lag after the release begins
+        (`FsmDemoConfig.release_lag_steps`); `action` is changed in place, the label is not.
+
+        The lag is drawn from the env's generator when its release first begins, so episodes
+        without a release (lift) draw exactly what they drew before."""
+        n_max = self.config.release_lag_steps
+        active = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, bool)
+        if n_max > 0:
+            releasing = active & (self.phase == ph.PHASE_ID["release"])
+            for i in np.flatnonzero(releasing).tolist():
+                if self._lag[i] < 0:
+                    self._lag[i] = int(self._rngs[i].integers(0, n_max + 1))
+                    self._held_grip[i] = self._last_grip[i]
+                if self._lag[i] > 0:
+                    action[i, 7] = self._held_grip[i]
+                    self._lag[i] -= 1
+        self._last_grip = np.where(active, action[:, 7], self._last_grip)
 
     def _output_q(self, active: np.ndarray) -> np.ndarray:
         c = self.config
