@@ -7,13 +7,15 @@ Arrays are numpy, float64 unless stated. Units: m, rad, s, N, N·m.
 from __future__ import annotations
 
 import abc
+import inspect
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from .errors import RenderUnavailable
+from .errors import ConfigError, RenderUnavailable
 from .layout import ACTION_DIM, CONTROL_DT_S, MONITORED_COMPONENTS, OBS_DIM
 
 if TYPE_CHECKING:
@@ -190,6 +192,30 @@ class TaskEnv(abc.ABC):
         """Free simulator resources."""
 
 
+def renamed_note(owner: Any) -> str:
+    """The deprecation message of `owner`'s `checkpoint_hash`, now `estimator_key`."""
+    return (
+        f"{type(owner).__name__}.checkpoint_hash is deprecated: it is the estimator's "
+        "identity key and is now called estimator_key. Fix: set and read estimator_key "
+        "(the same value); checkpoint_hash still works for now."
+    )
+
+
+class CheckpointHashAlias:
+    """``checkpoint_hash``, the deprecated name of ``estimator_key`` (it was never a bare
+    hash): reading or setting it warns and reads or sets ``estimator_key``."""
+
+    def __get__(self, obj: Any, owner: type | None = None) -> Any:
+        if obj is None:
+            return self
+        warnings.warn(renamed_note(obj), DeprecationWarning, stacklevel=2)
+        return obj.estimator_key
+
+    def __set__(self, obj: Any, value: str | None) -> None:
+        warnings.warn(renamed_note(obj), DeprecationWarning, stacklevel=2)
+        obj.estimator_key = value
+
+
 class UncertaintyEstimator(abc.ABC):
     """A learned policy that also says how unsure it is.
 
@@ -201,11 +227,17 @@ class UncertaintyEstimator(abc.ABC):
 
     n_members: int
     action_dim: int = ACTION_DIM
-    #: content hash of the checkpoint the estimator was loaded from (thresholds bind to it)
-    checkpoint_hash: str | None = None
+    #: the estimator's identity key, which thresholds bind to: ``identity.key()`` (the
+    #: checkpoint's content hash followed by the settings that change sigma2, e.g.
+    #: ``+members=3``) or a stand-in of the same form; None: unbound. Read it through
+    #: `estimator_key_of`, which also reads the old name `checkpoint_hash`
+    estimator_key: str | None = None
     #: the structured identity thresholds bind to (content hash, members, precision, ...;
-    #: `checkpoint_hash` is its key), None where the estimator has none
+    #: `estimator_key` is its key), None where the estimator has none
     identity: EstimatorIdentity | None = None
+    #: deprecated: the old name of `estimator_key`; an estimator written before the rename
+    #: that sets it still binds (with a `DeprecationWarning`)
+    checkpoint_hash = CheckpointHashAlias()
 
     @abc.abstractmethod
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:
@@ -216,16 +248,62 @@ class UncertaintyEstimator(abc.ABC):
         """One control step for every env."""
 
 
+def estimator_key_of(estimator: Any) -> str | None:
+    """The key thresholds bind to: `estimator.estimator_key`, or, for an estimator written
+    before the rename, its `checkpoint_hash` (with a `DeprecationWarning` naming the fix).
+
+    The one place the key is read (the Shield, the pipeline, the conformance kit), so that
+    third-party estimators that set only the old name keep binding their thresholds.
+    """
+    key: str | None = getattr(estimator, "estimator_key", None)
+    if key is not None:
+        return key
+    # the base class's `checkpoint_hash` is the alias of `estimator_key` (None here); only a
+    # subclass's own class attribute or property, or a duck-typed estimator's, is a legacy key
+    legacy = inspect.getattr_static(estimator, "checkpoint_hash", None)
+    if legacy is None or isinstance(legacy, CheckpointHashAlias):
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # one warning, this one
+        value: str | None = getattr(estimator, "checkpoint_hash", None)
+    if value is not None:
+        warnings.warn(renamed_note(estimator), DeprecationWarning, stacklevel=2)
+    return value
+
+
+def renamed_key_argument(
+    estimator_key: str | None, checkpoint_hash: str | None, where: str
+) -> str | None:
+    """`estimator_key`, or the deprecated keyword `checkpoint_hash` of `where` (warned about);
+    both given and different is an error."""
+    if checkpoint_hash is None:
+        return estimator_key
+    warnings.warn(
+        f"{where}(checkpoint_hash=...) is deprecated: the argument is the estimator's identity "
+        "key and is now called estimator_key. Fix: pass estimator_key= (or the key as the "
+        "third positional argument).",
+        DeprecationWarning,
+        stacklevel=3,
+    )
+    if estimator_key is not None and estimator_key != checkpoint_hash:
+        raise ConfigError(
+            f"{where}: estimator_key {estimator_key!r} and checkpoint_hash {checkpoint_hash!r} "
+            "disagree. Fix: pass estimator_key only (checkpoint_hash is its old name)."
+        )
+    return checkpoint_hash
+
+
 class ThresholdCalibrator(abc.ABC):
     """Turns per-component variances of successful rollouts into thresholds.
 
-    Contract: ``calibrate(samples, quantiles, checkpoint_hash, components=comps,
-    episodes=eps)`` where `samples` is an `(N, A)` array or a list of A one-dimensional arrays
-    (ragged) of the successful steps' variances, `components` names the action component of
-    each of the A columns and `episodes` is a list of `(T_e, A)` sigma2 arrays, one per
-    successful episode (None when the caller has no episode structure). It returns a
-    `Thresholds` record with `theta` of shape `(len(quantiles), A)`, non-decreasing in the
-    quantile. A calibrator whose method needs whole episodes (e.g. split-conformal) declares
+    Contract: ``calibrate(samples, quantiles, estimator_key, components=comps, episodes=eps)``, the
+    key always the third positional argument (so calibrators written before it was renamed from
+    ``checkpoint_hash`` keep working), where `samples` is an `(N, A)` array or a list of A
+    one-dimensional arrays (ragged) of the successful steps' variances, `components` names the
+    action component of each of the A columns and `episodes` is a list of `(T_e, A)` sigma2 arrays,
+    one per successful episode (None when the caller has no episode structure). It returns a
+    `Thresholds` record with `theta` of shape `(len(quantiles), A)`, non-decreasing in the quantile.
+    A calibrator whose method needs whole episodes (e.g. split-conformal) declares
     ``needs_episodes = True`` and raises `CalibrationError` when `episodes` is None.
     """
 
@@ -237,7 +315,7 @@ class ThresholdCalibrator(abc.ABC):
         self,
         samples: Any,
         quantiles: tuple[float, ...] = (0.90, 0.95, 0.99),
-        checkpoint_hash: str | None = None,
+        estimator_key: str | None = None,
         *,
         components: Sequence[int] | None = None,
         episodes: Sequence[np.ndarray] | None = None,

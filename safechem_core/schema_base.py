@@ -23,6 +23,44 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
+def renamed_key(data: Any, old: str, new: str, model: str) -> Any:
+    """`data` (a model's input) with the key `old`, a field's name before it was renamed, moved
+    to `new`, for a `model_validator(mode="before")`; both keys with different values are an
+    error (the value would be ambiguous)."""
+    if not isinstance(data, dict) or old not in data:
+        return data
+    out = dict(data)
+    value = out.pop(old)
+    if new in out and out[new] is not None and value is not None and out[new] != value:
+        raise ValueError(
+            f"{model}: {new} {out[new]!r} and {old} {value!r} (its old name) disagree. Fix: "
+            f"keep {new} only."
+        )
+    if out.get(new) is None:
+        out[new] = value
+    return out
+
+
+def old_key_in_schema(old: str, new: str) -> Any:
+    """A ``json_schema_extra`` that lists `old` (the field `new`'s name before it was renamed)
+    as a deprecated property, so files written before the rename validate against the
+    published schema as they do against the model."""
+
+    def extra(schema: dict[str, Any]) -> None:
+        current = schema.get("properties", {}).get(new, {})
+        schema.setdefault("properties", {})[old] = {
+            **{k: v for k, v in current.items() if k not in ("title", "description")},
+            "deprecated": True,
+            "description": f"the old name of {new} (files written before the rename)",
+        }
+        required = schema.get("required", [])
+        if new in required:  # either name satisfies it
+            required.remove(new)
+            schema["anyOf"] = [{"required": [new]}, {"required": [old]}]
+
+    return extra
+
+
 def load_model(model: type[StrictModel], path: str | Path) -> Any:
     """Read a JSON file into `model`, with errors that name the file and the field."""
     p = Path(path)

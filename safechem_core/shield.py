@@ -22,7 +22,13 @@ import numpy as np
 
 from .envelope import Envelope, Measurement, real_array, resolve_limits
 from .errors import ConfigError
-from .interfaces import BackupController, Switcher, TaskState, UncertaintyEstimator
+from .interfaces import (
+    BackupController,
+    Switcher,
+    TaskState,
+    UncertaintyEstimator,
+    estimator_key_of,
+)
 from .layout import ACTION_DIM, OBS_DIM
 from .schemas import ShieldConfig, Thresholds
 from .shield_guard import Guard, check_backup, check_decision, check_estimator
@@ -120,7 +126,7 @@ class Shield:
         action_dim = int(getattr(estimator, "action_dim", ACTION_DIM))
         if thresholds is not None:
             thresholds.check_checkpoint(
-                estimator.identity or estimator.checkpoint_hash,
+                estimator.identity or estimator_key_of(estimator),
                 allow_unbound=self.config.allow_unbound_thresholds,
             )
             components = self.config.components or thresholds.components

@@ -12,14 +12,16 @@ from __future__ import annotations
 
 import itertools
 import logging
+import warnings
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field, PrivateAttr, field_validator, model_validator
+from pydantic import ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 from .errors import CheckpointError, ConfigError
-from .schema_base import StrictModel, load_model
+from .interfaces import renamed_note
+from .schema_base import StrictModel, load_model, old_key_in_schema, renamed_key
 
 
 class FalseAlarmBound(StrictModel):
@@ -49,6 +51,9 @@ class FalseAlarmBound(StrictModel):
 
 _log = logging.getLogger("safechem.thresholds")
 
+#: what `Thresholds.estimator_key` was called before (files on disk still have it)
+_OLD_KEY = "checkpoint_hash"
+
 #: no sigma2 of actions inside the envelope can reach this (rad^2: a 60 rad spread between
 #: members); a theta above it only ever disables the shield, so it is refused
 THETA_MAX = 1e3
@@ -62,8 +67,9 @@ class EstimatorIdentity(StrictModel):
 
     Each field changes sigma2, so thresholds calibrated for one identity are meaningless for
     another; `Thresholds.check_checkpoint` names the fields that differ. `key()` is the string
-    form older files stored in ``checkpoint_hash`` (content hash plus suffixes), so those files
-    still bind.
+    form, ``estimator_key`` (content hash plus suffixes), which files written before the
+    identity existed stored alone (as ``checkpoint_hash``, its old name), so those files still
+    bind.
     """
 
     content_hash: str = Field(min_length=1, description="the checkpoint file's content hash")
@@ -91,7 +97,7 @@ class EstimatorIdentity(StrictModel):
         return self
 
     def key(self) -> str:
-        """The legacy ``checkpoint_hash`` string: content hash + ``+members=k`` etc."""
+        """The ``estimator_key`` string: content hash + ``+members=k`` etc."""
         suffix = "" if self.members == self.n_members_total else f"+members={self.members}"
         suffix += "+mixture_mean" if self.action_mode == "mixture_mean" else ""
         suffix += "" if self.precision == "float32" else f"+{self.precision}"
@@ -114,13 +120,19 @@ class Thresholds(StrictModel):
     """Calibrated thresholds theta[q, i] for the monitored action components.
 
     Bound to the estimator it was calibrated on (`estimator`, the structured identity, and
-    `checkpoint_hash`, its string key); the Shield refuses a mismatch, and a bound estimator
-    refuses unbound thresholds unless `allow_unbound` was called (logged). `calibrator` names
-    the calibrator that made it; `bandwidths` is the KDE's (None for a calibrator without
+    `estimator_key`, its string key; files and code written before the rename say
+    ``checkpoint_hash``, read as `estimator_key`); the Shield refuses a mismatch, and a bound
+    estimator refuses unbound thresholds unless `allow_unbound` was called (logged). `calibrator`
+    names the calibrator that made it; `bandwidths` is the KDE's (None for a calibrator without
     one); `false_alarm`, where present, is the finite-sample statement the thresholds support;
-    `sample_range`, where present, is the range of the positive calibration samples, and a
-    theta orders of magnitude outside it is refused.
+    `sample_range`, where present, is the range of the positive calibration samples, and a theta
+    orders of magnitude outside it is refused.
     """
+
+    model_config = ConfigDict(
+        **StrictModel.model_config,
+        json_schema_extra=old_key_in_schema(_OLD_KEY, "estimator_key"),
+    )
 
     schema_version: Literal[1] = 1
     quantiles: list[float] = Field(min_length=1, description="q values, increasing, in (0, 1)")
@@ -139,7 +151,12 @@ class Thresholds(StrictModel):
     method: str = Field(
         "exact", description="how the quantiles were computed (kde: 'exact' or 'binned')"
     )
-    checkpoint_hash: str | None = Field(None, description="hash of the estimator checkpoint")
+    estimator_key: str | None = Field(
+        None,
+        description="the estimator's identity key (EstimatorIdentity.key(): the checkpoint's "
+        "content hash followed by settings suffixes such as +members=3); None: unbound. "
+        "Older files call it checkpoint_hash",
+    )
     window: int | None = Field(None, ge=0, description="calibrated window w, if a grid was run")
     n_peaks: int | None = Field(None, ge=1, description="calibrated n_peaks, if a grid was run")
     false_alarm: FalseAlarmBound | None = Field(
@@ -154,6 +171,21 @@ class Thresholds(StrictModel):
         "not recorded); theta must lie within a factor THETA_RANGE_FACTOR of it",
     )
     _unbound_reason: str | None = PrivateAttr(None)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _old_key_name(cls, data: Any) -> Any:
+        # files written before the rename still load and bind, without a warning: they are
+        # data (rewriting one in a run directory would change the sha256 its cells are keyed
+        # by), and pydantic validates files and keywords alike, so `Thresholds(checkpoint_hash=
+        # ...)` is accepted silently too
+        return renamed_key(data, _OLD_KEY, "estimator_key", cls.__name__)
+
+    @property
+    def checkpoint_hash(self) -> str | None:
+        """Deprecated: the old name of `estimator_key`."""
+        warnings.warn(renamed_note(self), DeprecationWarning, stacklevel=2)
+        return self.estimator_key
 
     @field_validator("quantiles")
     @classmethod
@@ -189,12 +221,12 @@ class Thresholds(StrictModel):
         self._check_theta_range()
         if self.estimator is not None:
             key = self.estimator.key()
-            if self.checkpoint_hash is None:
-                self.__dict__["checkpoint_hash"] = key  # no re-validation loop
-            elif self.checkpoint_hash != key:
+            if self.estimator_key is None:
+                self.__dict__["estimator_key"] = key  # no re-validation loop
+            elif self.estimator_key != key:
                 raise ValueError(
-                    f"checkpoint_hash {self.checkpoint_hash!r} disagrees with the estimator "
-                    f"identity (key {key!r}). Fix: drop checkpoint_hash or recalibrate."
+                    f"estimator_key {self.estimator_key!r} disagrees with the estimator "
+                    f"identity (key {key!r}). Fix: drop estimator_key or recalibrate."
                 )
         return self
 
@@ -242,7 +274,7 @@ class Thresholds(StrictModel):
     @property
     def bound(self) -> bool:
         """Whether the record names the estimator it was calibrated for."""
-        return self.checkpoint_hash is not None
+        return self.estimator_key is not None
 
     def allow_unbound(self, reason: str) -> Thresholds:
         """A copy that a bound estimator accepts although it names no estimator.
@@ -269,7 +301,7 @@ class Thresholds(StrictModel):
 
         Args:
             estimator: the estimator's `EstimatorIdentity`, or its string key
-                (``checkpoint_hash``), or None for an estimator that names no checkpoint.
+                (``estimator_key``), or None for an estimator that names no checkpoint.
             allow_unbound: a reason to accept unbound thresholds (logged); the same as
                 `allow_unbound()` on the record.
         """
@@ -288,11 +320,11 @@ class Thresholds(StrictModel):
                 )
                 return
             raise CheckpointError(
-                f"these thresholds name no estimator (checkpoint_hash: null) but the estimator "
+                f"these thresholds name no estimator (estimator_key: null) but the estimator "
                 f"is {key[:24]}...; they may come from another ensemble, which would make the "
                 "shield meaningless. Fix: recalibrate on rollouts of this estimator "
                 "(safechem-shield calibrate ROLLOUTS.hdf5 records it), pass "
-                "--checkpoint-hash to calibrate, or accept them explicitly with "
+                "--estimator-key to calibrate, or accept them explicitly with "
                 "Thresholds.allow_unbound(reason) (logged)."
             )
         if ident is not None and self.estimator is not None:
@@ -305,8 +337,8 @@ class Thresholds(StrictModel):
                     "recalibrate on rollouts of this estimator or load it as calibrated."
                 )
             return
-        if self.checkpoint_hash != key:
-            mine = self.checkpoint_hash or ""
+        if self.estimator_key != key:
+            mine = self.estimator_key or ""
             raise CheckpointError(
                 f"thresholds were calibrated for checkpoint {mine} but this estimator is "
                 f"{key} (the suffixes name members, action mode, precision, hidden reset); "

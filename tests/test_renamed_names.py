@@ -3,20 +3,41 @@
 `run_episodes`' policies: ``act(obs, state)`` is now ``step(obs, state)`` (`act` is the backup
 controller's, ``act(state, obs, mask)``, the other way round); the old name warns
 (`DeprecationWarning`). `safechem_core.schemas` was split into `schemas`, `thresholds` and
-`schema_base`; every name it had is still importable from it.
+`schema_base`; every name it had is still importable from it. ``checkpoint_hash`` (never a
+bare hash: the estimator's identity key) is now ``estimator_key`` on estimators, thresholds,
+calibration reports, rollouts files, the calibrators' third argument and the `calibrate` CLI;
+old files load and keep their binding, old code and flags work and warn.
 """
 
 from __future__ import annotations
 
+import json
 import warnings
+from pathlib import Path
 from typing import Any
 
+import h5py
+import jsonschema
 import numpy as np
 import pytest
 
+import safechem_core as sc
 from safechem_core import schema_base, schemas, thresholds
+from safechem_core.calibration import KdeCalibrator
+from safechem_core.calibration.rollouts import load_rollout_variances
+from safechem_core.cli import build_parser, main
+from safechem_core.errors import CheckpointError, ConfigError
+from safechem_core.interfaces import estimator_key_of
+from safechem_core.pipeline.config import CalibrationReport, PipelineConfig
+from safechem_core.pipeline.rollouts import collect_rollouts, load_rollouts
 from safechem_core.pipeline.runner import BackupPolicy, EpisodeResult, StepOut, run_episodes
+from safechem_core.schemas import Thresholds
+from safechem_core.shield import Shield
+from safechem_core.testing import check_calibrator, check_estimator
 from safechem_core.testing.doubles import ToyBackup, ToyTaskEnv
+from safechem_core.toy.estimator import ToyEstimator
+
+SCHEMAS = Path(__file__).resolve().parents[1] / "spec" / "schemas"
 
 SEEDS = [0, 1, 2, 3]
 
@@ -102,3 +123,200 @@ def test_schemas_still_has_every_name_it_had() -> None:
         for name in SCHEMAS_NAMES:
             if hasattr(module, name):
                 assert getattr(schemas, name) is getattr(module, name), name
+
+
+# --------------------------------------------------------------------------------------------
+# checkpoint_hash -> estimator_key
+
+KEY = "toy-0123456789abcdef+members=3"
+#: the deprecation message, whatever holds the old name
+RENAMED = r"checkpoint_hash is deprecated: .* now called estimator_key\. Fix: set and read"
+
+
+def _old_format(record: dict[str, Any]) -> dict[str, Any]:
+    """A record as versions before the rename wrote it: the key under its old name, in place."""
+    return {("checkpoint_hash" if k == "estimator_key" else k): v for k, v in record.items()}
+
+
+def _thresholds(key: str | None = KEY) -> Thresholds:
+    return Thresholds(
+        quantiles=[0.9, 0.95],
+        components=list(range(7)),
+        theta=[[1e-3] * 7, [2e-3] * 7],
+        n_samples=[50] * 7,
+        estimator_key=key,
+    )
+
+
+def _shield(estimator: Any, th: Thresholds) -> Shield:
+    return Shield(estimator, sc.create("switcher", "peak-window"), ToyBackup(), th)
+
+
+def test_a_thresholds_file_written_before_the_rename_loads_and_binds(
+    tmp_path: Path, host: Any
+) -> None:
+    old = _old_format(_thresholds().model_dump(mode="json"))
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old, indent=2))
+    jsonschema.validate(old, json.loads((SCHEMAS / "Thresholds.json").read_text()))
+    th = Thresholds.load(path)
+    assert th.estimator_key == KEY and th.bound
+    bound = sc.create("estimator", "toy", n_members=3)
+    bound.estimator_key = KEY
+    _shield(bound, th)  # the binding holds
+    other = sc.create("estimator", "toy", n_members=3)
+    other.estimator_key = "toy-fedcba9876543210+members=3"
+    with pytest.raises(CheckpointError, match="calibrated for checkpoint toy-0123"):
+        _shield(other, th)
+    with pytest.warns(DeprecationWarning, match=RENAMED):
+        assert th.checkpoint_hash == KEY
+    th.save(tmp_path / "new.json")  # new files carry the new name only
+    new = json.loads((tmp_path / "new.json").read_text())
+    assert new["estimator_key"] == KEY and "checkpoint_hash" not in new
+    path.write_text(json.dumps({**old, "estimator_key": "another"}))
+    with pytest.raises(ConfigError, match="estimator_key 'another' and checkpoint_hash"):
+        Thresholds.load(path)
+
+
+def test_a_calibration_report_written_before_the_rename_still_validates() -> None:
+    old = {
+        "simulator": "toy", "task": "toy", "size": 3, "rollouts": "rollouts/toy/toy/m3.hdf5",
+        "rollouts_sha256": "00" * 32, "checkpoint_hash": KEY, "n_episodes": 4, "n_success": 3,
+        "n_failed": 1, "n_violations": 1, "thresholds": "thresholds.json",
+        "thresholds_sha256": "11" * 32, "grid_quantile": 0.95, "min_components": 3, "grid": [],
+        "chosen_f1": 1.0,
+    }  # fmt: skip
+    jsonschema.validate(old, json.loads((SCHEMAS / "CalibrationReport.json").read_text()))
+    report = CalibrationReport.model_validate(old)
+    assert report.estimator_key == KEY
+    assert report.model_dump(mode="json") == {
+        **{k: v for k, v in old.items() if k != "checkpoint_hash"},
+        "estimator_key": KEY,
+        **{k: v for k, v in report.model_dump(mode="json").items() if k not in old},
+    }
+
+
+class _SetsTheOldName(ToyEstimator):
+    """A third-party estimator written before the rename: it sets `checkpoint_hash`."""
+
+    def __init__(self) -> None:
+        super().__init__(n_members=3)
+        self.checkpoint_hash = KEY
+
+
+class _DeclaresTheOldName(ToyEstimator):
+    """One that declares the old name as a class attribute (shadowing the alias)."""
+
+    checkpoint_hash = KEY  # type: ignore[assignment]
+
+
+class _DuckTyped:
+    """Not a subclass at all: only the old attribute."""
+
+    checkpoint_hash = KEY
+
+
+@pytest.mark.parametrize(
+    "make",
+    [_SetsTheOldName, lambda: _DeclaresTheOldName(n_members=3), _DuckTyped],
+    ids=["sets", "declares", "duck-typed"],
+)
+def test_an_estimator_with_only_the_old_name_is_read_through_the_helper_with_a_warning(
+    make: Any,
+) -> None:
+    with pytest.warns(DeprecationWarning, match=RENAMED):
+        assert estimator_key_of(make()) == KEY
+
+
+@pytest.mark.usefixtures("host")
+def test_an_estimator_with_only_the_old_name_still_binds_and_passes_the_kit() -> None:
+    for make in (_SetsTheOldName, lambda: _DeclaresTheOldName(n_members=3)):
+        with pytest.warns(DeprecationWarning, match=RENAMED):
+            est = make()
+            _shield(est, _thresholds())
+            with pytest.raises(CheckpointError):
+                _shield(est, _thresholds("toy-fedcba9876543210+members=3"))
+            check_estimator(make)
+
+
+@pytest.mark.usefixtures("host")
+def test_the_core_estimators_keep_the_old_name_as_a_deprecated_alias() -> None:
+    est = sc.create("estimator", "toy-risky", n_members=3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)  # the new name warns nowhere
+        key = estimator_key_of(est)
+        _shield(est, _thresholds(key))
+        check_estimator(lambda: sc.create("estimator", "toy-risky", n_members=3))
+    assert key is not None and key.endswith("+members=3")
+    with pytest.warns(DeprecationWarning, match=r"RiskyToyEstimator\.checkpoint_hash is dep"):
+        assert est.checkpoint_hash == key
+    with pytest.warns(DeprecationWarning, match=RENAMED):
+        est.checkpoint_hash = "set-through-the-old-name"
+    assert est.estimator_key == "set-through-the-old-name"
+
+
+class _OldCalibrator(KdeCalibrator):
+    """A calibrator written before the rename: its third parameter is `checkpoint_hash`."""
+
+    def calibrate(  # type: ignore[override]
+        self, samples: Any, quantiles: Any = (0.9, 0.95, 0.99), checkpoint_hash: Any = None, *,
+        components: Any = None, episodes: Any = None,
+    ) -> Thresholds:  # fmt: skip
+        return super().calibrate(samples, quantiles, checkpoint_hash, components=components)
+
+
+def test_the_calibrators_take_the_key_positionally_and_the_old_keyword_warns() -> None:
+    check_calibrator(_OldCalibrator)  # the kit (and the pipeline) pass it positionally
+    samples = np.random.default_rng(0).gamma(2.0, 1e-4, (300, 7))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        assert KdeCalibrator().calibrate(samples, (0.9,), KEY).estimator_key == KEY
+    for name in ("kde", "conformal"):
+        cal = sc.create("calibrator", name)
+        eps = [samples[i : i + 10] for i in range(0, 300, 10)]
+        with pytest.warns(DeprecationWarning, match=r"calibrate\(checkpoint_hash=\.\.\.\) is"):
+            rec = cal.calibrate(samples, (0.9,), checkpoint_hash=KEY, episodes=eps)
+        assert rec.estimator_key == KEY
+        with pytest.raises(ConfigError, match="disagree"), pytest.warns(DeprecationWarning):
+            cal.calibrate(samples, (0.9,), "another", checkpoint_hash=KEY, episodes=eps)
+
+
+@pytest.mark.usefixtures("host")
+def test_a_rollouts_file_written_before_the_rename_keeps_its_binding(tmp_path: Path) -> None:
+    cfg = PipelineConfig(rollouts={"n_episodes": 12, "n_envs": 4, "seed": 5})
+    path = collect_rollouts(cfg, "toy", "toy", 3, tmp_path / "ro.hdf5")
+    with h5py.File(path, "a") as fh:  # as versions before the rename wrote it
+        key = str(fh.attrs["estimator_key"])
+        del fh.attrs["estimator_key"]
+        fh.attrs["checkpoint_hash"] = key
+    assert key.endswith("+members=3")
+    ro = load_rollouts(path)
+    assert ro.estimator_key == key and load_rollout_variances(path).estimator_key == key
+    with pytest.warns(DeprecationWarning, match=RENAMED):
+        assert ro.checkpoint_hash == key
+    out = tmp_path / "th.json"
+    assert main(["calibrate", str(path), "--out", str(out), "--components", "0,1,2"]) == 0
+    assert Thresholds.load(out).estimator_key == key  # the thresholds keep the binding
+    npz = tmp_path / "old.npz"  # a user's .npz with the old key name
+    sigma2 = np.random.default_rng(1).gamma(2.0, 1e-4, (4, 30, 8))
+    np.savez(npz, sigma2=sigma2, success=np.ones(4, bool), checkpoint_hash=np.array("feedbeef"))
+    assert load_rollout_variances(npz).estimator_key == "feedbeef"
+
+
+def test_calibrate_checkpoint_hash_still_works_hidden_and_warns(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    src = tmp_path / "ro.npz"
+    sigma2 = np.random.default_rng(2).gamma(2.0, 1e-4, (6, 30, 8))
+    np.savez(src, sigma2=sigma2, success=np.ones(6, bool))
+    out = tmp_path / "th.json"
+    assert main(["calibrate", str(src), "--out", str(out), "--checkpoint-hash", "abc"]) == 0
+    assert Thresholds.load(out).estimator_key == "abc"
+    err = capsys.readouterr().err
+    (line,) = [x for x in err.splitlines() if "deprecated" in x]
+    assert "--checkpoint-hash is deprecated; use --estimator-key" in line
+    sub = build_parser()._subparsers._group_actions[0].choices["calibrate"]  # type: ignore[union-attr]
+    shown = sub.format_help()
+    assert "--estimator-key" in shown and "--checkpoint-hash" not in shown
+    argv = ["calibrate", str(src), "--out", str(tmp_path / "x.json"), "--estimator-key", "abc"]
+    assert main([*argv, "--checkpoint-hash", "other"]) == 2  # the two spellings disagree

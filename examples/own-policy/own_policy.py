@@ -279,7 +279,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, float | str]]:
         ok = [replay_sigma2(estimator, d.obs) for d in held_out]
         source = f"no calibration episode succeeded: {len(ok)} held-out demos"
     thresholds = safechem_core.create("calibrator", "kde").calibrate(
-        np.concatenate(ok), (0.9, 0.95, 0.99), estimator.checkpoint_hash
+        np.concatenate(ok), (0.9, 0.95, 0.99), estimator.estimator_key
     )
     shielded = safechem_core.Shield(
         estimator, switcher, backup, thresholds, quantile=args.quantile, **timing

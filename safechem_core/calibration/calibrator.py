@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CalibrationError, ConfigError
-from ..interfaces import ThresholdCalibrator
+from ..interfaces import ThresholdCalibrator, renamed_key_argument
 from ..schemas import THETA_MAX, CalibratorConfig, Thresholds
 from .kde import DEFAULT_QUANTILES, as_components, kde_fit
 
@@ -50,9 +50,11 @@ class KdeCalibrator(ThresholdCalibrator):
         self,
         samples: Any,
         quantiles: tuple[float, ...] = DEFAULT_QUANTILES,
-        checkpoint_hash: str | None = None,
+        estimator_key: str | None = None,
         components: Sequence[int] | None = None,
         episodes: Sequence[np.ndarray] | None = None,
+        *,
+        checkpoint_hash: str | None = None,
     ) -> Thresholds:
         """Thresholds from the variances of successful rollouts.
 
@@ -60,15 +62,18 @@ class KdeCalibrator(ThresholdCalibrator):
             samples: `(N, A)` array or a list of A 1-D arrays (ragged) of sigma2 values; zeros
                 (padding) are dropped.
             quantiles: strictly increasing values in (0, 1).
-            checkpoint_hash: hash of the estimator checkpoint the variances came from.
+            estimator_key: the identity key of the estimator the variances came from
+                (`estimator_key_of`), stored in the record: thresholds bind to it.
             components: the action-component index of each of the A columns (default 0..A-1);
                 recorded in the thresholds and used in error messages.
             episodes: accepted for the interface and not used: the KDE pools the steps, so
                 `samples` holds everything it needs.
+            checkpoint_hash: deprecated, the old name of `estimator_key` (warned about).
 
         Raises:
             CalibrationError: bad samples or quantiles (the message names the component).
         """
+        key = renamed_key_argument(estimator_key, checkpoint_hash, "KdeCalibrator.calibrate")
         qs = tuple(float(q) for q in quantiles)
         if any(b <= a for a, b in itertools.pairwise(qs)):
             raise CalibrationError(
@@ -111,5 +116,5 @@ class KdeCalibrator(ThresholdCalibrator):
             bandwidths=fit.bandwidths.tolist(),
             n_samples=[int(n) for n in fit.n_samples],
             method=fit.method,
-            checkpoint_hash=checkpoint_hash,
+            estimator_key=key,
         )

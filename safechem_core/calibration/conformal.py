@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CalibrationError
-from ..interfaces import ThresholdCalibrator
+from ..interfaces import ThresholdCalibrator, renamed_key_argument
 from ..schemas import THETA_MAX, ConformalCalibratorConfig, FalseAlarmBound, Thresholds
 from .kde import DEFAULT_QUANTILES, validate_quantiles
 
@@ -69,10 +69,11 @@ class ConformalCalibrator(ThresholdCalibrator):
         self,
         samples: Any,
         quantiles: tuple[float, ...] = DEFAULT_QUANTILES,
-        checkpoint_hash: str | None = None,
+        estimator_key: str | None = None,
         *,
         components: Sequence[int] | None = None,
         episodes: Sequence[np.ndarray] | None = None,
+        checkpoint_hash: str | None = None,
     ) -> Thresholds:
         """Thresholds from successful episodes.
 
@@ -80,13 +81,16 @@ class ConformalCalibrator(ThresholdCalibrator):
             samples: accepted for the interface and not used (the pooled steps lose the
                 episodes, which the method needs).
             quantiles: strictly increasing values in (0, 1); alpha = 1 - q.
-            checkpoint_hash: hash of the estimator checkpoint the variances came from.
+            estimator_key: the identity key of the estimator the variances came from
+                (`estimator_key_of`), stored in the record: thresholds bind to it.
             components: the action-component index of each column (default 0..A-1).
             episodes: one `(T_e, A)` sigma2 array per successful episode (required).
+            checkpoint_hash: deprecated, the old name of `estimator_key` (warned about).
 
         Raises:
             CalibrationError: no episodes, bad arrays, too few episodes for a quantile.
         """
+        key = renamed_key_argument(estimator_key, checkpoint_hash, "ConformalCalibrator.calibrate")
         qs = validate_quantiles(quantiles)
         if any(b <= a for a, b in itertools.pairwise(qs)):
             raise CalibrationError(
@@ -138,7 +142,7 @@ class ConformalCalibrator(ThresholdCalibrator):
             n_samples=n_samples,
             calibrator="conformal",
             method="split-conformal",
-            checkpoint_hash=checkpoint_hash,
+            estimator_key=key,
             false_alarm=bound,
         )
 

@@ -3,8 +3,10 @@
 Reads saved per-step variances + outcomes (.npz or HDF5) for calibration; the pipeline's
 rollouts (`safechem_core.pipeline.rollouts`) are written and read through the same HDF5
 functions here, so the estimator identity lives in one place: the file's root attributes
-``checkpoint_hash`` (the string key) and ``estimator_identity`` (the `EstimatorIdentity` as
-JSON). Files written before that kept the hash on the ``data`` group; the reader falls back to it.
+``estimator_key`` (the string key) and ``estimator_identity`` (the `EstimatorIdentity` as
+JSON). Files written before the key was renamed call it ``checkpoint_hash`` (the reader takes
+either; .npz files likewise), and files older still kept it on the ``data`` group; the reader
+falls back to that.
 """
 
 from __future__ import annotations
@@ -17,11 +19,14 @@ from typing import Any
 import numpy as np
 
 from ..errors import DatasetError
+from ..interfaces import CheckpointHashAlias
 from ..schemas import EstimatorIdentity
 
 #: root attributes (and npz keys) that bind the file to the estimator that made it
-HASH_ATTR = "checkpoint_hash"
+KEY_ATTR = "estimator_key"
 IDENTITY_ATTR = "estimator_identity"
+#: `KEY_ATTR`'s name in files written before the rename: still read, never written
+OLD_KEY_ATTR = "checkpoint_hash"
 
 _NPZ_MAGIC = b"PK\x03\x04"
 _HDF5_MAGIC = b"\x89HDF\r\n\x1a\n"
@@ -35,7 +40,8 @@ class RolloutVariances:
         sigma2: `(M, A)` every step of every successful episode (zero padding included; the
             calibrator drops zeros).
         n_episodes: episodes in the file. n_success: successful ones.
-        checkpoint_hash: the estimator checkpoint the rollouts came from, if the file says.
+        estimator_key: the identity key of the estimator the rollouts came from, if the file
+            says (``checkpoint_hash`` is its deprecated alias).
         path: the file.
         estimator: the structured identity of that estimator, if the file records it.
     """
@@ -43,9 +49,10 @@ class RolloutVariances:
     sigma2: np.ndarray
     n_episodes: int
     n_success: int
-    checkpoint_hash: str | None
+    estimator_key: str | None
     path: Path
     estimator: EstimatorIdentity | None = None
+    checkpoint_hash = CheckpointHashAlias()
 
     def sample_range(self, components: Sequence[int]) -> list[list[float]]:
         """Per component ``[min, max]`` of the positive samples (what `Thresholds` checks
@@ -149,7 +156,7 @@ def _identity(p: Path, raw: Any, key: str | None) -> EstimatorIdentity | None:
         ) from None
     if key is not None and ident.key() != key:
         raise DatasetError(
-            f"{p}: {HASH_ATTR} {key!r} disagrees with {IDENTITY_ATTR} (key {ident.key()!r}); "
+            f"{p}: {KEY_ATTR} {key!r} disagrees with {IDENTITY_ATTR} (key {ident.key()!r}); "
             "the file was edited. Fix: rerecord the rollouts."
         )
     return ident
@@ -191,7 +198,8 @@ def _load_npz(p: Path) -> RolloutVariances:
             sigma2 = _float_array(p, data["sigma2"], "sigma2")
             success_raw = data["success"]
             episode = data["episode"] if "episode" in data.files else None
-            ck = _hash_value(data[HASH_ATTR]) if HASH_ATTR in data.files else None
+            name = KEY_ATTR if KEY_ATTR in data.files else OLD_KEY_ATTR
+            ck = _hash_value(data[name]) if name in data.files else None
             ident = _identity(p, data[IDENTITY_ATTR], ck) if IDENTITY_ATTR in data.files else None
         except ValueError as exc:  # object arrays need pickle, which we refuse
             raise DatasetError(f"{p}: unreadable array ({exc}). Fix: save plain arrays.") from None
@@ -243,9 +251,10 @@ class HdfRollouts:
 
     path: Path
     episodes: list[HdfEpisode]
-    checkpoint_hash: str | None
+    estimator_key: str | None
     estimator: EstimatorIdentity | None
     data_attrs: dict[str, Any]
+    checkpoint_hash = CheckpointHashAlias()
 
 
 def _episode_order(name: str) -> tuple[int, int | str]:
@@ -281,10 +290,7 @@ def read_rollouts_hdf5(path: str | Path) -> HdfRollouts:
                 "episode as data/<episode>/sigma2 (T, A) with attr success."
             )
         data = fh["data"]
-        # the root holds the identity (spec); older pipeline files kept the hash on `data`
-        ck = _hash_value(fh.attrs[HASH_ATTR]) if HASH_ATTR in fh.attrs else None
-        if ck is None and HASH_ATTR in data.attrs:
-            ck = _hash_value(data.attrs[HASH_ATTR])
+        ck = _stored_key(fh, data)
         ident = _identity(p, fh.attrs[IDENTITY_ATTR], ck) if IDENTITY_ATTR in fh.attrs else None
         episodes = [
             _read_episode(p, data[name], f"data/{name}", name)
@@ -292,6 +298,17 @@ def read_rollouts_hdf5(path: str | Path) -> HdfRollouts:
         ]
         data_attrs = {k: _plain(v) for k, v in data.attrs.items()}
     return HdfRollouts(p, episodes, ck or (ident.key() if ident else None), ident, data_attrs)
+
+
+def _stored_key(fh: Any, data: Any) -> str | None:
+    """The root's key (spec), under its name or its name before the rename; older pipeline
+    files kept it on `data` (always under the old name)."""
+    for name in (KEY_ATTR, OLD_KEY_ATTR):
+        if name in fh.attrs:
+            key = _hash_value(fh.attrs[name])
+            if key is not None:
+                return key
+    return _hash_value(data.attrs[OLD_KEY_ATTR]) if OLD_KEY_ATTR in data.attrs else None
 
 
 def _read_episode(p: Path, grp: Any, where: str, name: str) -> HdfEpisode:
@@ -313,16 +330,16 @@ def _read_episode(p: Path, grp: Any, where: str, name: str) -> HdfEpisode:
 
 
 def write_rollouts_identity(
-    fh: Any, checkpoint_hash: str | None, estimator: EstimatorIdentity | None
+    fh: Any, estimator_key: str | None, estimator: EstimatorIdentity | None
 ) -> None:
     """Bind an open rollouts HDF5 file to its estimator (root attributes, spec §3)."""
-    key = estimator.key() if estimator is not None else checkpoint_hash
-    if estimator is not None and checkpoint_hash and checkpoint_hash != key:
+    key = estimator.key() if estimator is not None else estimator_key
+    if estimator is not None and estimator_key and estimator_key != key:
         raise DatasetError(
-            f"checkpoint_hash {checkpoint_hash!r} disagrees with the estimator identity's key "
+            f"estimator_key {estimator_key!r} disagrees with the estimator identity's key "
             f"{key!r}. Fix: pass the estimator's own identity."
         )
-    fh.attrs[HASH_ATTR] = key or ""
+    fh.attrs[KEY_ATTR] = key or ""
     if estimator is not None:
         fh.attrs[IDENTITY_ATTR] = estimator.model_dump_json()
 
@@ -342,4 +359,4 @@ def _load_hdf5(p: Path) -> RolloutVariances:
             )
     rows = [ep.sigma2 for ep in ro.episodes if ep.success]
     stacked = np.concatenate(rows) if rows else np.zeros((0, width or 0))
-    return _finish(p, stacked, len(ro.episodes), len(rows), ro.checkpoint_hash, ro.estimator)
+    return _finish(p, stacked, len(ro.episodes), len(rows), ro.estimator_key, ro.estimator)

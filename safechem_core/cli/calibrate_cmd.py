@@ -31,8 +31,16 @@ def add_parser(sub: Any) -> None:
         default=None,
         help="comma-separated component indices (default: 0..6, or all if fewer than 7)",
     )
-    p.add_argument("--checkpoint-hash", default=None, help="hash of the estimator checkpoint")
-    from .common import add_json_flag
+    p.add_argument(
+        "--estimator-key",
+        default=None,
+        help="the estimator's identity key to bind the thresholds to (default: the one the "
+        "rollouts record)",
+    )
+    from .common import add_alias, add_json_flag
+
+    # renamed: the value is the estimator's identity key, not a bare checkpoint hash
+    add_alias(p, "--checkpoint-hash", "--estimator-key", "estimator_key", help=argparse.SUPPRESS)
     from .config_flags import add_component_flags
 
     add_json_flag(p, "the thresholds written (with --grid: each size's calibration report)")
@@ -183,19 +191,18 @@ def run(args: argparse.Namespace) -> int:
     data = load_rollout_variances(args.rollouts)
     components = _components(args.components, data.n_components)
     columns = data.columns(components)
-    ck = args.checkpoint_hash
-    if ck and data.checkpoint_hash and ck != data.checkpoint_hash:
+    ck = args.estimator_key
+    if ck and data.estimator_key and ck != data.estimator_key:
         raise ConfigError(
-            f"--checkpoint-hash {ck[:16]}... disagrees with {data.path}'s checkpoint_hash "
-            f"{data.checkpoint_hash[:16]}...; thresholds would be bound to the wrong ensemble. "
-            "Fix: drop --checkpoint-hash or calibrate on rollouts of that checkpoint."
+            f"--estimator-key {ck[:16]}... disagrees with {data.path}'s estimator_key "
+            f"{data.estimator_key[:16]}...; thresholds would be bound to the wrong ensemble. "
+            "Fix: drop --estimator-key or calibrate on rollouts of that estimator."
         )
-    ck = ck or data.checkpoint_hash
+    ck = ck or data.estimator_key
     calibrator = _calibrator(args, cfg)
     try:
-        rec = calibrator.calibrate(
-            columns, tuple(quantiles), checkpoint_hash=ck, components=components
-        )
+        # the key positionally: a third-party calibrator may still call it checkpoint_hash
+        rec = calibrator.calibrate(columns, tuple(quantiles), ck, components=components)
     except CalibrationError as exc:
         raise CalibrationError(
             f"{data.path}: {exc} ({data.n_success} successful of {data.n_episodes} episodes)"
@@ -213,7 +220,7 @@ def run(args: argparse.Namespace) -> int:
     say = say_for(args)
     if ck is None:
         say(
-            "warning: the rollouts name no estimator and --checkpoint-hash was not given; a "
+            "warning: the rollouts name no estimator and --estimator-key was not given; a "
             "bound estimator will refuse these thresholds (Thresholds.allow_unbound overrides)"
         )
     rec.save(args.out)
@@ -224,7 +231,7 @@ def run(args: argparse.Namespace) -> int:
         return 0
     print(
         f"calibrated {len(components)} components on {data.n_success} successful of "
-        f"{data.n_episodes} episodes ({rec.method}); checkpoint "
+        f"{data.n_episodes} episodes ({rec.method}); estimator "
         f"{(ck or 'unknown')[:16]}"
     )
     _print_thresholds(rec)

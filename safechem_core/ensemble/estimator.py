@@ -80,9 +80,10 @@ class BcRnnEnsemble(UncertaintyEstimator):
         identity: the `EstimatorIdentity` thresholds bind to (content hash, members used,
             precision, action mode, hidden reset, features): thresholds calibrated for one
             variant must not be used with another, their variances differ.
-        checkpoint_hash: ``identity.key()``, the string form (content hash suffixed with
+        estimator_key: ``identity.key()``, the string form (content hash suffixed with
             ``+members=k``, ``+mixture_mean``, ``+bfloat16`` / ``+int8``, ``+hidden_reset=``
-            where not the default), which older thresholds files store.
+            where not the default), which older thresholds files store alone
+            (``checkpoint_hash``, its deprecated alias, reads it).
     """
 
     def __init__(
@@ -133,7 +134,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             features=str(checkpoint.config.features),
             chunk_decay=self.chunk_decay if self.chunk_length > 1 else None,
         )
-        self.checkpoint_hash = self.identity.key()
+        self.estimator_key = self.identity.key()
         t = checkpoint.tensors
         dev = self.device
         layers = range(self.shape.n_layers)

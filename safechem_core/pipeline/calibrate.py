@@ -24,6 +24,7 @@ import numpy as np
 from ..atomic import write_text
 from ..datasets import file_sha256
 from ..errors import CalibrationError
+from ..interfaces import estimator_key_of
 from ..plugins import get_host
 from ..schemas import Thresholds, validate_model
 from ..switching import detect
@@ -119,16 +120,16 @@ def _nominal_from_demos(
             "demonstrations the ensemble was trained on."
         )
     est: UncertaintyEstimator = _size_of(cfg, ro, plan).estimator.build()
-    got = est.checkpoint_hash
+    got = estimator_key_of(est)
     if ro.estimator is not None and est.identity is not None and est.identity != ro.estimator:
         raise CalibrationError(
             f"{ro.path}: its rollouts come from estimator {ro.estimator.key()} but the "
             f"configured estimator is {est.identity.key()}; thresholds would not match. Fix: "
             "calibrate with the config the rollouts were made with."
         )
-    if ro.checkpoint_hash and got != ro.checkpoint_hash:
+    if ro.estimator_key and got != ro.estimator_key:
         raise CalibrationError(
-            f"{ro.path}: its rollouts come from checkpoint {ro.checkpoint_hash[:16]}... but the "
+            f"{ro.path}: its rollouts come from estimator {ro.estimator_key[:16]}... but the "
             f"configured estimator is {str(got)[:16]}...; thresholds would not match. Fix: "
             "calibrate with the config the rollouts were made with."
         )
@@ -225,7 +226,7 @@ def calibrate_rollouts(
         else [s[:, comps] for s, ok in zip(ro.sigma2, ro.success) if ok]
     )
     thresholds: Thresholds = calibrator.calibrate(
-        samples, tuple(cfg.quantiles), ro.checkpoint_hash, components=comps, episodes=nominal_eps
+        samples, tuple(cfg.quantiles), ro.estimator_key, components=comps, episodes=nominal_eps
     )
     thresholds = _bind(thresholds, ro, samples)
     theta = thresholds.theta_for(cfg.grid.quantile)
@@ -244,7 +245,7 @@ def calibrate_rollouts(
         size=int(ro.attrs.get("size", 0)),
         rollouts=_rel(Path(rollouts_path), root),
         rollouts_sha256=file_sha256(rollouts_path),
-        checkpoint_hash=ro.checkpoint_hash,
+        estimator_key=ro.estimator_key,
         n_episodes=len(ro.sigma2),
         n_success=int(ro.success.sum()),
         n_failed=int((~ro.success).sum()),

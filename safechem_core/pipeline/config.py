@@ -10,10 +10,13 @@ from __future__ import annotations
 
 import hashlib
 import json
+import warnings
 from typing import Any, Literal
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import ConfigDict, Field, field_validator, model_validator
 
+from ..interfaces import renamed_note
+from ..schema_base import old_key_in_schema, renamed_key
 from ..schemas import StrictModel
 
 #: the paper's quantiles (SAFE-CHEM Experiment II) and its grid (Table "cal_switching_logic")
@@ -284,12 +287,20 @@ class GridCell(StrictModel):
 class CalibrationReport(StrictModel):
     """What `calibrate` found for one simulator, task and ensemble size."""
 
+    model_config = ConfigDict(
+        **StrictModel.model_config,
+        json_schema_extra=old_key_in_schema("checkpoint_hash", "estimator_key"),
+    )
+
     simulator: str
     task: str
     size: int
     rollouts: str = Field(description="the rollouts file (relative to the run directory)")
     rollouts_sha256: str
-    checkpoint_hash: str | None
+    estimator_key: str | None = Field(
+        description="the identity key of the estimator the rollouts came from (older reports "
+        "call it checkpoint_hash)"
+    )
     n_episodes: int
     n_success: int
     n_failed: int
@@ -312,6 +323,18 @@ class CalibrationReport(StrictModel):
         default_factory=dict, description="the chosen cell's grid settings"
     )
     chosen_f1: float
+
+    @model_validator(mode="before")
+    @classmethod
+    def _old_key_name(cls, data: Any) -> Any:
+        # calibration.json files written before the rename still validate
+        return renamed_key(data, "checkpoint_hash", "estimator_key", cls.__name__)
+
+    @property
+    def checkpoint_hash(self) -> str | None:
+        """Deprecated: the old name of `estimator_key`."""
+        warnings.warn(renamed_note(self), DeprecationWarning, stacklevel=2)
+        return self.estimator_key
 
 
 class Stat(StrictModel):

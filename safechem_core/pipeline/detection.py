@@ -365,7 +365,7 @@ def conformal_on_rollouts(
             out: Thresholds = host.create("calibrator", "conformal").calibrate(
                 [c[c > 0] for c in cols],
                 tuple(th.quantiles),
-                th.checkpoint_hash,
+                th.estimator_key,
                 components=comps,
                 episodes=eps,
             )

@@ -6,7 +6,7 @@ The file is robomimic-compatible (`safechem_core.datasets.write_robomimic`: robo
 ``mask/violation`` (the failed episodes that ended in a safety violation)) plus, per demo,
 ``sigma2`` `(T, A)`, ``member_actions`` `(T, M, 8)` and attrs ``success``, ``violation_kind``
 ("" for none), ``length``, ``seed``; ``data`` attrs hold ``simulator``, ``task``, ``size`` and
-``pipeline_hash``; the root attrs ``checkpoint_hash`` and ``estimator_identity`` bind the file
+``pipeline_hash``; the root attrs ``estimator_key`` and ``estimator_identity`` bind the file
 to the estimator (written and read by `safechem_core.calibration.rollouts`, the one reader and
 writer of that part, as spec/CALIBRATION.md §3 says).
 """
@@ -23,6 +23,7 @@ import numpy as np
 from ..atomic import atomic_path
 from ..calibration.rollouts import read_rollouts_hdf5, write_rollouts_identity
 from ..errors import ConfigError, DatasetError, SafechemError
+from ..interfaces import CheckpointHashAlias, estimator_key_of
 from ..schemas import EstimatorIdentity
 from .components import ComponentSpec, env_spec
 from .config import PipelineConfig
@@ -64,7 +65,8 @@ class RolloutSet:
     Attributes:
         sigma2: per episode a `(T_e, A)` array; success `(E,)` bool; violation_kind per episode
         (None if none); length `(E,)` int; seed `(E,)` int; attrs: the file's data attrs;
-        checkpoint_hash / estimator: what the file is bound to (root attrs).
+        estimator_key / estimator: what the file is bound to (root attrs; ``checkpoint_hash``
+        is the deprecated alias of `estimator_key`).
     """
 
     path: Path
@@ -74,8 +76,9 @@ class RolloutSet:
     length: np.ndarray
     seed: np.ndarray
     attrs: dict[str, Any]
-    checkpoint_hash: str | None = None
+    estimator_key: str | None = None
     estimator: EstimatorIdentity | None = None
+    checkpoint_hash = CheckpointHashAlias()
 
     def padded(self, components: list[int]) -> np.ndarray:
         """`(E, T_max, len(components))` sigma2, zero-padded past each episode's end."""
@@ -90,7 +93,7 @@ def rollout_shard(
     cfg_data: dict[str, Any], simulator: str, task: str, size: int, seeds: list[int]
 ) -> tuple[tuple[str | None, dict[str, Any] | None], list[EpisodeResult]]:
     """One shard of rollouts from a config (`shard_episodes` with its specs resolved here):
-    `((checkpoint_hash, identity as a dict or None), episodes)`."""
+    `((estimator_key, identity as a dict or None), episodes)`."""
     cfg = PipelineConfig.model_validate(cfg_data)
     est = size_plan(cfg, simulator, task, size).estimator
     n_envs = min(cfg.rollouts.n_envs, len(seeds))
@@ -101,7 +104,7 @@ def shard_episodes(
     env: ComponentSpec, estimator: ComponentSpec, n_envs: int, seeds: list[int]
 ) -> tuple[tuple[str | None, dict[str, Any] | None], list[EpisodeResult]]:
     """One shard of rollouts (a picklable executor task; the specs are the plan's):
-    `((checkpoint_hash, identity as a dict or None), episodes)`."""
+    `((estimator_key, identity as a dict or None), episodes)`."""
     sim = env.build(n_envs=n_envs)
     try:
         est = estimator.build()
@@ -112,9 +115,9 @@ def shard_episodes(
 
 
 def _identity_of(est: Any) -> tuple[str | None, dict[str, Any] | None]:
-    # `identity` is the ensemble's structured record; other estimators name only a hash
+    # `identity` is the ensemble's structured record; other estimators name only a key
     ident = getattr(est, "identity", None)
-    key = getattr(est, "checkpoint_hash", None)
+    key = estimator_key_of(est)
     if isinstance(ident, EstimatorIdentity):
         return ident.key(), ident.model_dump(mode="json")
     return (str(key) if key else None), None
@@ -184,7 +187,7 @@ def write_rollouts(
     simulator: str,
     task: str,
     size: int,
-    checkpoint_hash: str | None,
+    estimator_key: str | None,
     tag: str = "",
     estimator: EstimatorIdentity | None = None,
     *,
@@ -193,7 +196,7 @@ def write_rollouts(
     """Write recorded episodes atomically (robomimic layout + the extra datasets).
 
     `tag` (stored as ``data.attrs['pipeline_hash']``) identifies the settings that made them;
-    `checkpoint_hash` / `estimator` go to the root attributes (spec/CALIBRATION.md §3).
+    `estimator_key` / `estimator` go to the root attributes (spec/CALIBRATION.md §3).
     `plan`: this size's entry of the run's plan (resolved here without).
     """
     sp = plan if plan is not None else size_plan(cfg, simulator, task, size)
@@ -217,7 +220,7 @@ def write_rollouts(
     with atomic_path(target) as tmp:
         write_robomimic(tmp, demos, env_args, masks=outcome_masks(episodes))
         with h5py.File(tmp, "a") as fh:
-            write_rollouts_identity(fh, checkpoint_hash, estimator)
+            write_rollouts_identity(fh, estimator_key, estimator)
             data = fh["data"]
             data.attrs["simulator"] = simulator
             data.attrs["task"] = task
@@ -297,6 +300,6 @@ def load_rollouts(path: str | os.PathLike[str]) -> RolloutSet:
         np.array(lens, dtype=np.int64),
         np.array(seeds, dtype=np.int64),
         ro.data_attrs,
-        ro.checkpoint_hash,
+        ro.estimator_key,
         ro.estimator,
     )

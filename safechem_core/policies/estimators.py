@@ -200,7 +200,7 @@ class PolicyEnsemble(PolicyEstimator):
             _make_member(p, self.config, sampled=False, deterministic=True, what=f"member {i}")
             for i, p in enumerate(policies)
         ]
-        self.checkpoint_hash = self._identity(policies, "ensemble")
+        self.estimator_key = self._identity(policies, "ensemble")
 
     @classmethod
     def from_config(cls, config: PolicyEnsembleConfig) -> PolicyEnsemble:
@@ -254,7 +254,7 @@ class SampledPolicy(PolicyEstimator):
             policy, self.config, sampled=sampled, deterministic=False, what="the policy"
         )
         self.streams = EnvStreams(self.config.seed, self.config.stream_key)
-        self.checkpoint_hash = self._identity([policy], "sampled")
+        self.estimator_key = self._identity([policy], "sampled")
 
     @classmethod
     def from_config(cls, config: SampledPolicyConfig) -> SampledPolicy:

@@ -1,7 +1,8 @@
 """`check_calibrator`: the contract every `ThresholdCalibrator` plugin must meet.
 
 Every call is made the way the pipeline makes it: ``calibrate(samples, quantiles,
-checkpoint_hash, components=..., episodes=...)``. A calibrator that pools the steps
+estimator_key, components=..., episodes=...)``, the key positionally (a calibrator whose third
+parameter still has its old name ``checkpoint_hash`` passes). A calibrator that pools the steps
 (``needs_episodes = False``, e.g. ``kde``) is checked on ragged samples: theta near each
 component's q-quantile, invariant to sample order and zero padding. One with
 ``needs_episodes = True`` (e.g. ``conformal``) is checked on whole episodes instead, and a
@@ -52,7 +53,7 @@ def pipeline_calibrate(
         fail(
             cal,
             f"calibrate() does not take the components= and episodes= keywords ({exc})",
-            "declare calibrate(samples, quantiles, checkpoint_hash, *, components=None, "
+            "declare calibrate(samples, quantiles, estimator_key, *, components=None, "
             "episodes=None) as ThresholdCalibrator does; the pipeline passes both",
         )
     if not isinstance(out, Thresholds):
@@ -117,11 +118,11 @@ def _check_record(cal: Any, rec: Thresholds, samples: list[np.ndarray]) -> None:
             f"n_samples is {rec.n_samples}, but the components have {expected} positive samples",
             "count the non-zero samples each component was calibrated on",
         )
-    if rec.checkpoint_hash != HASH:
+    if rec.estimator_key != HASH:
         fail(
             cal,
-            f"checkpoint_hash={HASH!r} was passed but the record holds {rec.checkpoint_hash!r}",
-            "store the checkpoint_hash argument in the record",
+            f"estimator_key={HASH!r} was passed but the record holds {rec.estimator_key!r}",
+            "store the estimator_key argument in the record",
         )
 
 

@@ -62,8 +62,8 @@ def _check_record(cal: Any, rec: Thresholds) -> None:
         fail(cal, f"the record's quantiles are {rec.quantiles}", "store the quantiles given")
     if rec.components != list(range(N_COMPONENTS)):
         fail(cal, f"components is {rec.components}", "store the components argument")
-    if rec.checkpoint_hash != HASH:
-        fail(cal, "the checkpoint hash was not stored", "store the checkpoint_hash argument")
+    if rec.estimator_key != HASH:
+        fail(cal, "the estimator key was not stored", "store the estimator_key argument")
     if np.any(np.diff(theta, axis=0) < 0):
         fail(cal, f"theta is not non-decreasing in q: {theta.tolist()}", "check the row order")
 

@@ -1,8 +1,10 @@
 """`check_estimator`: the contract every `UncertaintyEstimator` plugin must meet.
 
 It reads the attributes `UncertaintyEstimator` declares: `n_members` (an int >= 1: the shape of
-`member_actions`), `action_dim` (8), `checkpoint_hash` (str or None) and `identity` (an
-`EstimatorIdentity` whose `key()` is `checkpoint_hash`, or None); then `reset(n_envs)`,
+`member_actions`), `action_dim` (8), `estimator_key` (str or None; read through
+`estimator_key_of`, so an estimator that sets only its old name `checkpoint_hash` passes with a
+`DeprecationWarning`) and `identity` (an `EstimatorIdentity` whose `key()` is `estimator_key`,
+or None); then `reset(n_envs)`,
 `reset(mask=...)` and `predict(obs)` on smooth random observations: shapes, finiteness, `sigma2`
 the members' variance and `action` their mean, determinism after reset and across instances,
 a masked reset restarting exactly the masked envs, a mis-shaped observation refused.
@@ -14,7 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ..interfaces import EstimatorOutput, UncertaintyEstimator
+from ..interfaces import EstimatorOutput, UncertaintyEstimator, estimator_key_of
 from ..layout import ACTION_DIM, OBS_DIM
 from ..schemas import EstimatorIdentity
 from ..uncertainty import ensemble_variance
@@ -68,7 +70,7 @@ def _check_output(est: UncertaintyEstimator, out: object, n_envs: int) -> Estima
 
 
 def _check_declared(est: UncertaintyEstimator) -> None:
-    """`n_members`, `action_dim`, `checkpoint_hash`, `identity`: what the Shield and the
+    """`n_members`, `action_dim`, `estimator_key`, `identity`: what the Shield and the
     pipeline read (declared on `UncertaintyEstimator`)."""
     if not isinstance(est.n_members, int | np.integer) or est.n_members < 1:
         fail(est, f"n_members is {est.n_members!r}", "set n_members to the ensemble size")
@@ -78,9 +80,13 @@ def _check_declared(est: UncertaintyEstimator) -> None:
             f"action_dim is {est.action_dim!r}",
             f"keep the SDK layout: {ACTION_DIM} (7 joint targets + the gripper width)",
         )
-    key = expect_declared(
-        est, "checkpoint_hash", (str, type(None)), "a content hash string, or None (unbound)"
-    )
+    key = estimator_key_of(est)  # the old name `checkpoint_hash` too, with a warning
+    if key is not None and not isinstance(key, str):
+        fail(
+            est,
+            f"estimator_key is {key!r} ({type(key).__name__}), not str or None",
+            "set estimator_key to the identity key string, or None (unbound)",
+        )
     ident = expect_declared(
         est,
         "identity",
@@ -90,8 +96,8 @@ def _check_declared(est: UncertaintyEstimator) -> None:
     if ident is not None and ident.key() != key:
         fail(
             est,
-            f"checkpoint_hash is {key!r} but identity.key() is {ident.key()!r}",
-            "set checkpoint_hash = identity.key() (thresholds bind to it)",
+            f"estimator_key is {key!r} but identity.key() is {ident.key()!r}",
+            "set estimator_key = identity.key() (thresholds bind to it)",
         )
 
 

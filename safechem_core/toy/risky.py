@@ -55,7 +55,7 @@ def _risky(goal: np.ndarray, risk: float) -> np.ndarray:
 class RiskyToyEstimator(ToyEstimator):
     """The toy expert plus members' offsets; risky episodes drop the object (see module doc).
 
-    `checkpoint_hash` is a stand-in content hash (seed, settings, +members=k) so that threshold
+    `estimator_key` is a stand-in identity key (seed, settings, +members=k) so that threshold
     binding is exercised exactly as with a real checkpoint.
     """
 
@@ -63,7 +63,7 @@ class RiskyToyEstimator(ToyEstimator):
 
     def __init__(self, config: RiskyToyConfig | None = None, **fields: Any) -> None:
         super().__init__(settings_model(RiskyToyConfig, config, fields, type(self).__name__))
-        self.checkpoint_hash = f"{_stand_in_hash(self.config)}+members={self.config.n_members}"
+        self.estimator_key = f"{_stand_in_hash(self.config)}+members={self.config.n_members}"
         self._carry = np.zeros(0, dtype=np.int64)
 
     def reset(self, n_envs: int | None = None, mask: np.ndarray | None = None) -> None:

@@ -194,10 +194,10 @@ def test_registered_calibrator_returns_thresholds(ragged) -> None:
     cols, ref_theta, ref_h = ragged
     cal = safechem_core.create("calibrator", "kde", method="binned", n_bins=8192)
     assert isinstance(cal, KdeCalibrator)
-    rec = cal.calibrate(cols, QS, checkpoint_hash="abc123", components=[0, 1, 2, 3, 5])
+    rec = cal.calibrate(cols, QS, estimator_key="abc123", components=[0, 1, 2, 3, 5])
     assert isinstance(rec, Thresholds)
     assert rec.components == [0, 1, 2, 3, 5]
-    assert rec.method == "binned" and rec.checkpoint_hash == "abc123"
+    assert rec.method == "binned" and rec.estimator_key == "abc123"
     np.testing.assert_allclose(rec.theta, ref_theta, rtol=1e-4)
     np.testing.assert_allclose(rec.bandwidths, ref_h, rtol=1e-12)
     assert rec.n_samples == [int(np.count_nonzero(c > 0)) for c in cols]

@@ -141,7 +141,7 @@ def test_theta_is_the_conformal_quantile_times_the_scales() -> None:
     rec = cal.calibrate(None, qs, "h", components=[0, 1, 2, 3, 5], episodes=eps)
     fa = rec.false_alarm
     assert fa is not None and rec.calibrator == "conformal" and rec.bandwidths is None
-    assert rec.components == [0, 1, 2, 3, 5] and rec.checkpoint_hash == "h"
+    assert rec.components == [0, 1, 2, 3, 5] and rec.estimator_key == "h"
     assert (fa.n_fit_episodes, fa.n_conformal_episodes) == (60, 60)
     assert fa.alpha == pytest.approx([0.2, 0.1, 0.05])
     order = np.random.default_rng(0).permutation(120)

@@ -43,7 +43,7 @@ def padded(eps: list[np.ndarray]) -> np.ndarray:
 def test_padded_npz(tmp_path: Path, data, capsys) -> None:
     eps, success = data
     src = tmp_path / "roll.npz"
-    np.savez(src, sigma2=padded(eps), success=success, checkpoint_hash=np.array("feedbeef"))
+    np.savez(src, sigma2=padded(eps), success=success, estimator_key=np.array("feedbeef"))
     out = tmp_path / "th.json"
     assert main(["calibrate", str(src), "--out", str(out)]) == 0
     rec = Thresholds.load(out)
@@ -51,7 +51,7 @@ def test_padded_npz(tmp_path: Path, data, capsys) -> None:
     assert rec.components == list(range(7))  # the 7 arm joints of 8 action components
     np.testing.assert_allclose(rec.theta, ref.theta, rtol=1e-12)
     assert rec.n_samples == ref.n_samples.tolist()
-    assert rec.checkpoint_hash == "feedbeef" and rec.method == "exact"
+    assert rec.estimator_key == "feedbeef" and rec.method == "exact"
     text = capsys.readouterr().out
     assert "6 successful of 12 episodes" in text and f"wrote {out}" in text
 
@@ -77,7 +77,7 @@ def test_flat_npz_with_options(tmp_path: Path, data) -> None:
         "binned",
         "--components",
         "1,3",
-        "--checkpoint-hash",
+        "--estimator-key",
         "abc",
     ]
     assert main(argv) == 0
@@ -86,14 +86,14 @@ def test_flat_npz_with_options(tmp_path: Path, data) -> None:
     ref = kde_fit([rows[:, 1], rows[:, 3]], (0.8, 0.97), "binned")
     assert rec.quantiles == [0.8, 0.97] and rec.components == [1, 3]
     np.testing.assert_allclose(rec.theta, ref.theta, rtol=1e-12)
-    assert rec.checkpoint_hash == "abc" and rec.method == "binned"
+    assert rec.estimator_key == "abc" and rec.method == "binned"
 
 
 def test_hdf5(tmp_path: Path, data) -> None:
     eps, success = data
     src = tmp_path / "roll.hdf5"
     with h5py.File(src, "w") as fh:
-        fh.attrs["checkpoint_hash"] = "c0ffee"
+        fh.attrs["estimator_key"] = "c0ffee"
         for i, (e, ok) in enumerate(zip(eps, success)):
             g = fh.create_group(f"data/demo_{i}")
             g.create_dataset("sigma2", data=e[:, :5])
@@ -104,7 +104,7 @@ def test_hdf5(tmp_path: Path, data) -> None:
     ref = expected([e[:, :5] for e in eps], success, list(range(5)))
     assert rec.components == [0, 1, 2, 3, 4]  # all components when A < 7
     np.testing.assert_allclose(rec.theta, ref.theta, rtol=1e-12)
-    assert rec.checkpoint_hash == "c0ffee"
+    assert rec.estimator_key == "c0ffee"
 
 
 def _write_npz(path: Path, **arrays) -> Path:
@@ -162,9 +162,9 @@ def _write_npz(path: Path, **arrays) -> Path:
                 p,
                 sigma2=np.ones((2, 5, 3)),
                 success=np.ones(2, bool),
-                checkpoint_hash=np.array("aaa"),
+                estimator_key=np.array("aaa"),
             ),
-            ["--checkpoint-hash", "bbb"],
+            ["--estimator-key", "bbb"],
             "disagrees with",
         ),
     ],
@@ -202,4 +202,4 @@ def test_output_is_valid_json(tmp_path: Path, data) -> None:
     out = tmp_path / "sub" / "th.json"
     assert main(["calibrate", str(src), "--out", str(out), "--components", "0"]) == 0
     body = json.loads(out.read_text())
-    assert body["components"] == [0] and body["checkpoint_hash"] is None
+    assert body["components"] == [0] and body["estimator_key"] is None

@@ -79,6 +79,7 @@ ALIASES = [
     (["demo"], "--rollouts", 9, "rollout_episodes", "--rollout-episodes"),
     (["export", "--format", "lerobot", "a.hdf5", "out"], "--task", "pick", "task_text",
      "--task-text"),
+    (["calibrate", "ro.npz"], "--checkpoint-hash", "abc", "estimator_key", "--estimator-key"),
 ]  # fmt: skip
 
 

@@ -21,7 +21,7 @@ def _thresholds(**kw: object) -> Thresholds:
         theta=[[1.0, 2.0], [3.0, 4.0]],
         bandwidths=[0.1, 0.2],
         n_samples=[10, 12],
-        checkpoint_hash="ab" * 32,
+        estimator_key="ab" * 32,
     )
     data.update(kw)
     return Thresholds(**data)  # type: ignore[arg-type]
@@ -103,7 +103,7 @@ def test_thresholds_written_before_the_calibrator_field_still_load(tmp_path: Pat
         "bandwidths": [0.1],
         "n_samples": [5],
         "method": "exact",
-        "checkpoint_hash": None,
+        "estimator_key": None,
         "window": None,
         "n_peaks": None,
     }

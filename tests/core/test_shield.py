@@ -19,14 +19,14 @@ N = 4
 THETA = 1e-4  # sigma2 is ~1e-6 at the default spread, ~1e-2 at spread 0.1
 
 
-def thresholds(checkpoint_hash: str | None = None) -> Thresholds:
+def thresholds(estimator_key: str | None = None) -> Thresholds:
     return Thresholds(
         quantiles=[0.95],
         components=list(range(7)),
         theta=[[THETA] * 7],
         bandwidths=[1e-5] * 7,
         n_samples=[100] * 7,
-        checkpoint_hash=checkpoint_hash,
+        estimator_key=estimator_key,
     )
 
 
@@ -226,7 +226,7 @@ def test_disabled_shield_never_switches_on_uncertainty() -> None:
 
 def test_thresholds_from_another_checkpoint_are_refused() -> None:
     est = ToyEstimator(n_members=5)
-    est.checkpoint_hash = "aa" * 32
+    est.estimator_key = "aa" * 32
     with pytest.raises(CheckpointError, match="recalibrate"):
         make_shield(est, thr=thresholds("bb" * 32))
     make_shield(est, thr=thresholds("aa" * 32))  # the right one is accepted

@@ -14,11 +14,11 @@ from safechem_core.shield import Shield
 
 def _parts():  # type: ignore[no-untyped-def]
     est = sc.create("estimator", "toy", n_members=3)
-    est.checkpoint_hash = "a" * 64  # a bound estimator (a real checkpoint has its hash)
+    est.estimator_key = "a" * 64  # a bound estimator (a real checkpoint has its hash)
     th = sc.create("calibrator", "kde").calibrate(
         np.random.default_rng(0).gamma(2.0, 1e-5, (400, 7))
     )
-    assert th.checkpoint_hash is None
+    assert th.estimator_key is None
     return est, sc.create("switcher", "peak-window"), sc.create("backup", "toy"), th
 
 

@@ -27,7 +27,7 @@ def _th(**kw: object) -> Thresholds:
 
 def test_unbound_thresholds_refused_by_a_bound_estimator() -> None:
     th = _th()
-    with pytest.raises(CheckpointError, match=r"checkpoint_hash: null.*Fix:.*allow_unbound"):
+    with pytest.raises(CheckpointError, match=r"estimator_key: null.*Fix:.*allow_unbound"):
         th.check_checkpoint("ab" * 32)
     th.check_checkpoint(None)  # an estimator without identity (toy doubles) still works
 
@@ -49,7 +49,7 @@ def test_shield_refuses_unbound_thresholds_for_a_bound_estimator(host: object) -
     from safechem_core.shield import Shield
 
     est = create("estimator", "toy-risky")
-    assert est.checkpoint_hash
+    assert est.estimator_key
     th = Thresholds(
         quantiles=[0.95], components=list(range(7)), theta=[[1e-4] * 7], n_samples=[5] * 7
     )
@@ -116,7 +116,7 @@ def test_identity_and_hash_must_agree() -> None:
         content_hash="aa", members=2, n_members_total=2, hidden_reset=None, seq_length=16
     )
     assert ident.key() == "aa+hidden_reset=never"
-    assert _th(estimator=ident).checkpoint_hash == ident.key()
+    assert _th(estimator=ident).estimator_key == ident.key()
     with pytest.raises(ValueError, match="disagrees with the estimator identity"):
-        _th(estimator=ident, checkpoint_hash="bb")
+        _th(estimator=ident, estimator_key="bb")
     assert np.isfinite(THETA_MAX)

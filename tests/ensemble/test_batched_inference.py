@@ -100,9 +100,9 @@ def test_first_k_members_are_the_first_k() -> None:
     a, b = full.predict(obs), part.predict(obs)
     assert part.n_members == 2 and b.member_actions.shape == (2, 4, 8)
     np.testing.assert_array_equal(b.member_actions, a.member_actions[:2])
-    assert full.checkpoint_hash == "abc" and part.checkpoint_hash == "abc+members=2"
+    assert full.estimator_key == "abc" and part.estimator_key == "abc+members=2"
     never = BcRnnEnsemble(ckpt, "abc", device="cpu", members=2, hidden_reset="never")
-    assert never.checkpoint_hash == "abc+members=2+hidden_reset=never"
+    assert never.estimator_key == "abc+members=2+hidden_reset=never"
 
 
 @pytest.mark.parametrize("precision", ["bfloat16", "int8"])
@@ -125,7 +125,7 @@ def test_reduced_precisions_track_float32_and_are_bound_to_their_thresholds(
     assert f32._stack.w[0].dtype == torch.float32
     weights = low._stack.q if precision == "int8" else low._stack.w  # type: ignore[attr-defined]
     assert weights[0].dtype == getattr(torch, precision)
-    assert low.checkpoint_hash == f"abc+mixture_mean+{precision}"
+    assert low.estimator_key == f"abc+mixture_mean+{precision}"
     rng = np.random.default_rng(4)
     f32.reset(3)
     low.reset(3)

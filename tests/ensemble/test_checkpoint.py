@@ -43,7 +43,7 @@ def test_round_trip_is_bit_exact(tmp_path: Path) -> None:
     a = BcRnnEnsemble(ckpt, digest, device="cpu")
     b = BcRnnEnsemble.load(second, device="cpu")
     np.testing.assert_array_equal(_outputs(a), _outputs(b))
-    assert b.checkpoint_hash == digest
+    assert b.estimator_key == digest
 
 
 def test_hash_covers_every_tensor_and_the_config() -> None:
@@ -146,15 +146,15 @@ def test_create_through_the_registry(host: object, checkpoint_file: Path) -> Non
         action_mode="mixture_mean",
         device="cpu",
     )
-    assert mixed.checkpoint_hash.endswith("+mixture_mean")
+    assert mixed.estimator_key.endswith("+mixture_mean")
     fast = safechem_core.create(
         "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), precision="bfloat16"
     )
-    assert fast.precision == "bfloat16" and fast.checkpoint_hash.endswith("+bfloat16")
+    assert fast.precision == "bfloat16" and fast.estimator_key.endswith("+bfloat16")
     small = safechem_core.create(
         "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), precision="int8"
     )
-    assert small.precision == "int8" and small.checkpoint_hash.endswith("+int8")
+    assert small.precision == "int8" and small.estimator_key.endswith("+int8")
     with pytest.raises(ConfigError, match="precision"):
         safechem_core.create(
             "estimator", "bc-rnn-ensemble", checkpoint=str(checkpoint_file), precision="fp8"

@@ -1,5 +1,5 @@
 """Checkpoints refuse NaN / inf / wrong-dtype weights at save and at load; the estimator's
-identity is a structured record whose key is the legacy checkpoint_hash string."""
+identity is a structured record whose key is the estimator_key string older files store alone."""
 
 from __future__ import annotations
 
@@ -73,28 +73,28 @@ def test_identity_is_structured_and_keys_like_before() -> None:
     ckpt, _ = random_checkpoint()
     digest = ckpt.content_hash
     full = BcRnnEnsemble(ckpt, digest, device="cpu")
-    assert full.identity.content_hash == digest and full.checkpoint_hash == digest
+    assert full.identity.content_hash == digest and full.estimator_key == digest
     assert full.identity.members == full.identity.n_members_total == ckpt.n_members
     part = BcRnnEnsemble(ckpt, digest, device="cpu", members=1, precision="bfloat16")
-    assert part.checkpoint_hash == f"{digest}+members=1+bfloat16"  # the legacy string form
+    assert part.estimator_key == f"{digest}+members=1+bfloat16"  # the legacy string form
     assert part.identity.precision == "bfloat16" and part.identity.features is not None
     # thresholds bound to the full ensemble name the fields that differ
     th = Thresholds(
         quantiles=[0.9], components=[0], theta=[[1e-3]], n_samples=[5], estimator=full.identity
     )
-    assert th.checkpoint_hash == digest  # the key is filled for older readers
+    assert th.estimator_key == digest  # the key is filled for older readers
     th.check_checkpoint(full.identity)
     with pytest.raises(CheckpointError, match=r"members: \d+ vs 1.*precision: 'float32' vs"):
         th.check_checkpoint(part.identity)
     with pytest.raises(CheckpointError, match=r"\+members=1\+bfloat16"):
-        th.check_checkpoint(part.checkpoint_hash)  # today's Shield passes the string
+        th.check_checkpoint(part.estimator_key)  # today's Shield passes the string
     # an old file (string only) still binds through the key
     old = Thresholds(
         quantiles=[0.9],
         components=[0],
         theta=[[1e-3]],
         n_samples=[5],
-        checkpoint_hash=part.checkpoint_hash,
+        estimator_key=part.estimator_key,
     )
     old.check_checkpoint(part.identity)
     assert EstimatorIdentity.model_validate(part.identity.model_dump()) == part.identity

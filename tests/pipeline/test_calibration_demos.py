@@ -51,7 +51,7 @@ def test_auto_falls_back_to_the_demos_and_the_hybrid_runs(tmp_path, small_config
     cols = [np.concatenate([t[:, c] for t in traces]) for c in cfg.components]
     want = kde_thresholds([c[c > 0] for c in cols], tuple(cfg.quantiles))
     np.testing.assert_allclose(np.asarray(got.theta), np.asarray(want), rtol=1e-9)
-    assert got.checkpoint_hash == ro.checkpoint_hash
+    assert got.estimator_key == ro.estimator_key
     # the grid counts the demos as the negatives: false alarms are out of 10
     for cell in rep.grid:
         assert cell.false_positives <= 10

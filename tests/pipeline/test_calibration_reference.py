@@ -77,5 +77,5 @@ def test_thresholds_and_grid_match_a_plain_recomputation(tmp_path) -> None:
             best = (f1, w, k)
     assert rep.chosen_f1 == pytest.approx(best[0])
     assert (th["window"], th["n_peaks"]) == (rep.window, rep.n_peaks)
-    assert th["checkpoint_hash"].endswith("+members=5")
+    assert th["estimator_key"].endswith("+members=5")
     assert rep.n_failed > 0 and rep.n_success > 0

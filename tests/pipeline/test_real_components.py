@@ -58,6 +58,6 @@ def test_demo_runs_end_to_end_on_the_real_components(tmp_path) -> None:
     assert rep["complete"] and (run / "report.html").is_file()
     if ("hybrid", 2) in modes:  # the thresholds are bound to the precision they were made in
         thr = json.loads((run / "calibration/mujoco/lift/m2/thresholds.json").read_text())
-        assert thr["checkpoint_hash"].endswith("+bfloat16+hidden_reset=never")
+        assert thr["estimator_key"].endswith("+bfloat16+hidden_reset=never")
     man = json.loads((run / "manifest.json").read_text())
     assert "train:lift" in man["stages"] and man["inputs"]  # the checkpoint's sha256

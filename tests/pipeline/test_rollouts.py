@@ -58,9 +58,10 @@ def test_rollouts_file_is_robomimic_plus_extras(tmp_path) -> None:
     with h5py.File(path, "r") as fh:
         data = fh["data"]
         # the estimator binding is on the root, where spec/CALIBRATION.md and the reader look
-        assert fh.attrs["checkpoint_hash"].endswith("+members=3")
-        assert "checkpoint_hash" not in data.attrs
-        assert ro.checkpoint_hash == fh.attrs["checkpoint_hash"]
+        assert fh.attrs["estimator_key"].endswith("+members=3")
+        assert "estimator_key" not in data.attrs
+        assert "checkpoint_hash" not in fh.attrs  # the old name is read, never written
+        assert ro.estimator_key == fh.attrs["estimator_key"]
         for i in range(9):
             g = data[f"demo_{i}"]
             t = int(g.attrs["length"])

@@ -42,13 +42,13 @@ class PooledQuantile(ThresholdCalibrator):
         self,
         samples: Any,
         quantiles: tuple[float, ...] = (0.9, 0.95, 0.99),
-        checkpoint_hash: str | None = None,
+        estimator_key: str | None = None,
         *,
         components: Sequence[int] | None = None,
         episodes: Sequence[np.ndarray] | None = None,
     ) -> Thresholds:
         PooledQuantile.calls.append(
-            {"components": components, "episodes": episodes, "hash": checkpoint_hash}
+            {"components": components, "episodes": episodes, "hash": estimator_key}
         )
         pos = [positive_samples(c, f"component {i}") for i, c in enumerate(as_components(samples))]
         theta = [[self.config.scale * float(np.quantile(p, q, method="inverted_cdf")) for p in pos]
@@ -60,7 +60,7 @@ class PooledQuantile(ThresholdCalibrator):
             n_samples=[p.size for p in pos],
             calibrator="pooled-quantile",
             method="inverted_cdf",
-            checkpoint_hash=checkpoint_hash,
+            estimator_key=estimator_key,
         )
 
 

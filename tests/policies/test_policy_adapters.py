@@ -200,9 +200,9 @@ def test_thresholds_bind_to_the_parameters() -> None:
     a = PolicyEnsemble([pd.MlpPolicy(i) for i in range(3)])
     b = PolicyEnsemble([pd.MlpPolicy(i) for i in range(3)])
     c = PolicyEnsemble([pd.MlpPolicy(i + 1) for i in range(3)])
-    assert a.checkpoint_hash == b.checkpoint_hash != c.checkpoint_hash
-    assert a.checkpoint_hash is not None and a.checkpoint_hash.endswith("+members=3")
-    assert PolicyEnsemble([pd.linear_member(i) for i in range(2)]).checkpoint_hash is None
+    assert a.estimator_key == b.estimator_key != c.estimator_key
+    assert a.estimator_key is not None and a.estimator_key.endswith("+members=3")
+    assert PolicyEnsemble([pd.linear_member(i) for i in range(2)]).estimator_key is None
 
 
 def test_a_bare_reset_is_called_but_cannot_restart_one_env() -> None:

@@ -89,7 +89,7 @@ def test_mismatched_thresholds(workdir: Path) -> None:
         theta=[[1.0] * 7] * 3,
         bandwidths=[0.1] * 7,
         n_samples=[10] * 7,
-        checkpoint_hash="00" * 32,
+        estimator_key="00" * 32,
         window=10,
         n_peaks=8,
     ).save(RunDir(workdir / "run_mm").thresholds("toy", "toy", 3))

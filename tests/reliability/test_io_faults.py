@@ -97,16 +97,16 @@ def poisoned(work: Path, name: str, key: str, value: float) -> Path:
 def test_rollouts_bind_the_ensemble_identity_on_the_root(work: Path) -> None:
     with h5py.File(work / "run" / "rollouts" / "toy" / "toy" / "m3.hdf5", "r") as fh:
         ident = json.loads(fh.attrs["estimator_identity"])
-        assert fh.attrs["checkpoint_hash"] == ident["content_hash"]  # all 3 members: no suffix
+        assert fh.attrs["estimator_key"] == ident["content_hash"]  # all 3 members: no suffix
         assert ident["members"] == ident["n_members_total"] == 3
-        assert "checkpoint_hash" not in fh["data"].attrs
+        assert "estimator_key" not in fh["data"].attrs
 
 
 def test_standalone_calibrate_binds_the_pipeline_rollouts(work: Path) -> None:
     proc = cli("calibrate", str(TOY_RO), "--out", "th.json", cwd=work)
     assert proc.returncode == 0, proc.stderr
     th = json.loads((work / "th.json").read_text())
-    assert th["checkpoint_hash"] and th["checkpoint_hash"].startswith("toy-risky-")  # was null
+    assert th["estimator_key"] and th["estimator_key"].startswith("toy-risky-")  # was null
     assert len(th["sample_range"]) == len(th["components"])
     # a file that records the structured identity (as the ensemble's do) passes it on
     ro = work / "ident.hdf5"
@@ -115,11 +115,11 @@ def test_standalone_calibrate_binds_the_pipeline_rollouts(work: Path) -> None:
              "hidden_reset": 16, "seq_length": 16, "features": "raw"}  # fmt: skip
     with h5py.File(ro, "a") as fh:
         fh.attrs["estimator_identity"] = json.dumps(ident)
-        fh.attrs["checkpoint_hash"] = "ab" * 32 + "+members=2"
+        fh.attrs["estimator_key"] = "ab" * 32 + "+members=2"
     proc = cli("calibrate", str(ro), "--out", "th_ident.json", cwd=work)
     assert proc.returncode == 0, proc.stderr
     th = json.loads((work / "th_ident.json").read_text())
-    assert th["estimator"]["members"] == 2 and th["checkpoint_hash"].endswith("+members=2")
+    assert th["estimator"]["members"] == 2 and th["estimator_key"].endswith("+members=2")
 
 
 def test_calibrate_never_overwrites_its_input(work: Path) -> None:

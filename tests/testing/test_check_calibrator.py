@@ -35,13 +35,13 @@ def test_conformal_calibrator_passes(config: dict[str, Any]) -> None:
 
 
 class NotACalibrator:
-    def calibrate(self, samples: Any, quantiles: Any = (), checkpoint_hash: Any = None) -> Any:
-        return KdeCalibrator().calibrate(samples, quantiles, checkpoint_hash)
+    def calibrate(self, samples: Any, quantiles: Any = (), estimator_key: Any = None) -> Any:
+        return KdeCalibrator().calibrate(samples, quantiles, estimator_key)
 
 
 class ReturnsDict(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
-        return super().calibrate(samples, quantiles, checkpoint_hash).model_dump()
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
+        return super().calibrate(samples, quantiles, estimator_key).model_dump()
 
 
 class Tweak(KdeCalibrator):
@@ -50,14 +50,14 @@ class Tweak(KdeCalibrator):
     def alter(self, rec: Thresholds, samples: Any) -> dict[str, Any]:
         return {}
 
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
-        rec = super().calibrate(samples, quantiles, checkpoint_hash)
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
+        rec = super().calibrate(samples, quantiles, estimator_key)
         return rec.model_copy(update=self.alter(rec, samples))
 
 
 class DropsHash(Tweak):
     def alter(self, rec, samples):
-        return {"checkpoint_hash": None}
+        return {"estimator_key": None}
 
 
 class MiscountsSamples(Tweak):
@@ -77,9 +77,9 @@ class WrongQuantile(Tweak):
 
 
 class OrderDependent(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
         cols = as_components(samples)
-        rec = super().calibrate([c[:-1] for c in cols], quantiles, checkpoint_hash)
+        rec = super().calibrate([c[:-1] for c in cols], quantiles, estimator_key)
         return rec.model_copy(update={"n_samples": [int(np.sum(c > 0)) for c in cols]})
 
 
@@ -99,22 +99,22 @@ class Stateful(Tweak):
 
 
 class NoArrays(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
         if isinstance(samples, np.ndarray):
             raise TypeError("lists only")
-        return super().calibrate(samples, quantiles, checkpoint_hash)
+        return super().calibrate(samples, quantiles, estimator_key)
 
 
 class AcceptsNegative(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
         cols = as_components(samples)
-        rec = super().calibrate([np.abs(c) for c in cols], quantiles, checkpoint_hash)
+        rec = super().calibrate([np.abs(c) for c in cols], quantiles, estimator_key)
         return rec
 
 
 class OldSignature(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None):  # type: ignore[override]
-        return super().calibrate(samples, quantiles, checkpoint_hash)
+    def calibrate(self, samples, quantiles=QS, estimator_key=None):  # type: ignore[override]
+        return super().calibrate(samples, quantiles, estimator_key)
 
 
 class StepScoreClaimsWindow(ConformalCalibrator):
@@ -123,8 +123,8 @@ class StepScoreClaimsWindow(ConformalCalibrator):
     def __init__(self) -> None:
         super().__init__(ConformalCalibratorConfig(window=0))
 
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
-        rec = super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
+        rec = super().calibrate(samples, quantiles, estimator_key, **kw)
         assert rec.false_alarm is not None
         return rec.model_copy(
             update={"false_alarm": rec.false_alarm.model_copy(update={"window": 10})}
@@ -140,10 +140,10 @@ class UnseededSplit(ConformalCalibrator):
 
 
 class FallsBackWithoutEpisodes(ConformalCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
         if kw.get("episodes") is None:
-            return KdeCalibrator().calibrate(samples, quantiles, checkpoint_hash)
-        return super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+            return KdeCalibrator().calibrate(samples, quantiles, estimator_key)
+        return super().calibrate(samples, quantiles, estimator_key, **kw)
 
 
 class NeedsEpisodesNotBool(KdeCalibrator):
@@ -158,26 +158,26 @@ class Transposed(Tweak):
 
 
 class RaisesValueError(KdeCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
         cols = as_components(samples)
         if any(np.any(np.asarray(c) < 0) for c in cols):
             raise ValueError("negative")
-        return super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+        return super().calibrate(samples, quantiles, estimator_key, **kw)
 
 
 class EpisodesTransposed(ConformalCalibrator):
     """An episode calibrator storing theta (A, Q); the episode kit uses 4 components for it."""
 
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
-        rec = super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
+        rec = super().calibrate(samples, quantiles, estimator_key, **kw)
         return rec.model_copy(update={"theta": np.asarray(rec.theta).T.tolist()})
 
 
 class EpisodesValueError(ConformalCalibrator):
-    def calibrate(self, samples, quantiles=QS, checkpoint_hash=None, **kw):
+    def calibrate(self, samples, quantiles=QS, estimator_key=None, **kw):
         if kw.get("episodes") is None:
             raise ValueError("no episodes")
-        return super().calibrate(samples, quantiles, checkpoint_hash, **kw)
+        return super().calibrate(samples, quantiles, estimator_key, **kw)
 
 
 @pytest.mark.parametrize(
@@ -194,7 +194,7 @@ class EpisodesValueError(ConformalCalibrator):
         (NeedsEpisodesNotBool, "needs_episodes is 'yes', not a bool"),
         (NotACalibrator, "NotACalibrator: is not a ThresholdCalibrator"),
         (ReturnsDict, "returned dict, not a Thresholds record"),
-        (DropsHash, "checkpoint_hash='conformance-check-hash' was passed"),
+        (DropsHash, "estimator_key='conformance-check-hash' was passed"),
         (MiscountsSamples, "n_samples is .* positive samples"),
         (RowsReversed, "theta is not non-decreasing in the quantile"),
         (WrongQuantile, r"component 0: 0\.\d+ of the samples lie below theta at q=0.9"),

@@ -58,7 +58,7 @@ def test_check_simulator_reads_the_declared_attributes(cls: type, message: str) 
 
 
 class IntHashEstimator(ToyEstimator):
-    checkpoint_hash = 1234  # type: ignore[assignment]
+    estimator_key = 1234  # type: ignore[assignment]
 
 
 class SevenActionsEstimator(ToyEstimator):
@@ -66,7 +66,7 @@ class SevenActionsEstimator(ToyEstimator):
 
 
 class MismatchedIdentity(ToyEstimator):
-    checkpoint_hash = "abc"
+    estimator_key = "abc"
     identity = EstimatorIdentity(
         content_hash="def", members=4, n_members_total=4, hidden_reset=10, seq_length=10
     )
@@ -75,9 +75,9 @@ class MismatchedIdentity(ToyEstimator):
 @pytest.mark.parametrize(
     ("cls", "message"),
     [
-        (IntHashEstimator, "checkpoint_hash is 1234 \\(int\\), not str or None"),
+        (IntHashEstimator, "estimator_key is 1234 \\(int\\), not str or None"),
         (SevenActionsEstimator, "action_dim is 7. Fix: keep the SDK layout: 8"),
-        (MismatchedIdentity, "checkpoint_hash is 'abc' but identity.key\\(\\) is 'def"),
+        (MismatchedIdentity, "estimator_key is 'abc' but identity.key\\(\\) is 'def"),
     ],
 )
 def test_check_estimator_reads_the_declared_attributes(cls: type, message: str) -> None:

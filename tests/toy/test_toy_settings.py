@@ -60,7 +60,7 @@ def test_the_settings_are_read_from_the_model() -> None:
     np.testing.assert_array_equal(out.sigma2, again.sigma2)
     risky = RiskyToyEstimator(n_members=2, risk=0.5)
     assert risky.config.spread == RiskyToyConfig().spread and risky.n_members == 2
-    assert risky.checkpoint_hash.endswith("+members=2")
+    assert risky.estimator_key.endswith("+members=2")
 
 
 def test_the_registry_builds_them_from_their_models(host: object) -> None:

@@ -44,7 +44,7 @@ class SplitQuantileCalibrator(ThresholdCalibrator):
         self,
         samples: Any,
         quantiles: tuple[float, ...] = (0.90, 0.95, 0.99),
-        checkpoint_hash: str | None = None,
+        estimator_key: str | None = None,
         *,
         components: Sequence[int] | None = None,
         episodes: Sequence[np.ndarray] | None = None,
@@ -54,7 +54,8 @@ class SplitQuantileCalibrator(ThresholdCalibrator):
         Args:
             samples: `(N, A)` array or a list of A 1-D arrays of sigma2 (zeros are padding).
             quantiles: strictly increasing, in (0, 1).
-            checkpoint_hash: the estimator's hash, stored in the record.
+            estimator_key: the estimator's identity key, stored in the record (thresholds
+                bind to it).
             components: the action component of each column (default 0..A-1).
             episodes: not used (the method pools the steps).
 
@@ -82,7 +83,7 @@ class SplitQuantileCalibrator(ThresholdCalibrator):
             n_samples=[int(x.size) for x in pos],
             calibrator="split-quantile",
             method="split-conformal",
-            checkpoint_hash=checkpoint_hash,
+            estimator_key=estimator_key,
         )
 
     def _theta(self, sorted_x: np.ndarray, q: float, component: int) -> float:
