@@ -23,7 +23,7 @@ import numpy as np
 
 from ..atomic import write_text
 from ..datasets import file_sha256
-from ..errors import CalibrationError
+from ..errors import CalibrationError, ConfigError
 from ..interfaces import estimator_key_of
 from ..plugins import get_host
 from ..schemas import Thresholds, validate_model
@@ -237,7 +237,7 @@ def calibrate_rollouts(
         update={k: best.settings[k] for k in ("window", "n_peaks") if k in best.settings}
     )
     th_path = out / "thresholds.json"
-    thresholds.save(th_path)
+    _save_unless_same(thresholds, th_path)
     write_grid(cells, best, out)
     report = CalibrationReport(
         simulator=str(ro.attrs.get("simulator", "")),
@@ -288,6 +288,23 @@ def _needs_obs(cfg: PipelineConfig, plan: Plan | None) -> bool:
     """Whether the run's switcher reads observations (the plan's, else resolved here)."""
     switcher = plan.switcher if plan is not None else switcher_spec(cfg)
     return bool(switcher.build().needs_obs)
+
+
+def _save_unless_same(th: Thresholds, path: Path) -> None:
+    """Write `th` to `path`, unless `path` already holds the same record.
+
+    Why: a resumed run calibrates again, and every hybrid cell's ``config_hash`` includes the
+    thresholds file's sha256 (`evaluate`'s row spec), so an unchanged record must keep its
+    bytes. A file written before ``checkpoint_hash`` was renamed ``estimator_key`` holds the
+    same record under the old key name: it is kept as written, and its cells resume.
+    """
+    if path.is_file():
+        try:
+            if Thresholds.load(path).model_dump(mode="json") == th.model_dump(mode="json"):
+                return
+        except ConfigError:
+            pass  # unreadable or invalid: written afresh
+    th.save(path)
 
 
 def _bind(th: Thresholds, ro: RolloutSet, samples: list[np.ndarray]) -> Thresholds:

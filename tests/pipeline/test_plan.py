@@ -9,14 +9,21 @@ from typing import Any
 import h5py
 import pytest
 
+from safechem_core.atomic import write_json
 from safechem_core.cli import main
-from safechem_core.pipeline import components
+from safechem_core.pipeline import components, evaluate
 from safechem_core.pipeline.config import ComponentRef, config_hash
 from safechem_core.pipeline.evaluate import cell_specs
 from safechem_core.pipeline.plan import Plan
 from safechem_core.pipeline.rollouts import rollouts_hash
 from safechem_core.pipeline.run_dir import RunDir
-from safechem_core.pipeline.stages import stage_calibrate, stage_evaluate, stage_rollouts
+from safechem_core.pipeline.stages import (
+    stage_calibrate,
+    stage_evaluate,
+    stage_rollouts,
+    thresholds_of,
+)
+from safechem_core.schemas import Thresholds
 
 #: what resolves the config: a stage that calls one of these re-derives what the plan knows
 RESOLVERS = ("size_field", "estimator_config", "estimator_spec", "env_spec", "backup_spec")
@@ -50,6 +57,56 @@ def test_the_hashes_are_the_ones_runs_have_recorded(host, small_config) -> None:
     for specs in (cell_specs(cfg, {}, plan=plan), cell_specs(cfg, {})):
         hashes = {s["cell_id"]: s["config_hash"] for s in specs}
         assert {k: hashes[k] for k in PINNED_CELLS} == PINNED_CELLS
+
+
+def _as_written_before_the_rename(run: RunDir, cfg: Any) -> None:
+    """Each thresholds file and rollouts file of the run as versions before ``checkpoint_hash``
+    was renamed ``estimator_key`` wrote them: the same record, the key under its old name."""
+    for sp in run.plan(cfg).calibrated():
+        files = sp.files()
+        th = json.loads(files.thresholds.read_text(encoding="utf-8"))
+        old = {("checkpoint_hash" if k == "estimator_key" else k): v for k, v in th.items()}
+        write_json(files.thresholds, old)  # as `Thresholds.save` writes
+        with h5py.File(files.rollouts, "a") as fh:
+            fh.attrs["checkpoint_hash"] = fh.attrs["estimator_key"]
+            del fh.attrs["estimator_key"]
+
+
+def test_a_run_made_before_the_key_rename_resumes_with_nothing_recomputed(
+    calibrated, monkeypatch
+) -> None:
+    """Every hybrid cell's config_hash includes its thresholds file's sha256: calibrating a run
+    again must keep an unchanged record's bytes, also one that still says checkpoint_hash."""
+    run, cfg = calibrated
+    _as_written_before_the_rename(run, cfg)
+    plan = run.plan(cfg)
+    (sp,) = plan.calibrated()
+    key = Thresholds.load(sp.files().thresholds).estimator_key
+    assert key is not None and key.endswith("+members=4")
+    stage_evaluate(run, cfg)  # the old run's cells, keyed by the old files' sha256
+    kept = {p: p.read_bytes() for p in (sp.files().thresholds, sp.files().rollouts)}
+    specs = cell_specs(cfg, thresholds_of(run, cfg), plan=plan)
+    hashes = {s["cell_id"]: s["config_hash"] for s in specs}
+    assert any("__hybrid__" in c for c in hashes)
+
+    stage_rollouts(run, cfg)  # resumed: the rollouts are current, calibration runs again
+    stage_calibrate(run, cfg)
+    assert {p: p.read_bytes() for p in kept} == kept  # not rewritten: the same sha256
+    assert Thresholds.load(sp.files().thresholds).estimator_key == key  # and bound as before
+    again = cell_specs(cfg, thresholds_of(run, cfg), plan=run.plan(cfg))
+    assert {s["cell_id"]: s["config_hash"] for s in again} == hashes
+
+    def no_cell_runs(tasks: list[Any], *args: Any, **kw: Any) -> list[Any]:
+        assert tasks == [], f"recomputed: {[t[0] for t in tasks]}"
+        return []
+
+    monkeypatch.setattr(evaluate, "run_tasks", no_cell_runs)
+    assert stage_evaluate(run, cfg).missing_cells == []
+    # a record that did change is written afresh, under the new name
+    th = Thresholds.load(sp.files().thresholds)
+    th.model_copy(update={"window": 3}).save(sp.files().thresholds)
+    stage_calibrate(run, cfg)
+    assert '"estimator_key"' in sp.files().thresholds.read_text(encoding="utf-8")
 
 
 def test_the_plan_resolves_each_entry_once(host, small_config, monkeypatch) -> None:
