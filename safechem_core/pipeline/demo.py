@@ -150,7 +150,8 @@ def make_demos_and_train(
             if sizes.select_episodes:
                 _select(trained, ckpt, sim, task, sizes.select_episodes, say)
         if not done_before:  # a resumed run keeps the record of the run that made them
-            run.record_stage(f"train:{task}", [demos, ckpt], time.perf_counter() - t0)
+            trained = ckpt.with_name(f"{task}.trained.pt")  # recorded where selection made it
+            run.record_stage(f"train:{task}", [demos, ckpt, trained], time.perf_counter() - t0)
 
 
 def _select(

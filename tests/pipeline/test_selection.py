@@ -111,3 +111,5 @@ def test_the_demo_trains_snapshots_and_keeps_the_selected_one(tmp_path: Path) ->
     assert (ckpts / "lift.pt").read_bytes() == Path(record["chosen"]["path"]).read_bytes()
     assert record["seeds"][0] == sel.DEFAULT_SEED and record["n_seeds"] == 2
     assert any(line.startswith("select: successes") for line in said)
+    stage = run.manifest().stages["train:lift"]
+    assert {"checkpoints/lift.trained.pt", "checkpoints/lift.pt"} <= set(stage.artifacts)
