@@ -95,18 +95,11 @@ class _ActAlias:
         return self.step(obs, state)
 
 
-_ACT_DEPRECATED = (
-    "{}.act(obs, state) is deprecated; call step(obs, state) (same arguments, same result): "
-    "`act` is the backup controller's act(state, obs, mask), whose order is the reverse"
-)
+class _Wrapping(_ActAlias):
+    """A policy over one component (`_inner`: the estimator, the Shield or the backup) whose
+    `reset` starts that component's episodes; per-episode seeds are not needed by any."""
 
-
-class EnsemblePolicy(_ActAlias):
-    """The ensemble acting alone (no intervention): its mean action every step."""
-
-    def __init__(self, estimator: UncertaintyEstimator) -> None:
-        self.estimator = estimator
-        self.estimator_s = 0.0
+    _inner: Any
 
     def reset(
         self,
@@ -114,7 +107,21 @@ class EnsemblePolicy(_ActAlias):
         mask: np.ndarray | None = None,
         seeds: dict[int, int] | None = None,
     ) -> None:
-        self.estimator.reset(n_envs=n_envs, mask=mask)
+        self._inner.reset(n_envs=n_envs, mask=mask)
+
+
+_ACT_DEPRECATED = (
+    "{}.act(obs, state) is deprecated; call step(obs, state) (same arguments, same result): "
+    "`act` is the backup controller's act(state, obs, mask), whose order is the reverse"
+)
+
+
+class EnsemblePolicy(_Wrapping):
+    """The ensemble acting alone (no intervention): its mean action every step."""
+
+    def __init__(self, estimator: UncertaintyEstimator) -> None:
+        self.estimator = self._inner = estimator
+        self.estimator_s = 0.0
 
     def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
         t0 = time.perf_counter()
@@ -125,20 +132,12 @@ class EnsemblePolicy(_ActAlias):
         )
 
 
-class ShieldPolicy(_ActAlias):
+class ShieldPolicy(_Wrapping):
     """The Shield (estimator + switcher + backup)."""
 
     def __init__(self, shield: Any) -> None:
-        self.shield = shield
+        self.shield = self._inner = shield
         self.estimator_s = 0.0
-
-    def reset(
-        self,
-        n_envs: int | None = None,
-        mask: np.ndarray | None = None,
-        seeds: dict[int, int] | None = None,
-    ) -> None:
-        self.shield.reset(n_envs=n_envs, mask=mask)
 
     def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
         action, info = self.shield.step(obs, state)
@@ -148,20 +147,12 @@ class ShieldPolicy(_ActAlias):
         )
 
 
-class BackupPolicy(_ActAlias):
+class BackupPolicy(_Wrapping):
     """The backup controller alone, from the first step (the baseline row)."""
 
     def __init__(self, backup: BackupController) -> None:
-        self.backup = backup
+        self.backup = self._inner = backup
         self.estimator_s = 0.0
-
-    def reset(
-        self,
-        n_envs: int | None = None,
-        mask: np.ndarray | None = None,
-        seeds: dict[int, int] | None = None,
-    ) -> None:
-        self.backup.reset(n_envs=n_envs, mask=mask)
 
     def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
         out = self.backup.act(state, obs, np.ones(state.n_envs, dtype=bool))
