@@ -72,6 +72,7 @@ def _as_written_before_the_rename(run: RunDir, cfg: Any) -> None:
             del fh.attrs["estimator_key"]
 
 
+@pytest.mark.slow  # a toy end-to-end run and its resume: ~25 s
 def test_a_run_made_before_the_key_rename_resumes_with_nothing_recomputed(
     calibrated, monkeypatch
 ) -> None:
