@@ -120,23 +120,22 @@ class FsmDemonstrator(FsmController):
         """
         out = super().act(state, obs, mask)
         label = out.action.copy()
+        active = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, bool)
         if self.config.noise_label == "clean":
-            active = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, bool)
             driven = ~(~active & (self.phase == INFER))  # idle rows hold the measured joints
             clean = np.clip(self.q_cmd, self._lower, self._upper)
             label[driven, :7] = clean[driven]
-        self._late_release(out.action, mask)
+        self._late_release(out.action, active)
         self.label_action = label
         return out
 
-    def _late_release(self, action: np.ndarray, mask: np.ndarray | None) -> None:
+    def _late_release(self, action: np.ndarray, active: np.ndarray) -> None:
         """Keep the gripper closed for the episode's drawn lag after the release begins
         (`FsmDemoConfig.release_lag_steps`); `action` is changed in place, the label is not.
 
         The lag is drawn from the env's generator when its release first begins, so episodes
         without a release (lift) draw exactly what they drew before."""
         n_max = self.config.release_lag_steps
-        active = np.ones(self.n_envs, dtype=bool) if mask is None else np.asarray(mask, bool)
         if n_max > 0:
             releasing = active & (self.phase == ph.PHASE_ID["release"])
             for i in np.flatnonzero(releasing).tolist():

@@ -133,6 +133,7 @@ def make_demos_and_train(
     for task in tasks:
         demos = run.root / "demos" / f"{task}.hdf5"
         ckpt = run.root / "checkpoints" / f"{task}.pt"
+        final = ckpt.with_name(f"{task}.trained.pt")  # the training's own weights, with selection
         t0 = time.perf_counter()
         done_before = demos.exists() and ckpt.exists()
         if not demos.exists():
@@ -141,7 +142,7 @@ def make_demos_and_train(
             say(f"demos: {rep.n_demos} of {rep.n_attempts} attempts in {rep.seconds:.0f} s")
         if not ckpt.exists():
             # with selection the training's final weights are one candidate among its snapshots
-            trained = ckpt.with_name(f"{task}.trained.pt") if sizes.select_episodes else ckpt
+            trained = final if sizes.select_episodes else ckpt
             if not trained.exists():
                 tcfg = train_config(sizes.preset, **sizes.train_overrides())
                 say(f"train: {tcfg.n_members} members x {tcfg.epochs} epochs ({sizes.preset} "
@@ -150,8 +151,7 @@ def make_demos_and_train(
             if sizes.select_episodes:
                 _select(trained, ckpt, sim, task, sizes.select_episodes, say)
         if not done_before:  # a resumed run keeps the record of the run that made them
-            trained = ckpt.with_name(f"{task}.trained.pt")  # recorded where selection made it
-            run.record_stage(f"train:{task}", [demos, ckpt, trained], time.perf_counter() - t0)
+            run.record_stage(f"train:{task}", [demos, ckpt, final], time.perf_counter() - t0)
 
 
 def _select(
