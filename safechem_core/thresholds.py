@@ -14,7 +14,7 @@ import itertools
 import logging
 import warnings
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from pydantic import ConfigDict, Field, PrivateAttr, field_validator, model_validator
@@ -116,7 +116,36 @@ class EstimatorIdentity(StrictModel):
         ]
 
 
-class Thresholds(StrictModel):
+class EstimatorKeyed(StrictModel):
+    """Base of the records that carry an `estimator_key` field, called ``checkpoint_hash``
+    before the rename (`Thresholds`, the pipeline's `CalibrationReport`): files written under
+    the old name load, the published schema lists it as deprecated, and `.checkpoint_hash`
+    reads `estimator_key` with a `DeprecationWarning`. Subclasses declare the field."""
+
+    model_config = ConfigDict(
+        **StrictModel.model_config,
+        json_schema_extra=old_key_in_schema(_OLD_KEY, "estimator_key"),
+    )
+    if TYPE_CHECKING:  # declared by each subclass (as a field there: its place in the schema)
+        estimator_key: str | None
+
+    @model_validator(mode="before")
+    @classmethod
+    def _old_key_name(cls, data: Any) -> Any:
+        # files written before the rename still load and bind, without a warning: they are
+        # data (rewriting one in a run directory would change the sha256 its cells are keyed
+        # by), and pydantic validates files and keywords alike, so `Thresholds(checkpoint_hash=
+        # ...)` is accepted silently too
+        return renamed_key(data, _OLD_KEY, "estimator_key", cls.__name__)
+
+    @property
+    def checkpoint_hash(self) -> str | None:
+        """Deprecated: the old name of `estimator_key`."""
+        warnings.warn(renamed_note(self), DeprecationWarning, stacklevel=2)
+        return self.estimator_key
+
+
+class Thresholds(EstimatorKeyed):
     """Calibrated thresholds theta[q, i] for the monitored action components.
 
     Bound to the estimator it was calibrated on (`estimator`, the structured identity, and
@@ -128,11 +157,6 @@ class Thresholds(StrictModel):
     `sample_range`, where present, is the range of the positive calibration samples, and a theta
     orders of magnitude outside it is refused.
     """
-
-    model_config = ConfigDict(
-        **StrictModel.model_config,
-        json_schema_extra=old_key_in_schema(_OLD_KEY, "estimator_key"),
-    )
 
     schema_version: Literal[1] = 1
     quantiles: list[float] = Field(min_length=1, description="q values, increasing, in (0, 1)")
@@ -171,21 +195,6 @@ class Thresholds(StrictModel):
         "not recorded); theta must lie within a factor THETA_RANGE_FACTOR of it",
     )
     _unbound_reason: str | None = PrivateAttr(None)
-
-    @model_validator(mode="before")
-    @classmethod
-    def _old_key_name(cls, data: Any) -> Any:
-        # files written before the rename still load and bind, without a warning: they are
-        # data (rewriting one in a run directory would change the sha256 its cells are keyed
-        # by), and pydantic validates files and keywords alike, so `Thresholds(checkpoint_hash=
-        # ...)` is accepted silently too
-        return renamed_key(data, _OLD_KEY, "estimator_key", cls.__name__)
-
-    @property
-    def checkpoint_hash(self) -> str | None:
-        """Deprecated: the old name of `estimator_key`."""
-        warnings.warn(renamed_note(self), DeprecationWarning, stacklevel=2)
-        return self.estimator_key
 
     @field_validator("quantiles")
     @classmethod

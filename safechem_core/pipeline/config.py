@@ -10,14 +10,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import warnings
 from typing import Any, Literal
 
-from pydantic import ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, field_validator, model_validator
 
-from ..interfaces import renamed_note
-from ..schema_base import old_key_in_schema, renamed_key
 from ..schemas import StrictModel
+from ..thresholds import EstimatorKeyed
 
 #: the paper's quantiles (SAFE-CHEM Experiment II) and its grid (Table "cal_switching_logic")
 DEFAULT_QUANTILES: tuple[float, ...] = (0.90, 0.95, 0.99)
@@ -284,13 +282,8 @@ class GridCell(StrictModel):
     )
 
 
-class CalibrationReport(StrictModel):
+class CalibrationReport(EstimatorKeyed):
     """What `calibrate` found for one simulator, task and ensemble size."""
-
-    model_config = ConfigDict(
-        **StrictModel.model_config,
-        json_schema_extra=old_key_in_schema("checkpoint_hash", "estimator_key"),
-    )
 
     simulator: str
     task: str
@@ -323,18 +316,6 @@ class CalibrationReport(StrictModel):
         default_factory=dict, description="the chosen cell's grid settings"
     )
     chosen_f1: float
-
-    @model_validator(mode="before")
-    @classmethod
-    def _old_key_name(cls, data: Any) -> Any:
-        # calibration.json files written before the rename still validate
-        return renamed_key(data, "checkpoint_hash", "estimator_key", cls.__name__)
-
-    @property
-    def checkpoint_hash(self) -> str | None:
-        """Deprecated: the old name of `estimator_key`."""
-        warnings.warn(renamed_note(self), DeprecationWarning, stacklevel=2)
-        return self.estimator_key
 
 
 class Stat(StrictModel):
