@@ -9,10 +9,11 @@ assignment. `load_model` / `validate_model` turn pydantic's `ValidationError` in
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError, model_validator
 
 from .errors import ConfigError
 
@@ -59,6 +60,45 @@ def old_key_in_schema(old: str, new: str) -> Any:
             schema["anyOf"] = [{"required": [new]}, {"required": [old]}]
 
     return extra
+
+
+def old_spelling(data: dict[str, Any], old: str, new: str) -> dict[str, Any]:
+    """`data` with the key `new` under its name before the rename, `old` (for a hash that
+    runs recorded before the rename: it must not move with the name)."""
+    return {(old if key == new else key): value for key, value in data.items()}
+
+
+def _renamed_in_schema(schema: dict[str, Any], cls: type[Any]) -> None:
+    old, new = cls.RENAMED
+    if old:
+        old_key_in_schema(old, new)(schema)
+
+
+class RenamedField(StrictModel):
+    """Base of a model one of whose fields was renamed, ``RENAMED = (old, new)``: input under
+    the old key loads (`renamed_key`, silently: files are data, and pydantic validates files
+    and keywords alike), the JSON Schema lists the old key as deprecated
+    (`old_key_in_schema`), and a subclass's read property of the old name returns
+    `_old_name()`, which warns with a `DeprecationWarning`."""
+
+    RENAMED: ClassVar[tuple[str, str]] = ("", "")
+    model_config = ConfigDict(**StrictModel.model_config, json_schema_extra=_renamed_in_schema)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _renamed_field(cls, data: Any) -> Any:
+        old, new = cls.RENAMED
+        return renamed_key(data, old, new, cls.__name__) if old else data
+
+    def _old_name(self) -> Any:
+        old, new = self.RENAMED
+        warnings.warn(
+            f"{type(self).__name__}.{old} is deprecated: it is now called {new} (same value). "
+            f"Fix: read {new}.",
+            DeprecationWarning,
+            stacklevel=3,
+        )
+        return getattr(self, new)
 
 
 def load_model(model: type[StrictModel], path: str | Path) -> Any:

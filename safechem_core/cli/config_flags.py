@@ -11,9 +11,14 @@ from typing import Any
 from ..errors import ConfigError
 from ..logs import LOGGER
 from ..pipeline.config import PipelineConfig
+from ..pipeline.names import current_names
 from ..schemas import validate_model
+from .common import add_alias
 
 log = logging.getLogger(f"{LOGGER}.cli")
+
+#: dotted --set paths of renamed fields: old -> new (the old one still works, with a warning)
+RENAMED_PATHS = {"evaluation.thresholds": "evaluation.quantiles"}
 
 
 def _csv(text: str) -> list[str]:
@@ -96,8 +101,16 @@ def apply_sets(
             value: Any = json.loads(raw)
         except json.JSONDecodeError:
             value = raw  # a bare string such as a name or a path
+        key = key.strip()
+        if key in RENAMED_PATHS:
+            log.warning(
+                "--set %s is deprecated; use --set %s (same meaning). It still works for now.",
+                key,
+                RENAMED_PATHS[key],
+            )
+            key = RENAMED_PATHS[key]
         node = data
-        parts = key.strip().split(".")
+        parts = key.split(".")
         for part in parts[:-1]:
             child = node.setdefault(part, {})
             if not isinstance(child, dict):
@@ -177,8 +190,12 @@ def add_config_flags(p: argparse.ArgumentParser, *, components: bool = True) -> 
         )
     g.add_argument("--sizes", default=None, help=f"ensemble sizes {_default('evaluation.sizes')}")
     g.add_argument(
-        "--thresholds", default=None, help=f"quantiles or none {_default('evaluation.thresholds')}"
+        "--quantiles",
+        default=None,
+        help=f"the sweep's quantiles q (rows at θ_q), or none {_default('evaluation.quantiles')}",
     )
+    # renamed: the values are quantile levels, not thresholds (those are the θ they select)
+    add_alias(p, "--thresholds", "--quantiles", "quantiles", help=argparse.SUPPRESS)
     g.add_argument(
         "--groups",
         type=int,
@@ -238,7 +255,7 @@ def config_from_args(
     value is validated, then ignored with a warning that names it."""
     data: dict[str, Any] = base.model_dump(mode="json") if base is not None else {}
     if getattr(args, "config", None):
-        data.update(read_config_file(args.config))
+        data.update(current_names(read_config_file(args.config)))
     _apply_component_flags(data, args)
     _apply_count_flags(data, args)
     apply_sets(data, getattr(args, "set", None))
@@ -279,7 +296,7 @@ def _apply_component_flags(data: dict[str, Any], args: argparse.Namespace) -> No
 
 
 def _apply_count_flags(data: dict[str, Any], args: argparse.Namespace) -> None:
-    """The counts, seeds, sizes, thresholds and executor flags into their sections."""
+    """The counts, seeds, sizes, quantiles and executor flags into their sections."""
     get = lambda name: getattr(args, name, None)  # noqa: E731
     ro = data.setdefault("rollouts", {})
     ev = data.setdefault("evaluation", {})
@@ -300,8 +317,8 @@ def _apply_count_flags(data: dict[str, Any], args: argparse.Namespace) -> None:
         ro["n_envs"] = ev["n_envs"] = args.n_envs
     if get("sizes"):
         ev["sizes"] = _ints(args.sizes, "--sizes")
-    if get("thresholds"):
-        ev["thresholds"] = [v if v == "none" else float(v) for v in _csv(args.thresholds)]
+    if get("quantiles"):
+        ev["quantiles"] = [v if v == "none" else float(v) for v in _csv(args.quantiles)]
     if ex.get("kind") == "ray" and get("address") and ex.get("workers") is None:
         ex["workers"] = 0
 

@@ -62,7 +62,9 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--sizes", default=None, help="sweep sizes (demo: 1,5)")
     p.add_argument(
-        "--thresholds", default=None, help="quantiles or none (demo: none,0.9,0.95,0.99)"
+        "--quantiles",
+        default=None,
+        help="the sweep's quantiles q (rows at θ_q), or none (demo: none,0.9,0.95,0.99)",
     )
     p.add_argument("--groups", type=int, default=None, help="seed groups (demo: 2)")
     p.add_argument("--episodes", type=int, default=None, help="episodes per group (demo: 20)")
@@ -80,6 +82,8 @@ def add_parser(sub: Any) -> None:
     add_component_flags(p)
     add_alias(p, "--sim", "--sims", "sims")
     add_alias(p, "--rollouts", "--rollout-episodes", "rollout_episodes", type=int)
+    # renamed: the values are quantile levels, not thresholds (those are the θ they select)
+    add_alias(p, "--thresholds", "--quantiles", "quantiles", help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
@@ -145,7 +149,7 @@ def run(args: argparse.Namespace) -> int:
     ns = argparse.Namespace(
         rollout_episodes=args.rollout_episodes,
         sizes=args.sizes,
-        thresholds=args.thresholds,
+        quantiles=args.quantiles,
         groups=args.groups,
         episodes=args.episodes,
         n_envs=args.n_envs,

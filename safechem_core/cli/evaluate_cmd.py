@@ -1,4 +1,4 @@
-"""`safechem-shield evaluate RUN`: the shielded sweep (size x threshold x task x simulator)."""
+"""`safechem-shield evaluate RUN`: the shielded sweep (size x quantile x task x simulator)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "evaluate",
         help="the shielded evaluation sweep of a calibrated run directory",
-        description="Per cell (simulator, task, size, threshold none/θq, seed group): success, "
+        description="Per cell (simulator, task, size, quantile none/θq, seed group): success, "
         "safety violations (by kind), interventions, switch step, completion time; mean ± sd "
         "over groups, plus the backup-only baseline. Writes RUN/evaluation/ (report.json, "
         "tables/*.md|csv, figures/). Resumes: cells with a current result file are skipped; "

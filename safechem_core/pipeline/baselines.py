@@ -38,7 +38,7 @@ def matched_schedule(
     rerun and every simulator of a comparison get the same one.
     """
     steps = np.asarray(hybrid.switch_step, dtype=np.int64)
-    key = [hybrid.task, hybrid.size, hybrid.threshold, hybrid.group, len(hybrid.seeds)]
+    key = [hybrid.task, hybrid.size, hybrid.quantile, hybrid.group, len(hybrid.seeds)]
     rng = np.random.default_rng(int(config_hash(key)[:15], 16))
     seeds = [int(x) for x in hybrid.seeds]
     if alone_length is None:

@@ -48,10 +48,10 @@ def run_compare(
     )
     index: dict[tuple[Any, ...], dict[str, RowSummary | None]] = {}
     for r in sweep.rows:
-        key = (r.task, r.mode, r.size, r.threshold)
+        key = (r.task, r.mode, r.size, r.quantile)
         index.setdefault(key, {s: None for s in simulators})[r.simulator] = r
     rows = []
-    for (task, mode, size, thr), by in index.items():
+    for (task, mode, size, q), by in index.items():
         src = by.get(source)
         others = [by[s] for s in simulators if s != source and by.get(s) is not None]
         tgt = others[0] if others else None
@@ -69,7 +69,7 @@ def run_compare(
                 task=task,
                 mode=mode,
                 size=size,
-                threshold=thr,
+                quantile=q,
                 by_simulator=by,
                 success_diff=diff("success_rate"),
                 violation_diff=diff("violation_rate"),
@@ -91,12 +91,12 @@ def run_compare(
 def comparison_table(report: ComparisonReport) -> tuple[list[str], list[list[Any]]]:
     """Success and violations per simulator side by side, with target - source differences."""
     sims = report.simulators
-    head = ["task", "mode", "size", "threshold"]
+    head = ["task", "mode", "size", "quantile"]
     head += [f"success {s}" for s in sims] + [f"violations {s}" for s in sims]
     head += ["Δ success (pp)", "Δ violations (pp)"]
     body = []
     for r in report.rows:
-        line: list[Any] = [r.task, r.mode, r.size, r.threshold]
+        line: list[Any] = [r.task, r.mode, r.size, r.quantile]
         rs = [r.by_simulator.get(s) for s in sims]
         line += [_pct(x.success_rate) if x is not None else "--" for x in rs]
         line += [_pct(x.violation_rate) if x is not None else "--" for x in rs]

@@ -16,6 +16,7 @@ from pydantic import Field, field_validator, model_validator
 
 from ..schemas import StrictModel
 from ..thresholds import EstimatorKeyed
+from .names import QuantileList, QuantileRow, legacy_names
 
 #: the paper's quantiles (SAFE-CHEM Experiment II) and its grid (Table "cal_switching_logic")
 DEFAULT_QUANTILES: tuple[float, ...] = (0.90, 0.95, 0.99)
@@ -29,6 +30,13 @@ def config_hash(data: Any) -> str:
     """sha256 of the canonical JSON of `data` (sorted keys, no whitespace)."""
     text = json.dumps(data, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def pipeline_hash(cfg: PipelineConfig) -> str:
+    """`config_hash` of the whole config (the manifest's, `Plan.config_hash`), computed with
+    ``evaluation.quantiles`` under its old name ``thresholds``: runs recorded the hash before
+    the rename, and a resumed one must find its manifest and plan current."""
+    return config_hash(legacy_names(cfg.model_dump(mode="json")))
 
 
 class ComponentRef(StrictModel):
@@ -122,17 +130,18 @@ class NominalSettings(StrictModel):
 Mode = Literal["ensemble", "hybrid", "backup", "random", "progress"]
 
 
-def _default_thresholds() -> list[float | Literal["none"]]:
+def _default_quantiles() -> list[float | Literal["none"]]:
     return ["none", *DEFAULT_QUANTILES]
 
 
-class EvaluationSettings(StrictModel):
+class EvaluationSettings(QuantileList):
     """The shielded evaluation sweep (paper: sizes 1/5/10/15, 3 x 100 episodes per cell)."""
 
     sizes: list[int] = Field(default_factory=lambda: list(PAPER_SIZES), min_length=1)
-    thresholds: list[float | Literal["none"]] = Field(
-        default_factory=_default_thresholds,
-        description="'none' (ensemble alone) and quantiles q of the calibrated theta_q",
+    quantiles: list[float | Literal["none"]] = Field(
+        default_factory=_default_quantiles,
+        description="'none' (ensemble alone) and quantiles q of the calibrated theta_q (older "
+        "configs call it thresholds)",
     )
     n_groups: int = Field(3, ge=1, description="seed groups (mean +- sd over groups)")
     episodes_per_group: int = Field(100, ge=1)
@@ -215,11 +224,10 @@ class PipelineConfig(StrictModel):
             raise ValueError(
                 f"grid.quantile={self.grid.quantile} is not among quantiles {self.quantiles}"
             )
-        for t in self.evaluation.thresholds:
-            if t != "none" and t not in self.quantiles:
+        for q in self.evaluation.quantiles:
+            if q != "none" and q not in self.quantiles:
                 raise ValueError(
-                    f"evaluation threshold {t} is not among quantiles "
-                    f"{self.quantiles}; add it there"
+                    f"evaluation quantile {q} is not among quantiles {self.quantiles}; add it there"
                 )
         return self
 
@@ -326,8 +334,8 @@ class Stat(StrictModel):
     n: int = Field(description="groups that had a value")
 
 
-class CellResult(StrictModel):
-    """One sweep cell: one seed group of one (simulator, task, size, threshold) row."""
+class CellResult(QuantileRow):
+    """One sweep cell: one seed group of one (simulator, task, size, quantile) row."""
 
     cell_id: str
     config_hash: str
@@ -335,7 +343,7 @@ class CellResult(StrictModel):
     task: str
     mode: Mode
     size: int | None
-    threshold: float | Literal["none"] | None
+    quantile: float | Literal["none"] | None
     group: int
     seeds: list[int]
     thresholds_sha256: str | None = None
@@ -354,14 +362,14 @@ class CellResult(StrictModel):
     wall_s: float = 0.0
 
 
-class RowSummary(StrictModel):
-    """One table row: a (simulator, task, mode, size, threshold) aggregated over groups."""
+class RowSummary(QuantileRow):
+    """One table row: a (simulator, task, mode, size, quantile) aggregated over groups."""
 
     simulator: str
     task: str
     mode: Mode
     size: int | None
-    threshold: float | Literal["none"] | None
+    quantile: float | Literal["none"] | None
     groups: int
     episodes: int
     success_rate: Stat
@@ -373,7 +381,7 @@ class RowSummary(StrictModel):
     missing_groups: list[int] = Field(default_factory=list)
 
 
-class DetectorMetrics(StrictModel):
+class DetectorMetrics(QuantileRow):
     """How well one detector separates failing from successful held-out episodes.
 
     Test episodes: the evaluation's ensemble-alone episodes of this size (seeds disjoint from
@@ -386,7 +394,7 @@ class DetectorMetrics(StrictModel):
     simulator: str
     task: str
     size: int
-    threshold: float | None = Field(description="θ quantile (None: the detector uses none)")
+    quantile: float | None = Field(description="θ quantile (None: the detector uses none)")
     detector: str = Field(description="what was run, e.g. 'peak-window w=10 n_peaks=8'")
     score: str = Field(description="the per-episode score the ROC ranks by")
     calibrator: str | None = Field(None, description="who made θ (None: no θ)")
@@ -434,13 +442,13 @@ class DetectorMetrics(StrictModel):
     statement: str | None = Field(None, description="a false-alarm guarantee, where one holds")
 
 
-class TriggerComparison(StrictModel):
+class TriggerComparison(QuantileRow):
     """The shield against the random trigger matched to it, on the same seeds (paired)."""
 
     simulator: str
     task: str
     size: int
-    threshold: float
+    quantile: float
     n_episodes: int
     shield_success: float
     random_success: float
@@ -466,7 +474,7 @@ class ReportWarning(StrictModel):
     where: str = Field("", description="'sim/task M=k θq', or '' for the whole run")
 
 
-class EvaluationReport(StrictModel):
+class EvaluationReport(QuantileList):
     """The evaluation sweep of a run (schema in spec/schemas/EvaluationReport.json)."""
 
     schema_version: Literal[1] = 1
@@ -474,7 +482,7 @@ class EvaluationReport(StrictModel):
     simulators: list[str]
     tasks: list[str]
     sizes: list[int]
-    thresholds: list[float | Literal["none"]]
+    quantiles: list[float | Literal["none"]]
     n_groups: int
     episodes_per_group: int
     rows: list[RowSummary]
@@ -500,13 +508,13 @@ class EvaluationReport(StrictModel):
     headline: str = Field("", description="whether the shield beats the random trigger")
 
 
-class ComparisonRow(StrictModel):
+class ComparisonRow(QuantileRow):
     """One row of the cross-simulator comparison."""
 
     task: str
     mode: Mode
     size: int | None
-    threshold: float | Literal["none"] | None
+    quantile: float | Literal["none"] | None
     by_simulator: dict[str, RowSummary | None]
     success_diff: float | None = Field(None, description="target minus source success rate")
     violation_diff: float | None = None

@@ -204,13 +204,13 @@ def detectors_for(
     name = cfg.switcher.name
     base = {"simulator": sim, "task": task, "size": size}
     out = []
-    quantiles = [float(q) for q in cfg.evaluation.thresholds if q != "none"]
+    quantiles = [float(q) for q in cfg.evaluation.quantiles if q != "none"]
 
     def peak(theta_rec: Thresholds, q: float, label: str, burn_in: int = 0) -> DetectorMetrics:
         settings = dict(chosen, **({"burn_in": burn_in} if burn_in else {}))
         sw = make_switcher(cfg, settings)
         score, first = replay(sw, traces, theta_rec.theta_for(q), comps)
-        head = dict(base, threshold=q, settings=settings, calibrator=label)
+        head = dict(base, quantile=q, settings=settings, calibrator=label)
         head["shipped"] = burn_in == 0 and label == cfg.calibrator.name
         head["detector"] = f"{name} " + " ".join(f"{k}={v}" for k, v in settings.items())
         head["score"] = "max over steps of the switcher's score (fires at >= 1)"
@@ -230,7 +230,7 @@ def detectors_for(
     )
     out.append(
         score_metrics(
-            dict(base, threshold=q0, detector="signal", calibrator=cfg.calibrator.name,
+            dict(base, quantile=q0, detector="signal", calibrator=cfg.calibrator.name,
                  score="mean over steps and components of sigma2 / θ (no rule)"),
             traces, events, signal, None,
         )
@@ -239,10 +239,10 @@ def detectors_for(
     if ref is not None and ref.name in host.available("switcher"):
         sw = host.create("switcher", ref.name, **ref.config)
         score, first = replay(sw, traces, theta0, comps)
-        head = dict(base, threshold=None, detector=ref.name, settings=dict(ref.config))
+        head = dict(base, quantile=None, detector=ref.name, settings=dict(ref.config))
         head["score"] = "max over steps of stalled time / stall_s"
         out.append(score_metrics(head, traces, events, score, first))
-        shipped = next((m for m in out if m.shipped and m.threshold == q0), None)
+        shipped = next((m for m in out if m.shipped and m.quantile == q0), None)
         out.append(_any_of(cfg, shipped, out[-1], traces, events, theta0, comps, q0))
     if conformal is not None:
         alt = conformal(th)
@@ -268,7 +268,7 @@ def _any_of(
         (
             m
             for m in [shipped]
-            if m is not None and m.threshold == q and m.detector.startswith(cfg.switcher.name)
+            if m is not None and m.quantile == q and m.detector.startswith(cfg.switcher.name)
         ),
         None,
     )
@@ -281,7 +281,7 @@ def _any_of(
     sw = host.create("switcher", "any-of", switchers=children)
     score, first = replay(sw, traces, theta, comps)
     head = dict(
-        simulator=progress.simulator, task=progress.task, size=progress.size, threshold=q,
+        simulator=progress.simulator, task=progress.task, size=progress.size, quantile=q,
         detector=f"any-of({cfg.switcher.name}, {progress.detector})",
         calibrator=cfg.calibrator.name,
         settings={"switchers": children}, score="max of the children's scores",
@@ -318,8 +318,10 @@ def run_detection(
                 if th_path is None or not th_path.exists():
                     skipped.append(f"{where}: no thresholds")
                     continue
-                if "none" not in ev.thresholds:
-                    skipped.append(f"{where}: no ensemble-alone rows (add 'none' to thresholds)")
+                if "none" not in ev.quantiles:
+                    skipped.append(
+                        f"{where}: no ensemble-alone rows (add 'none' to evaluation.quantiles)"
+                    )
                     continue
                 ids = [f"{sim}__{task}__ensemble__m{size}__none__g{g}" for g in range(ev.n_groups)]
                 traces = test_traces_of(cell_dir, ids)

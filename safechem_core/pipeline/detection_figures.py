@@ -15,7 +15,7 @@ from .figures import _plt, _save
 
 
 def _label(m: DetectorMetrics) -> str:
-    q = f" θ{m.threshold:.2f}" if m.threshold is not None and m.detector != "signal" else ""
+    q = f" θ{m.quantile:.2f}" if m.quantile is not None and m.detector != "signal" else ""
     cal = f" ({m.calibrator})" if m.calibrator and m.calibrator != "kde" else ""
     auc = f", AUROC {m.auroc:.2f}" if m.auroc is not None else ""
     return f"{m.detector}{q}{cal}{auc}"
@@ -134,13 +134,13 @@ def write_detection_figures(
         if traces is None or not shipped:
             continue
         paths.append(timing_figure(shipped, traces.success, title, out / f"timing__{stem}.png"))
-        main = next((m for m in shipped if m.threshold == grid_quantile), shipped[0])
+        main = next((m for m in shipped if m.quantile == grid_quantile), shipped[0])
         th = Thresholds.load(thresholds[(sim, task, size)])
         pots = [task_potential(o) for o in traces.obs]
         events = failure_events(traces.success, traces.violation, traces.length, pots)
         fig = failing_traces_figure(
             traces.sigma2,
-            th.theta_for(float(main.threshold or grid_quantile)),
+            th.theta_for(float(main.quantile or grid_quantile)),
             list(th.components),
             np.asarray(main.first_fire_steps),
             events,

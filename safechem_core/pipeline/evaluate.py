@@ -1,7 +1,7 @@
-"""The shielded evaluation sweep: size x threshold x task x simulator x seed group.
+"""The shielded evaluation sweep: size x quantile x task x simulator x seed group.
 
-A cell is one seed group of one row (simulator, task, mode, size, threshold); mode is
-``"ensemble"`` (threshold none: the ensemble alone), ``"hybrid"`` (the Shield with theta_q and
+A cell is one seed group of one row (simulator, task, mode, size, quantile); mode is
+``"ensemble"`` (quantile none: the ensemble alone), ``"hybrid"`` (the Shield with theta_q and
 the calibrated window / n_peaks) or ``"backup"`` (the backup alone, the baseline). Every row of
 a (simulator, task) uses the same episode seeds, so rows differ only by the controller. Each
 cell's result is written atomically by the worker that ran it, with the hash of everything that
@@ -25,6 +25,7 @@ from ..atomic import write_json
 from ..datasets import file_sha256
 from ..errors import ConfigError
 from ..plugins import get_host
+from ..schema_base import old_spelling
 from ..schemas import Thresholds, validate_model
 from .baselines import ScheduledSwitcher, TriggerPolicy, matched_schedule
 from .components import ComponentSpec, SwitcherSpec
@@ -41,6 +42,7 @@ from .detection import conformal_on_rollouts, run_detection
 from .detection_figures import write_detection_figures
 from .executors import run_tasks
 from .grid import chosen_settings
+from .names import ROW_KEY
 from .outputs import write_detection_outputs, write_figures, write_tables
 from .plan import Plan
 from .runner import BackupPolicy, EnsemblePolicy, ShieldPolicy, run_episodes
@@ -82,7 +84,7 @@ def uncalibrated_rows(cfg: PipelineConfig, thresholds: ThresholdsSource) -> list
     return [
         f"{sim}/{task} M={k} θ{q}"
         for sim in cfg.simulators for task in cfg.tasks for k in cfg.evaluation.sizes
-        for q in cfg.evaluation.thresholds
+        for q in cfg.evaluation.quantiles
         if q != "none" and k >= 2
         and not (thresholds.get((sim, task, k)) is not None and thresholds[(sim, task, k)].exists())
     ] + [
@@ -119,9 +121,7 @@ def random_specs(
             else None
         )
         r["cell_id"] = spec["cell_id"].replace("__hybrid__", "__random__")
-        r["config_hash"] = config_hash(
-            {key: v for key, v in r.items() if key not in ("thresholds", "cell_id", "config_hash")}
-        )
+        r["config_hash"] = spec_hash(r)
         out.append(r)
     return out
 
@@ -142,7 +142,7 @@ def cell_specs(
     plan = plan if plan is not None else Plan.from_config(cfg)
     specs = []
     for tp in plan.tasks:
-        for mode, size, thr in _rows(cfg):
+        for mode, size, q in _rows(cfg):
             needs_th = mode in ("hybrid", "progress")
             th_path = thresholds.get((tp.simulator, tp.task, size)) if needs_th and size else None
             if needs_th and (th_path is None or not th_path.exists()):
@@ -153,17 +153,17 @@ def cell_specs(
                         "size from --sizes)."
                     )
                 continue  # reported by `uncalibrated_rows`
-            row = _row_spec(cfg, plan, tp.simulator, tp.task, mode, size, thr, th_path)
+            row = _row_spec(cfg, plan, tp.simulator, tp.task, mode, size, q, th_path)
             specs += [_group_spec(cfg, row, g) for g in range(cfg.evaluation.n_groups)]
     return specs
 
 
 def _rows(cfg: PipelineConfig) -> list[tuple[str, int | None, float | str | None]]:
-    """The sweep's rows of one (simulator, task): `(mode, size, threshold)`."""
+    """The sweep's rows of one (simulator, task): `(mode, size, quantile)`."""
     ev = cfg.evaluation
     rows: list[tuple[str, int | None, float | str | None]] = []
     for k in ev.sizes:
-        for q in ev.thresholds:
+        for q in ev.quantiles:
             if q == "none":
                 rows.append(("ensemble", k, "none"))
             elif k >= 2:  # one member has zero variance: nothing to threshold
@@ -182,7 +182,7 @@ def _row_spec(
     task: str,
     mode: str,
     size: int | None,
-    thr: float | str | None,
+    q: float | str | None,
     th_path: Path | None,
 ) -> dict[str, Any]:
     """What the groups of one row share (the thresholds file read once per row)."""
@@ -193,7 +193,7 @@ def _row_spec(
         "task": task,
         "mode": mode,
         "size": size,
-        "threshold": thr,
+        "quantile": q,
         "n_envs": ev.n_envs,
         "max_episode_steps": cfg.max_episode_steps,
         "simulator_config": cfg.simulator_config.get(sim, {}),
@@ -226,11 +226,20 @@ def _group_spec(cfg: PipelineConfig, row: dict[str, Any], g: int) -> dict[str, A
         "n_traces": ev.n_traces if g == 0 else 0,
     }
     sim, task, mode, size = row["simulator"], row["task"], row["mode"], row["size"]
-    spec["cell_id"] = f"{sim}__{task}__{mode}__m{size or 0}__{_q_label(row['threshold'])}__g{g}"
-    spec["config_hash"] = config_hash(
-        {key: v for key, v in spec.items() if key not in ("thresholds", "cell_id")}
-    )
+    spec["cell_id"] = f"{sim}__{task}__{mode}__m{size or 0}__{_q_label(row['quantile'])}__g{g}"
+    spec["config_hash"] = spec_hash(spec)
     return spec
+
+
+def spec_hash(spec: dict[str, Any]) -> str:
+    """The `config_hash` that marks a cell's result current: over the spec's keys but its id,
+    its hash and the thresholds file's path (its sha256 is in), with ``quantile`` under its
+    old name ``threshold``: every cell written before the rename was hashed so, and a resumed
+    run must find it (`names`)."""
+    kept = {
+        key: v for key, v in spec.items() if key not in ("thresholds", "cell_id", "config_hash")
+    }
+    return config_hash(old_spelling(kept, *ROW_KEY))
 
 
 def _policy(parts: CellParts, spec: dict[str, Any], backup: Any) -> tuple[Any, Any, Any]:
@@ -263,7 +272,7 @@ def _policy(parts: CellParts, spec: dict[str, Any], backup: Any) -> tuple[Any, A
         switcher,
         backup,
         th,
-        quantile=float(spec["threshold"]) if mode in ("hybrid", "random") else _any_q(th),
+        quantile=float(spec["quantile"]) if mode in ("hybrid", "random") else _any_q(th),
         components=list(spec["components"]),
         # simulated time is not wall time: a wall-clock budget would make a cell's result
         # depend on the machine's load (a rerun must give the same report); a robot's loop
@@ -321,7 +330,7 @@ def run_cell(parts: CellParts, spec: dict[str, Any], out_dir: str) -> dict[str, 
         task=task,
         mode=mode,
         size=spec["size"],
-        threshold=spec["threshold"],
+        quantile=spec["quantile"],
         group=int(spec["group"]),
         seeds=seeds,
         thresholds_sha256=spec["thresholds_sha256"],
@@ -366,15 +375,15 @@ def _stat(values: list[float]) -> Stat:
 def summarise(
     cells: list[CellResult], expected: list[dict[str, Any]], control_dt_s: float = 0.02
 ) -> list[RowSummary]:
-    """One row per (simulator, task, mode, size, threshold), mean +- sd over its groups."""
+    """One row per (simulator, task, mode, size, quantile), mean +- sd over its groups."""
     by_row: dict[tuple[Any, ...], list[CellResult]] = {}
     groups: dict[tuple[Any, ...], list[int]] = {}
     for spec in expected:
-        key = (spec["simulator"], spec["task"], spec["mode"], spec["size"], spec["threshold"])
+        key = (spec["simulator"], spec["task"], spec["mode"], spec["size"], spec["quantile"])
         by_row.setdefault(key, [])
         groups.setdefault(key, []).append(int(spec["group"]))
     for c in cells:
-        by_row[(c.simulator, c.task, c.mode, c.size, c.threshold)].append(c)
+        by_row[(c.simulator, c.task, c.mode, c.size, c.quantile)].append(c)
     rows = []
     for key, cs in by_row.items():
         cs = sorted(cs, key=lambda c: c.group)
@@ -389,7 +398,7 @@ def summarise(
                 task=key[1],
                 mode=key[2],
                 size=key[3],
-                threshold=key[4],
+                quantile=key[4],
                 groups=len(cs),
                 episodes=sum(c.n_episodes for c in cs),
                 success_rate=_stat([mean_of(c.success) for c in cs]),
@@ -544,7 +553,7 @@ def run_sweep(
         simulators=list(cfg.simulators),
         tasks=list(cfg.tasks),
         sizes=list(cfg.evaluation.sizes),
-        thresholds=list(cfg.evaluation.thresholds),
+        quantiles=list(cfg.evaluation.quantiles),
         n_groups=cfg.evaluation.n_groups,
         episodes_per_group=cfg.evaluation.episodes_per_group,
         rows=rows,

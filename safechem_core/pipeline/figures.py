@@ -74,21 +74,21 @@ def density_figure(
 
 
 def sweep_figure(rows: list[Any], task: str, simulator: str, path: str | os.PathLike[str]) -> Path:
-    """Success and violation rate vs threshold, one line per ensemble size."""
+    """Success and violation rate vs quantile, one line per ensemble size."""
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(8, 3))
     mine = [r for r in rows if r.task == task and r.simulator == simulator]
     sizes = sorted({r.size for r in mine if r.size is not None})
     labels = [
         "none",
-        *sorted({str(r.threshold) for r in mine if r.threshold not in (None, "none")}),
+        *sorted({str(r.quantile) for r in mine if r.quantile not in (None, "none")}),
     ]
     for ax, metric, title in (
         (axes[0], "success_rate", "success"),
         (axes[1], "violation_rate", "safety violations"),
     ):
         for k in sizes:
-            by = {str(r.threshold): getattr(r, metric) for r in mine if r.size == k}
+            by = {str(r.quantile): getattr(r, metric) for r in mine if r.size == k}
             x = [i for i, lab in enumerate(labels) if lab in by and by[lab].mean is not None]
             y = [by[labels[i]].mean for i in x]
             e = [by[labels[i]].sd or 0.0 for i in x]

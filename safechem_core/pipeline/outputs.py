@@ -24,11 +24,11 @@ def _row_label(r: RowSummary) -> str:
 
 def paper_tables(report: EvaluationReport) -> dict[str, tuple[list[str], list[list[Any]]]]:
     """The paper's tables: ensemble size (success of 'none'), success and violations by
-    size x threshold per (simulator, task), and every metric per row."""
+    size x quantile per (simulator, task), and every metric per row."""
     out: dict[str, tuple[list[str], list[list[Any]]]] = {}
-    labels = [str(q) if q == "none" else f"θ{float(q):.2f}" for q in report.thresholds]
+    labels = [str(q) if q == "none" else f"θ{float(q):.2f}" for q in report.quantiles]
     index: dict[tuple[Any, ...], RowSummary] = {
-        (r.simulator, r.task, r.mode, r.size, r.threshold): r for r in report.rows
+        (r.simulator, r.task, r.mode, r.size, r.quantile): r for r in report.rows
     }
     for metric, name in (("success_rate", "success"), ("violation_rate", "violations")):
         head = ["size"] + [
@@ -39,7 +39,7 @@ def paper_tables(report: EvaluationReport) -> dict[str, tuple[list[str], list[li
             line: list[Any] = [k]
             for s in report.simulators:
                 for t in report.tasks:
-                    for q in report.thresholds:
+                    for q in report.quantiles:
                         mode = "ensemble" if q == "none" else "hybrid"
                         r = index.get((s, t, mode, k, q))
                         if r is not None:
@@ -70,7 +70,7 @@ def paper_tables(report: EvaluationReport) -> dict[str, tuple[list[str], list[li
         "task",
         "mode",
         "size",
-        "threshold",
+        "quantile",
         "episodes",
         "success %",
         "violation %",
@@ -89,7 +89,7 @@ def paper_tables(report: EvaluationReport) -> dict[str, tuple[list[str], list[li
                 r.task,
                 r.mode,
                 r.size,
-                r.threshold,
+                r.quantile,
                 r.episodes,
                 _pct(r.success_rate),
                 _pct(r.violation_rate),
@@ -114,7 +114,7 @@ def _baseline_lines(
         prog: list[Any] = [f"progress timeout M={k}"]
         for s in report.simulators:
             for t in report.tasks:
-                for i, q in enumerate(report.thresholds):
+                for i, q in enumerate(report.quantiles):
                     r = index.get((s, t, "random", k, q)) if q != "none" else None
                     rnd.append(_pct(getattr(r, metric)) if r else "")
                     p = index.get((s, t, "progress", k, None)) if i == 0 else None
@@ -150,7 +150,7 @@ def write_tables(report: EvaluationReport, out: Path) -> None:
 
 
 def write_figures(report: EvaluationReport, cells: list[CellResult], out: Path) -> None:
-    """Success/violations vs threshold per (simulator, task); sigma2 traces of hybrid cells."""
+    """Success/violations vs quantile per (simulator, task); sigma2 traces of hybrid cells."""
     from .figures import sweep_figure, trace_figure
 
     for s in report.simulators:
@@ -160,7 +160,7 @@ def write_figures(report: EvaluationReport, cells: list[CellResult], out: Path) 
         if c.mode == "hybrid" and c.traces and c.size == max(report.sizes):
             trace_figure(
                 c.traces,
-                f"{c.simulator}/{c.task} M={c.size} θ{c.threshold}",
+                f"{c.simulator}/{c.task} M={c.size} θ{c.quantile}",
                 out / f"traces__{c.cell_id}.png",
             )
 
@@ -191,7 +191,7 @@ def detection_table(report: EvaluationReport) -> tuple[list[str], list[list[Any]
         body.append(
             [
                 m.simulator, m.task, m.size, m.detector + (f" [{cal}]" if cal else ""),
-                "--" if m.threshold is None else f"{m.threshold:.2f}",
+                "--" if m.quantile is None else f"{m.quantile:.2f}",
                 f"{m.n_test} ({m.n_failed}/{m.n_success})", auc,
                 _rate(m.tpr_at_fpr05), _rate(m.tpr_at_fpr10), _rate(m.tpr, m.tpr_ci),
                 _rate(m.fpr, m.fpr_ci), m.precision, m.f1, m.f1_fire_always, m.calibration_f1,
@@ -216,7 +216,7 @@ def trigger_table(report: EvaluationReport) -> tuple[list[str], list[list[Any]]]
         )
         body.append(
             [
-                c.simulator, c.task, c.size, f"{c.threshold:.2f}", c.n_episodes,
+                c.simulator, c.task, c.size, f"{c.quantile:.2f}", c.n_episodes,
                 _rate(c.shield_success), _rate(c.random_success), diff,
                 _rate(c.shield_violation), _rate(c.random_violation),
                 f"{100 * c.shield_intervention:.0f} / {100 * c.random_intervention:.0f}",

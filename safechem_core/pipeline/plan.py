@@ -29,7 +29,7 @@ from ..datasets import file_sha256
 from ..errors import ConfigError
 from . import components
 from .components import ComponentSpec, SwitcherSpec
-from .config import PipelineConfig, config_hash
+from .config import PipelineConfig, config_hash, pipeline_hash
 
 if TYPE_CHECKING:
     from .run_dir import RunDir
@@ -103,7 +103,7 @@ class Plan:
     Attributes:
         config: the config it was made from (counts, seeds, executor settings: read as they
             are, nothing there needs resolving).
-        config_hash: `config_hash` of the config (the manifest's), which `RunDir.plan` keys
+        config_hash: `pipeline_hash` of the config (the manifest's), which `RunDir.plan` keys
             its cached plan by.
         tasks: per (simulator, task), in the config's order (simulators outer).
         switcher: the configured switcher.
@@ -130,7 +130,7 @@ class Plan:
         files = input_files(cfg)
         return cls(
             config=cfg,
-            config_hash=config_hash(cfg.model_dump(mode="json")),
+            config_hash=pipeline_hash(cfg),
             tasks=tasks,
             switcher=components.switcher_spec(cfg),
             inputs={str(p): file_sha256(p) for p in files} if run is not None else {},

@@ -35,7 +35,8 @@ from ..atomic import check_writable_dir, clean_stale_temps, write_json, write_te
 from ..datasets import file_sha256
 from ..errors import ConfigError
 from ..schemas import load_model, validate_model
-from .config import PipelineConfig, RunManifest, StageRecord, config_hash
+from .config import PipelineConfig, RunManifest, StageRecord, pipeline_hash
+from .names import current_names
 from .plan import Plan
 
 LOCK_NAME = ".lock"
@@ -251,7 +252,8 @@ class RunDir:
         new = cfg.model_dump(mode="json")
         if self.config_path.exists():
             try:
-                old = json.loads(self.config_path.read_text(encoding="utf-8"))
+                # a config.json written before a rename is the same settings under old names
+                old = current_names(json.loads(self.config_path.read_text(encoding="utf-8")))
             except (OSError, ValueError):
                 old = None
             if old != new:
@@ -283,7 +285,7 @@ class RunDir:
         """The plan of `cfg` for this run, resolved once and then kept for as long as this
         object lives (one command), by the config's hash: a changed config is planned again.
         `write_config` records the plan of the config it stores as ``plan.json``."""
-        h = config_hash(cfg.model_dump(mode="json"))
+        h = pipeline_hash(cfg)
         if h not in self._plans:
             self._plans[h] = Plan.from_config(cfg, self)
         return self._plans[h]

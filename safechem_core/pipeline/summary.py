@@ -34,7 +34,7 @@ def trigger_comparisons(cells: list[CellResult]) -> list[TriggerComparison]:
     by_key: dict[tuple[Any, ...], dict[str, list[CellResult]]] = {}
     for c in cells:
         if c.mode in ("hybrid", "random"):
-            key = (c.simulator, c.task, c.size, c.threshold)
+            key = (c.simulator, c.task, c.size, c.quantile)
             by_key.setdefault(key, {"hybrid": [], "random": []})[c.mode].append(c)
     out = []
     for (sim, task, size, q), pair in sorted(by_key.items(), key=str):
@@ -73,7 +73,7 @@ def trigger_comparisons(cells: list[CellResult]) -> list[TriggerComparison]:
                 simulator=str(sim),
                 task=str(task),
                 size=int(size or 0),
-                threshold=float(q),
+                quantile=float(q),
                 n_episodes=len(rows),
                 shield_success=float(a[:, 0].mean()),
                 random_success=float(a[:, 1].mean()),
@@ -107,7 +107,7 @@ def headline(comparisons: list[TriggerComparison]) -> str:
         f"The shield beats the random trigger matched to its intervention rate in "
         f"{len(better)} of {len(comparisons)} hybrid rows (success difference's 95 % interval "
         f"above zero); the largest difference is {best.simulator}/{best.task} M={best.size} "
-        f"θ{best.threshold:.2f}: {_pts(best.success_diff)} points{ci_txt} "
+        f"θ{best.quantile:.2f}: {_pts(best.success_diff)} points{ci_txt} "
         f"({100 * best.shield_success:.1f} % vs {100 * best.random_success:.1f} %, "
         f"interventions {100 * best.shield_intervention:.0f} % vs "
         f"{100 * best.random_intervention:.0f} %, n = {best.n_episodes})."
@@ -147,7 +147,7 @@ def detector_checks(detection: list[DetectorMetrics], grid_q: float) -> list[Rep
     """False alarms, AUROC and the fire-always margin of each shipped detector at θ_grid."""
     out = []
     for m in detection:
-        if not (m.shipped and m.threshold == grid_q):
+        if not (m.shipped and m.quantile == grid_q):
             continue
         where = f"{m.simulator}/{m.task} M={m.size} θ{grid_q:.2f}"
         if m.fpr is not None:
@@ -208,7 +208,7 @@ def outcome_checks(
     for r in rows:
         if r.mode != "hybrid" or r.intervention_rate.mean is None:
             continue
-        where = f"{r.simulator}/{r.task} M={r.size} θ{float(r.threshold or 0):.2f}"
+        where = f"{r.simulator}/{r.task} M={r.size} θ{float(r.quantile or 0):.2f}"
         iv = r.intervention_rate.mean
         out.append(
             ReportWarning(
@@ -238,7 +238,7 @@ def outcome_checks(
             ReportWarning(
                 code="random-trigger",
                 ok=c.verdict == "better",
-                where=f"{c.simulator}/{c.task} M={c.size} θ{c.threshold:.2f}",
+                where=f"{c.simulator}/{c.task} M={c.size} θ{c.quantile:.2f}",
                 message=f"shield vs matched random trigger: {_pts(c.success_diff)} points "
                 + (f"[{_pts(ci[0])}, {_pts(ci[1])}] " if ci else "")
                 + f"success ({c.verdict}; interventions {100 * c.shield_intervention:.0f} % vs "

@@ -9,7 +9,7 @@ import pytest
 from safechem_core.cli import main
 
 SMALL = ["--rollout-episodes", "30", "--groups", "1", "--episodes", "6", "--n-envs", "6",
-         "--thresholds", "none,0.9", "--no-progress"]  # fmt: skip
+         "--quantiles", "none,0.9", "--no-progress"]  # fmt: skip
 
 pytestmark = pytest.mark.slow  # each test runs the demo or a calibration grid
 

@@ -24,7 +24,7 @@ def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
         "6",
         "--n-envs",
         "4",
-        "--thresholds",
+        "--quantiles",
         "none,0.9",
         "--no-progress",
     ]
@@ -77,7 +77,7 @@ def test_demo_twice_with_the_same_seeds_gives_identical_reports(tmp_path) -> Non
         "2",
         "--episodes",
         "5",
-        "--thresholds",
+        "--quantiles",
         "none,0.95",
         "--no-progress",
     ]

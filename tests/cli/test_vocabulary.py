@@ -23,7 +23,7 @@ from safechem_core.errors import ConfigError
 from safechem_core.plugins import PluginHost, set_host
 
 SMALL = ["--rollout-episodes", "20", "--groups", "1", "--episodes", "4", "--n-envs", "4",
-         "--thresholds", "none,0.9", "--no-progress"]  # fmt: skip
+         "--quantiles", "none,0.9", "--no-progress"]  # fmt: skip
 
 
 def _subparsers() -> dict[str, argparse.ArgumentParser]:

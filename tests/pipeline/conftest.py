@@ -19,7 +19,7 @@ def _small_config(**executor: Any) -> PipelineConfig:
             "grid": {"windows": [10], "n_peaks": [2, 4, 8]},
             "evaluation": {
                 "sizes": [1, 4],
-                "thresholds": ["none", 0.9, 0.99],
+                "quantiles": ["none", 0.9, 0.99],
                 "n_groups": 2,
                 "episodes_per_group": 8,
                 "n_envs": 4,

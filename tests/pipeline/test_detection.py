@@ -43,7 +43,7 @@ def test_metrics_equal_a_plain_recomputation_from_the_raw_arrays(swept) -> None:
     th = Thresholds.load(run.thresholds("toy", "toy", 4))
     shipped = [
         m for m in report.detection
-        if m.threshold == 0.9 and m.detector.startswith("peak-window")
+        if m.quantile == 0.9 and m.detector.startswith("peak-window")
         and "burn_in" not in m.settings and m.calibrator == "kde"
     ]  # fmt: skip
     assert len(shipped) == 1
@@ -75,7 +75,7 @@ def test_the_hybrid_switches_where_the_offline_replay_first_fires(swept) -> None
     # on the same seed the ensemble alone and the shield act alike until the switch, so the
     # replay over the ensemble-alone episode must fire exactly where the shield switched
     _, cfg, report, ev = swept
-    m = next(x for x in report.detection if x.threshold == 0.9 and x.detector.startswith("peak"))
+    m = next(x for x in report.detection if x.quantile == 0.9 and x.detector.startswith("peak"))
     seeds = []
     for g in range(cfg.evaluation.n_groups):
         seeds += json.loads(
@@ -103,7 +103,7 @@ def test_random_trigger_matches_the_shields_interventions(tmp_path, host, small_
         assert abs(c.random_intervention - c.shield_intervention) <= 3 * sd
         # the random trigger cannot know which episodes fail: on the toy it must do worse
         assert c.verdict == "better" and c.success_diff > 0
-    rows = {(r.mode, r.threshold) for r in report.rows}
+    rows = {(r.mode, r.quantile) for r in report.rows}
     assert ("random", 0.9) in rows and ("random", 0.99) in rows
     assert report.headline.startswith("The shield beats the random trigger")
 
@@ -115,7 +115,7 @@ def _run(tmp_path, risk: float, name: str) -> list:
             "rollouts": {"n_episodes": 50, "n_envs": 10},
             "nominal": {"min_success": 2},
             "grid": {"windows": [10], "n_peaks": [2, 4, 8]},
-            "evaluation": {"sizes": [4], "thresholds": ["none", 0.9], "n_groups": 1,
+            "evaluation": {"sizes": [4], "quantiles": ["none", 0.9], "n_groups": 1,
                            "episodes_per_group": 30, "n_envs": 10, "n_traces": 0},
         }
     )  # fmt: skip
@@ -154,7 +154,7 @@ def test_the_combined_detector_states_how_false_alarms_compose(swept) -> None:
     _, _, report, _ = swept
     combo = [m for m in report.detection if m.detector.startswith("any-of(")]
     progress = next(m for m in report.detection if m.detector == "progress")
-    peak = next(m for m in report.detection if m.threshold == 0.9 and m.detector.startswith("peak"))
+    peak = next(m for m in report.detection if m.quantile == 0.9 and m.detector.startswith("peak"))
     assert len(combo) == 1 and combo[0].statement and "union bound" in combo[0].statement
     # it fires wherever either child fires (the same episodes, replayed together)
     either = [
@@ -175,7 +175,7 @@ def test_conformal_thresholds_and_the_progress_switcher_run_through_the_pipeline
             "quantiles": [0.9],
             "grid": {"windows": [10], "n_peaks": [2, 4], "quantile": 0.9},
             "rollouts": {"n_episodes": 60, "n_envs": 10},
-            "evaluation": {"sizes": [4], "thresholds": ["none", 0.9], "n_groups": 1,
+            "evaluation": {"sizes": [4], "quantiles": ["none", 0.9], "n_groups": 1,
                            "episodes_per_group": 10, "n_envs": 10, "n_traces": 0},
         }
     )  # fmt: skip

@@ -32,7 +32,7 @@ def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(calibrated, tmp
         assert (tmp_path / "a" / "tables" / f"{name}.md").read_text() == (
             tmp_path / "b" / "tables" / f"{name}.md"
         ).read_text()
-    rows = {(r.mode, r.size, r.threshold): r for r in a.rows}
+    rows = {(r.mode, r.size, r.quantile): r for r in a.rows}
     assert ("backup", None, None) in rows and ("hybrid", 1, 0.9) not in rows
     alone = rows[("ensemble", 4, "none")]
     assert alone.violation_rate.mean > 0  # the toy ensemble does drop things
@@ -95,7 +95,7 @@ def test_a_killed_worker_is_resumed_or_reported(host, tmp_path, retries, small_c
                 "estimator": {"name": "crash-once", "config": {"marker": str(tmp_path / "m")}},
                 "evaluation": {
                     "sizes": [2],
-                    "thresholds": ["none"],
+                    "quantiles": ["none"],
                     "n_groups": 3,
                     "episodes_per_group": 3,
                     "n_envs": 2,

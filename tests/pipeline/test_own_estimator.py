@@ -25,7 +25,7 @@ def test_an_estimator_by_import_path_runs_the_sweep(tmp_path, host) -> None:
     cfg = PipelineConfig.model_validate(
         {
             "estimator": {"name": f"{__name__}:MyEstimator", "config": {"risk": 0.5}},
-            "evaluation": {"sizes": [1, 3], "thresholds": ["none"], "n_groups": 1,
+            "evaluation": {"sizes": [1, 3], "quantiles": ["none"], "n_groups": 1,
                            "episodes_per_group": 6, "n_envs": 3, "n_traces": 0},
         }
     )  # fmt: skip

@@ -45,7 +45,7 @@ PINNED_CELLS = {
 
 DEMO_FLAGS = [
     "--rollout-episodes", "30", "--groups", "2", "--episodes", "6", "--n-envs", "4",
-    "--thresholds", "none,0.9", "--no-progress",
+    "--quantiles", "none,0.9", "--no-progress",
 ]  # fmt: skip
 
 

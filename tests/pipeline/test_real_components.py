@@ -35,7 +35,7 @@ def test_demo_runs_end_to_end_on_the_real_components(tmp_path) -> None:
         "4",
         "--sizes",
         "1,2",
-        "--thresholds",
+        "--quantiles",
         "none,0.9",
         "--groups",
         "1",

@@ -125,7 +125,7 @@ CONFIG = {
     "grid": {"values": {"streak": [1, 3, 6]}},
     "components": [0, 1, 2, 3, 4, 5, 6],
     "rollouts": {"n_episodes": 30, "n_envs": 10},
-    "evaluation": {"sizes": [5], "thresholds": ["none", 0.9], "n_groups": 1,
+    "evaluation": {"sizes": [5], "quantiles": ["none", 0.9], "n_groups": 1,
                    "episodes_per_group": 10, "n_envs": 10, "n_traces": 0},
 }  # fmt: skip
 

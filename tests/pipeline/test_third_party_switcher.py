@@ -71,7 +71,7 @@ def test_the_grid_searches_exactly_the_settings_a_switcher_declares(tmp_path) ->
             "switcher": {"name": "at-once", "config": {"latch": True}},
             "grid": {"values": {"n_over": [1, 3, 5]}, "min_components": 3},
             "rollouts": {"n_episodes": 40, "n_envs": 10},
-            "evaluation": {"sizes": [4], "thresholds": ["none", 0.9], "n_groups": 1,
+            "evaluation": {"sizes": [4], "quantiles": ["none", 0.9], "n_groups": 1,
                            "episodes_per_group": 10, "n_envs": 10, "n_traces": 0},
         }
     )  # fmt: skip
