@@ -6,12 +6,16 @@ controller's, ``act(state, obs, mask)``, the other way round); the old name warn
 `schema_base`; every name it had is still importable from it. ``checkpoint_hash`` (never a
 bare hash: the estimator's identity key) is now ``estimator_key`` on estimators, thresholds,
 calibration reports, rollouts files, the calibrators' third argument and the `calibrate` CLI;
-old files load and keep their binding, old code and flags work and warn.
+old files load and keep their binding, old code and flags work and warn. The pipeline records'
+``threshold`` (a quantile level) is now ``quantile`` and the sweep's ``thresholds``
+``quantiles`` (``evaluation.quantiles``, ``--quantiles``): the committed runs made before
+load, validate and keep their hashes; the old attributes, flag and ``--set`` path warn.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import warnings
 from pathlib import Path
 from typing import Any
@@ -26,9 +30,19 @@ from safechem_core import schema_base, schemas, thresholds
 from safechem_core.calibration import KdeCalibrator
 from safechem_core.calibration.rollouts import load_rollout_variances
 from safechem_core.cli import build_parser, main
+from safechem_core.cli.common import resolve_aliases
+from safechem_core.cli.config_flags import config_from_args
 from safechem_core.errors import CheckpointError, ConfigError
 from safechem_core.interfaces import estimator_key_of
-from safechem_core.pipeline.config import CalibrationReport, PipelineConfig
+from safechem_core.pipeline.config import (
+    CalibrationReport,
+    CellResult,
+    ComparisonReport,
+    EvaluationReport,
+    PipelineConfig,
+    RowSummary,
+    pipeline_hash,
+)
 from safechem_core.pipeline.rollouts import collect_rollouts, load_rollouts
 from safechem_core.pipeline.runner import BackupPolicy, EpisodeResult, StepOut, run_episodes
 from safechem_core.schemas import Thresholds
@@ -320,3 +334,125 @@ def test_calibrate_checkpoint_hash_still_works_hidden_and_warns(
     assert "--estimator-key" in shown and "--checkpoint-hash" not in shown
     argv = ["calibrate", str(src), "--out", str(tmp_path / "x.json"), "--estimator-key", "abc"]
     assert main([*argv, "--checkpoint-hash", "other"]) == 2  # the two spellings disagree
+
+
+# --------------------------------------------------------------------------------------------
+# threshold -> quantile (the pipeline records), thresholds -> quantiles (the sweep's list)
+
+#: a committed run made before the rename (config.json, cells/, report.json, manifest.json)
+OLD_RUN = Path(__file__).resolve().parents[1] / "docs" / "results" / "cpu_recipe_9k"
+ROW_RENAMED = r"\.threshold is deprecated: it is now called quantile"
+
+
+def _old_json(path: Path, key: str) -> Any:
+    """A committed file, checked to hold `key`, a name from before the rename."""
+    text = path.read_text(encoding="utf-8")
+    assert f'"{key}":' in text
+    return json.loads(text)
+
+
+def test_the_committed_runs_written_before_the_rename_load_and_validate() -> None:
+    run = OLD_RUN / "pick_place_pipeline"
+    cfg = schemas.load_model(PipelineConfig, run / "config.json")
+    assert cfg.evaluation.quantiles == ["none", 0.95]
+    report = schemas.load_model(EvaluationReport, run / "report.json")
+    assert report.quantiles == ["none", 0.95]
+    assert {r.quantile for r in report.rows} == {"none", 0.95, None}
+    assert {m.quantile for m in report.detection} >= {0.95, None}
+    assert [t.quantile for t in report.triggers] == [0.95]
+    cells = sorted((run / "cells").glob("*.json"))
+    assert len(cells) == 15
+    for path in cells:
+        cell = schemas.load_model(CellResult, path)
+        assert cell.quantile == (0.95 if cell.mode in ("hybrid", "random") else _none(cell.mode))
+    comparison = OLD_RUN.parent / "cpu_run" / "compare" / "comparison.json"
+    for name, path, key in (
+        ("PipelineConfig", run / "config.json", "thresholds"),
+        ("EvaluationReport", run / "report.json", "thresholds"),
+        ("CellResult", cells[0], "threshold"),
+        ("ComparisonReport", comparison, "threshold"),
+    ):
+        schema = json.loads((SCHEMAS / f"{name}.json").read_text())
+        jsonschema.validate(_old_json(path, key), schema)
+    assert schemas.load_model(ComparisonReport, comparison).rows[0].quantile == "none"
+
+
+def _none(mode: str) -> str | None:
+    return "none" if mode == "ensemble" else None
+
+
+@pytest.mark.parametrize(
+    "run", ["pick_place_pipeline", "lift_pipeline", "insertion_pipeline", "pybullet_lift_pipeline"]
+)
+def test_a_committed_run_keeps_the_config_hash_its_manifest_recorded(run: str) -> None:
+    """The manifest and the plan key a run by the config's hash: computed from the old
+    spelling, a run made before the rename is still current."""
+    cfg = schemas.load_model(PipelineConfig, OLD_RUN / run / "config.json")
+    manifest = json.loads((OLD_RUN / run / "manifest.json").read_text(encoding="utf-8"))
+    assert pipeline_hash(cfg) == manifest["config_hash"]
+
+
+def test_the_old_names_read_the_new_ones_with_a_deprecation_warning() -> None:
+    report = schemas.load_model(EvaluationReport, OLD_RUN / "pick_place_pipeline" / "report.json")
+    comparison = schemas.load_model(
+        ComparisonReport, OLD_RUN.parent / "cpu_run" / "compare" / "comparison.json"
+    )
+    records = [report.rows[0], report.detection[0], report.triggers[0], comparison.rows[0]]
+    for record in records:
+        with pytest.warns(DeprecationWarning, match=type(record).__name__ + ROW_RENAMED):
+            assert record.threshold == record.quantile
+    for listing in (report, PipelineConfig().evaluation):
+        with pytest.warns(DeprecationWarning, match=r"\.thresholds is deprecated: .* quantiles"):
+            assert listing.thresholds == listing.quantiles
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the new names, and loading old files, do not warn
+        assert report.rows[0].quantile == "none"
+        row = RowSummary.model_validate(report.rows[0].model_dump(mode="json"))
+    assert "threshold" not in row.model_dump() and row.quantile == "none"
+
+
+def test_both_spellings_that_disagree_are_an_error() -> None:
+    with pytest.raises(ConfigError, match=r"quantiles .* and thresholds .* disagree"):
+        schemas.validate_model(
+            PipelineConfig, {"evaluation": {"thresholds": ["none"], "quantiles": [0.9]}}
+        )
+    same = {"evaluation": {"thresholds": ["none", 0.9], "quantiles": ["none", 0.9]}}
+    assert schemas.validate_model(PipelineConfig, same).evaluation.quantiles == ["none", 0.9]
+
+
+@pytest.mark.parametrize("command", ["demo", "rollouts", "evaluate", "compare"])
+def test_the_old_quantiles_flag_still_works_hidden_and_warns(
+    command: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    argv = {"demo": [], "rollouts": ["--out", "r"], "evaluate": ["r"], "compare": ["r"]}[command]
+    argv = [*argv, "--source", "mujoco", "--sims", "pybullet"] if command == "compare" else argv
+    args = build_parser().parse_args([command, *argv, "--thresholds", "none,0.9"])
+    with caplog.at_level(logging.WARNING, logger="safechem"):
+        resolve_aliases(args)
+    assert args.quantiles == "none,0.9"
+    (record,) = [r for r in caplog.records if "deprecated" in r.getMessage()]
+    assert record.getMessage().startswith("--thresholds is deprecated; use --quantiles")
+    sub = build_parser()._subparsers._group_actions[0].choices[command]  # type: ignore[union-attr]
+    shown = sub.format_help()
+    assert "--quantiles" in shown and "--thresholds" not in shown
+
+
+def test_the_old_config_key_and_set_path_still_set_the_quantiles(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps({"evaluation": {"sizes": [4], "thresholds": ["none", 0.9]}}))
+    args = build_parser().parse_args(["rollouts", "--out", "r", "--config", str(old)])
+    assert config_from_args(args).evaluation.quantiles == ["none", 0.9]
+    args.quantiles = "none,0.99"  # a flag overrides the file's value under its old name
+    assert config_from_args(args).evaluation.quantiles == ["none", 0.99]
+    args = build_parser().parse_args(
+        ["rollouts", "--out", "r", "--set", 'evaluation.thresholds=["none", 0.99]']
+    )
+    with caplog.at_level(logging.WARNING, logger="safechem"):
+        cfg = config_from_args(args, PipelineConfig())  # over a config that has the new key
+    assert cfg.evaluation.quantiles == ["none", 0.99]
+    (record,) = [r for r in caplog.records if "deprecated" in r.getMessage()]
+    assert "--set evaluation.thresholds is deprecated; use --set evaluation.quantiles" in (
+        record.getMessage()
+    )
