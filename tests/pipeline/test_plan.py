@@ -14,6 +14,7 @@ from safechem_core.cli import main
 from safechem_core.pipeline import components, evaluate
 from safechem_core.pipeline.config import ComponentRef, config_hash
 from safechem_core.pipeline.evaluate import cell_specs
+from safechem_core.pipeline.names import legacy_names
 from safechem_core.pipeline.plan import Plan
 from safechem_core.pipeline.rollouts import rollouts_hash
 from safechem_core.pipeline.run_dir import RunDir
@@ -110,6 +111,63 @@ def test_a_run_made_before_the_key_rename_resumes_with_nothing_recomputed(
     assert '"estimator_key"' in sp.files().thresholds.read_text(encoding="utf-8")
 
 
+def _old(record: Any) -> Any:
+    """`record` (a JSON value) with the quantile keys under their names before the rename."""
+    if isinstance(record, list):
+        return [_old(x) for x in record]
+    if not isinstance(record, dict):
+        return record
+    names = {"quantile": "threshold"}
+    if "n_groups" in record:  # the sweep's settings or report: their list was `thresholds`
+        names["quantiles"] = "thresholds"
+    return {names.get(k, k): _old(v) for k, v in record.items()}
+
+
+def _as_written_before_the_quantile_rename(run: RunDir) -> None:
+    """The run's config.json, cells and report as versions before ``threshold`` (a quantile)
+    was renamed ``quantile`` wrote them: the same records, the keys under their old names."""
+    config = json.loads(run.config_path.read_text(encoding="utf-8"))
+    write_json(run.config_path, {**config, "evaluation": _old(config["evaluation"])})
+    for path in [*(run.evaluation / "cells").glob("*.json"), run.evaluation / "report.json"]:
+        if not path.name.endswith("traces.json"):  # traces hold no quantile
+            write_json(path, _old(json.loads(path.read_text(encoding="utf-8"))))
+
+
+@pytest.mark.slow  # a toy end-to-end run and its resume: ~25 s
+def test_a_run_made_before_the_quantile_rename_resumes_with_nothing_recomputed(
+    calibrated, monkeypatch
+) -> None:
+    """Every cell's config_hash (and the matched random trigger's draw) was computed with the
+    quantile under its old name `threshold`, and the manifest's config hash with
+    `evaluation.thresholds`: a run made before the rename finds all its work current (that the
+    hashes are the old code's: `PINNED_CELLS` above, and the committed runs' manifests in
+    tests/test_renamed_names.py)."""
+    run, cfg = calibrated
+    first = stage_evaluate(run, cfg)
+    manifest = run.manifest().config_hash
+    _as_written_before_the_quantile_rename(run)
+    assert '"thresholds"' in run.config_path.read_text(encoding="utf-8")
+    cells = sorted(p for p in (run.evaluation / "cells").glob("*.json") if "traces" not in p.name)
+    assert any("__random__" in p.name for p in cells) and any("__hybrid__" in p.name for p in cells)
+    assert all('"threshold":' in p.read_text(encoding="utf-8") for p in cells)
+
+    old = run.config()  # the old config.json, as the CLI reads it to resume
+    assert old == cfg
+    notes: list[str] = []
+    run.write_config(old, say=notes.append)  # resuming rewrites it under the new names
+    assert notes == [] and not (run.root / "config.previous.json").exists()
+    assert run.manifest().config_hash == manifest  # the manifest is kept, not started afresh
+
+    def no_cell_runs(tasks: list[Any], *args: Any, **kw: Any) -> list[Any]:
+        assert tasks == [], f"recomputed: {[t[0] for t in tasks]}"
+        return []
+
+    monkeypatch.setattr(evaluate, "run_tasks", no_cell_runs)
+    again = stage_evaluate(run, old)
+    assert again.missing_cells == [] and again.config_hash == first.config_hash
+    assert again.model_dump() == first.model_dump()  # the same rows, read from the old cells
+
+
 def test_the_plan_resolves_each_entry_once(host, small_config, monkeypatch) -> None:
     calls: dict[str, int] = {}
     for name in ("size_field", "estimator_config", "backup_spec"):
@@ -181,7 +239,8 @@ def test_plan_json_records_the_run_and_a_resumed_run_is_identical(tmp_path, host
     plan = json.loads((root / "plan.json").read_text())
     manifest = json.loads((root / "manifest.json").read_text())
     cfg = json.loads((root / "config.json").read_text())
-    assert plan["config_hash"] == manifest["config_hash"] == config_hash(cfg)
+    # the hash of config.json as it was written before evaluation.thresholds was renamed
+    assert plan["config_hash"] == manifest["config_hash"] == config_hash(legacy_names(cfg))
     assert plan["inputs"] == manifest["inputs"]
     (entry,) = plan["tasks"]
     sizes = {s["size"]: s for s in entry["sizes"]}
