@@ -5,7 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 
-from safechem_core.pipeline.config import ComponentRef, PipelineConfig, config_hash
+from safechem_core.pipeline.config import ComponentRef, PipelineConfig, pipeline_hash
 from safechem_core.pipeline.run_dir import RunDir
 from safechem_core.pipeline.stages import input_files
 
@@ -26,7 +26,7 @@ def test_manifest_records_config_versions_inputs_and_artifacts(tmp_path) -> None
     art.write_text("x")
     run.record_stage("rollouts", [art], 1.5, inputs=input_files(cfg))
     man = json.loads(run.manifest_path.read_text())
-    assert man["config_hash"] == config_hash(cfg.model_dump(mode="json"))
+    assert man["config_hash"] == pipeline_hash(cfg)  # the config hashed under its old names
     assert man["versions"]["numpy"] and "ray" in man["versions"]
     assert man["inputs"][str(ckpt)] == hashlib.sha256(b"weights").hexdigest()
     assert man["stages"]["rollouts"]["artifacts"] == {"a.txt": hashlib.sha256(b"x").hexdigest()}
