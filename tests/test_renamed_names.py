@@ -429,7 +429,7 @@ def test_the_old_quantiles_flag_still_works_hidden_and_warns(
     args = build_parser().parse_args([command, *argv, "--thresholds", "none,0.9"])
     with caplog.at_level(logging.WARNING, logger="safechem"):
         resolve_aliases(args)
-    assert args.quantiles == "none,0.9"
+    assert args.sweep_quantiles == "none,0.9"
     (record,) = [r for r in caplog.records if "deprecated" in r.getMessage()]
     assert record.getMessage().startswith("--thresholds is deprecated; use --quantiles")
     sub = build_parser()._subparsers._group_actions[0].choices[command]  # type: ignore[union-attr]
@@ -444,7 +444,7 @@ def test_the_old_config_key_and_set_path_still_set_the_quantiles(
     old.write_text(json.dumps({"evaluation": {"sizes": [4], "thresholds": ["none", 0.9]}}))
     args = build_parser().parse_args(["rollouts", "--out", "r", "--config", str(old)])
     assert config_from_args(args).evaluation.quantiles == ["none", 0.9]
-    args.quantiles = "none,0.99"  # a flag overrides the file's value under its old name
+    args.sweep_quantiles = "none,0.99"  # a flag overrides the file's value under its old name
     assert config_from_args(args).evaluation.quantiles == ["none", 0.99]
     args = build_parser().parse_args(
         ["rollouts", "--out", "r", "--set", 'evaluation.thresholds=["none", 0.99]']

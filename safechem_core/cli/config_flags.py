@@ -189,13 +189,16 @@ def add_config_flags(p: argparse.ArgumentParser, *, components: bool = True) -> 
             help=f"first rollout seed {_default('rollouts.seed')}",
         )
     g.add_argument("--sizes", default=None, help=f"ensemble sizes {_default('evaluation.sizes')}")
+    # its own dest: `calibrate`'s --quantiles (the levels to calibrate) reaches config_from_args
     g.add_argument(
         "--quantiles",
+        dest="sweep_quantiles",
+        metavar="QUANTILES",
         default=None,
         help=f"the sweep's quantiles q (rows at θ_q), or none {_default('evaluation.quantiles')}",
     )
     # renamed: the values are quantile levels, not thresholds (those are the θ they select)
-    add_alias(p, "--thresholds", "--quantiles", "quantiles", help=argparse.SUPPRESS)
+    add_alias(p, "--thresholds", "--quantiles", "sweep_quantiles", help=argparse.SUPPRESS)
     g.add_argument(
         "--groups",
         type=int,
@@ -317,8 +320,8 @@ def _apply_count_flags(data: dict[str, Any], args: argparse.Namespace) -> None:
         ro["n_envs"] = ev["n_envs"] = args.n_envs
     if get("sizes"):
         ev["sizes"] = _ints(args.sizes, "--sizes")
-    if get("quantiles"):
-        ev["quantiles"] = [v if v == "none" else float(v) for v in _csv(args.quantiles)]
+    if get("sweep_quantiles"):
+        ev["quantiles"] = [v if v == "none" else float(v) for v in _csv(args.sweep_quantiles)]
     if ex.get("kind") == "ray" and get("address") and ex.get("workers") is None:
         ex["workers"] = 0
 

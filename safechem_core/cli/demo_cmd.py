@@ -63,6 +63,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--sizes", default=None, help="sweep sizes (demo: 1,5)")
     p.add_argument(
         "--quantiles",
+        dest="sweep_quantiles",
+        metavar="QUANTILES",
         default=None,
         help="the sweep's quantiles q (rows at θ_q), or none (demo: none,0.9,0.95,0.99)",
     )
@@ -83,7 +85,7 @@ def add_parser(sub: Any) -> None:
     add_alias(p, "--sim", "--sims", "sims")
     add_alias(p, "--rollouts", "--rollout-episodes", "rollout_episodes", type=int)
     # renamed: the values are quantile levels, not thresholds (those are the θ they select)
-    add_alias(p, "--thresholds", "--quantiles", "quantiles", help=argparse.SUPPRESS)
+    add_alias(p, "--thresholds", "--quantiles", "sweep_quantiles", help=argparse.SUPPRESS)
     p.set_defaults(func=run)
 
 
@@ -149,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     ns = argparse.Namespace(
         rollout_episodes=args.rollout_episodes,
         sizes=args.sizes,
-        quantiles=args.quantiles,
+        sweep_quantiles=args.sweep_quantiles,
         groups=args.groups,
         episodes=args.episodes,
         n_envs=args.n_envs,

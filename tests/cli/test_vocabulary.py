@@ -80,8 +80,8 @@ ALIASES = [
     (["export", "--format", "lerobot", "a.hdf5", "out"], "--task", "pick", "task_text",
      "--task-text"),
     (["calibrate", "ro.npz"], "--checkpoint-hash", "abc", "estimator_key", "--estimator-key"),
-    (["demo"], "--thresholds", "none,0.9", "quantiles", "--quantiles"),
-    (["evaluate", "run"], "--thresholds", "0.95", "quantiles", "--quantiles"),
+    (["demo"], "--thresholds", "none,0.9", "sweep_quantiles", "--quantiles"),
+    (["evaluate", "run"], "--thresholds", "0.95", "sweep_quantiles", "--quantiles"),
 ]  # fmt: skip
 
 
