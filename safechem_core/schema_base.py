@@ -90,15 +90,16 @@ class RenamedField(StrictModel):
         old, new = cls.RENAMED
         return renamed_key(data, old, new, cls.__name__) if old else data
 
-    def _old_name(self) -> Any:
+    def _renamed_note(self) -> str:
         old, new = self.RENAMED
-        warnings.warn(
+        return (
             f"{type(self).__name__}.{old} is deprecated: it is now called {new} (same value). "
-            f"Fix: read {new}.",
-            DeprecationWarning,
-            stacklevel=3,
+            f"Fix: read {new}."
         )
-        return getattr(self, new)
+
+    def _old_name(self) -> Any:
+        warnings.warn(self._renamed_note(), DeprecationWarning, stacklevel=3)
+        return getattr(self, self.RENAMED[1])
 
 
 def load_model(model: type[StrictModel], path: str | Path) -> Any:

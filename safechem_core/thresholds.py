@@ -12,16 +12,15 @@ from __future__ import annotations
 
 import itertools
 import logging
-import warnings
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from pydantic import ConfigDict, Field, PrivateAttr, field_validator, model_validator
+from pydantic import Field, PrivateAttr, field_validator, model_validator
 
 from .errors import CheckpointError, ConfigError
 from .interfaces import renamed_note
-from .schema_base import StrictModel, load_model, old_key_in_schema, renamed_key
+from .schema_base import RenamedField, StrictModel, load_model
 
 
 class FalseAlarmBound(StrictModel):
@@ -116,33 +115,25 @@ class EstimatorIdentity(StrictModel):
         ]
 
 
-class EstimatorKeyed(StrictModel):
+class EstimatorKeyed(RenamedField):
     """Base of the records that carry an `estimator_key` field, called ``checkpoint_hash``
     before the rename (`Thresholds`, the pipeline's `CalibrationReport`): files written under
-    the old name load, the published schema lists it as deprecated, and `.checkpoint_hash`
-    reads `estimator_key` with a `DeprecationWarning`. Subclasses declare the field."""
+    the old name load and bind, without a warning (they are data: rewriting one in a run
+    directory would change the sha256 its cells are keyed by), the published schema lists it
+    as deprecated, and `.checkpoint_hash` reads `estimator_key` with a `DeprecationWarning`.
+    Subclasses declare the field."""
 
-    model_config = ConfigDict(
-        **StrictModel.model_config,
-        json_schema_extra=old_key_in_schema(_OLD_KEY, "estimator_key"),
-    )
+    RENAMED = (_OLD_KEY, "estimator_key")
     if TYPE_CHECKING:  # declared by each subclass (as a field there: its place in the schema)
         estimator_key: str | None
 
-    @model_validator(mode="before")
-    @classmethod
-    def _old_key_name(cls, data: Any) -> Any:
-        # files written before the rename still load and bind, without a warning: they are
-        # data (rewriting one in a run directory would change the sha256 its cells are keyed
-        # by), and pydantic validates files and keywords alike, so `Thresholds(checkpoint_hash=
-        # ...)` is accepted silently too
-        return renamed_key(data, _OLD_KEY, "estimator_key", cls.__name__)
+    def _renamed_note(self) -> str:
+        return renamed_note(self)
 
     @property
     def checkpoint_hash(self) -> str | None:
         """Deprecated: the old name of `estimator_key`."""
-        warnings.warn(renamed_note(self), DeprecationWarning, stacklevel=2)
-        return self.estimator_key
+        return self._old_name()
 
 
 class Thresholds(EstimatorKeyed):
