@@ -11,7 +11,7 @@ import numpy as np
 from ..layout import CONTROL_DT_S
 from ..metrics.events import FailureEvents
 from .config import DetectorMetrics
-from .figures import _plt, _save
+from .figures import _log_axis, _plt, _save
 
 
 def _label(m: DetectorMetrics) -> str:
@@ -97,6 +97,7 @@ def failing_traces_figure(
             ax.axvline(first_fire[e], color="r", lw=1.2, label="first firing")
         ax.axvline(events.event_step[e], color="k", lw=1.0, label=f"{events.kind[e]} event")
         ax.set_yscale("log")
+        _log_axis(ax.yaxis)
         ax.set_xlabel("step (50 Hz)", fontsize=7)
         ax.tick_params(labelsize=7)
         ax.set_title(f"test episode {e}: {events.kind[e]}", fontsize=8)

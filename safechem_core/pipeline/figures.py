@@ -21,6 +21,16 @@ def _plt() -> Any:
     return plt
 
 
+def _log_axis(axis: Any) -> None:
+    """A log-scaled axis with at most 6 labelled decades and no minor ticks: a variance that
+    spans tens of decades (a toy's, an untrained member's) would otherwise get hundreds of
+    tick labels, and laying them out was most of the pipeline's figure time."""
+    from matplotlib.ticker import LogLocator, NullLocator
+
+    axis.set_major_locator(LogLocator(numticks=6))
+    axis.set_minor_locator(NullLocator())
+
+
 def _save(fig: Any, path: str | os.PathLike[str]) -> Path:
     with atomic_path(path) as tmp:
         # fixed metadata so the same data give the same bytes
@@ -58,9 +68,11 @@ def density_figure(
             lo, hi = np.log10(allv.min()), np.log10(allv.max())
             bins = np.logspace(lo, hi + 1e-9, 40)
             for label, v, color in series:
-                if v.size:
-                    ax.hist(v, bins=bins, density=True, alpha=0.5, color=color, label=label)
+                if v.size:  # one filled step outline a group, not a patch a bar (fast to draw)
+                    density, _ = np.histogram(v, bins=bins, density=True)
+                    ax.stairs(density, bins, fill=True, alpha=0.5, color=color, label=label)
             ax.set_xscale("log")
+            _log_axis(ax.xaxis)
         for q, style in zip(thresholds.quantiles, ("-", "--", ":")):
             ax.axvline(thresholds.theta_for(q)[i], color="k", ls=style, lw=1, label=f"θ{q:.2f}")
         ax.set_title(f"component {c}", fontsize=9)
@@ -116,6 +128,7 @@ def trace_figure(traces: list[dict[str, Any]], title: str, path: str | os.PathLi
             for c in range(min(7, s.shape[1])):
                 ax.plot(np.maximum(s[:, c], 1e-12), lw=0.8)
             ax.set_yscale("log")
+            _log_axis(ax.yaxis)
         if tr.get("switch_step", -1) >= 0:
             ax.axvline(tr["switch_step"], color="r", lw=1.2, label="switch")
             ax.legend(fontsize=6)
