@@ -9,6 +9,13 @@ same Shield with a switcher that fires at the assigned step whatever the varianc
 intervention rate and switch-time distribution therefore equal the shield's wherever such a
 deal exists (both realised rates are reported side by side).
 
+The hand-overs counted are all of them: the shield's switch steps include the ones its envelope
+(or a fault) caused, and so do the random trigger's. When the random run's envelope hands over
+an episode that had no switch of its own scheduled, one scheduled switch that has not fired yet
+is withdrawn (an episode not started yet first, at random; else a running one), so the random
+trigger does not get the envelope's hand-overs on top of the shield's count (until 2026-12-17
+it did: in the cpu pick_place run, 20 of 150 episodes more than the shield).
+
 The other baseline rows live in the sweep itself: the ensemble alone (never switch), the backup
 alone (always), and the ``progress`` switcher (a progress timeout).
 """
@@ -55,6 +62,13 @@ def matched_schedule(
     return out
 
 
+def withdraw_seed(spec: dict[str, Any]) -> int:
+    """The seed of a random-trigger cell's withdrawals (`ScheduledSwitcher.handed_over`): from
+    its task, size, quantile and group, as the deal's, so a rerun draws the same."""
+    key = ["withdraw", spec["task"], spec["size"], spec["quantile"], spec["group"]]
+    return int(config_hash(key)[:15], 16)
+
+
 class ScheduledSwitcher(Switcher):
     """Fires at a step fixed in advance per episode; ignores sigma2 (the random trigger).
 
@@ -64,8 +78,11 @@ class ScheduledSwitcher(Switcher):
 
     latch = True
 
-    def __init__(self, schedule: dict[int, int]) -> None:
+    def __init__(self, schedule: dict[int, int], withdraw_seed: int | None = None) -> None:
         self.schedule = {int(k): int(v) for k, v in schedule.items()}
+        self._pending = dict(self.schedule)  # seeds not started yet -> their switch step
+        self._rng = np.random.default_rng(withdraw_seed)
+        self.withdrawn = 0  # scheduled switches given up for another hand-over (`handed_over`)
         self._at = np.zeros(0, dtype=np.int64)
         self._steps = np.zeros(0, dtype=np.int64)
         self._switched = np.zeros(0, dtype=bool)
@@ -87,7 +104,31 @@ class ScheduledSwitcher(Switcher):
     def assign(self, seeds_by_slot: dict[int, int]) -> None:
         """The envs (slots) that start an episode with these seeds get its switch step."""
         for slot, seed in seeds_by_slot.items():
-            self._at[slot] = self.schedule.get(int(seed), -1)
+            self._at[slot] = self._pending.pop(int(seed), -1)
+
+    def handed_over(self, slots: np.ndarray) -> None:
+        """The shield handed these envs over this step for a reason of its own (the envelope, a
+        fault), not at their scheduled step: an env with no switch scheduled costs one that
+        has not fired (a seed not started yet, at random, else a running env's), so the random
+        trigger's hand-overs in all stay the shield's count; an env's own future step is used up.
+        """
+        for j in np.asarray(slots, dtype=np.int64):
+            if self._switched[j]:
+                continue
+            if self._at[j] < 0:
+                self._withdraw_one()
+            self._at[j] = -1
+
+    def _withdraw_one(self) -> None:
+        waiting = sorted(s for s, step in self._pending.items() if step >= 0)
+        if waiting:
+            self._pending[waiting[int(self._rng.integers(len(waiting)))]] = -1
+        else:
+            running = np.flatnonzero((self._at >= 0) & ~self._switched)
+            if running.size == 0:
+                return  # nothing left to give up: the random run intervenes more (reported)
+            self._at[running[int(self._rng.integers(running.size))]] = -1
+        self.withdrawn += 1
 
     def update(self, sigma2: np.ndarray, theta: np.ndarray) -> SwitchDecision:
         n, a = np.shape(sigma2)
@@ -105,11 +146,14 @@ class ScheduledSwitcher(Switcher):
 
 
 class TriggerPolicy(ShieldPolicy):
-    """A Shield whose `ScheduledSwitcher` learns each new episode's seed at its reset."""
+    """A Shield whose `ScheduledSwitcher` learns each new episode's seed at its reset, and of
+    every hand-over the shield made for a reason of its own (`ScheduledSwitcher.handed_over`).
+    """
 
     def __init__(self, shield: Any, switcher: ScheduledSwitcher) -> None:
         super().__init__(shield)
         self.trigger = switcher
+        self._seen = np.zeros(0, dtype=bool)
 
     def reset(
         self,
@@ -118,8 +162,17 @@ class TriggerPolicy(ShieldPolicy):
         seeds: dict[int, int] | None = None,
     ) -> None:
         super().reset(n_envs=n_envs, mask=mask, seeds=seeds)
+        if mask is None:
+            self._seen = np.zeros(int(n_envs) if n_envs is not None else self._seen.size, bool)
+        else:
+            self._seen[np.asarray(mask, dtype=bool)] = False
         if seeds:
             self.trigger.assign(seeds)
 
     def step(self, obs: np.ndarray, state: TaskState) -> StepOut:
-        return super().step(obs, state)
+        out = super().step(obs, state)
+        if out.switched is not None:
+            new = np.asarray(out.switched, dtype=bool) & ~self._seen
+            self._seen |= new
+            self.trigger.handed_over(np.flatnonzero(new))
+        return out

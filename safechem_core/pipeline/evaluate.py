@@ -27,7 +27,7 @@ from ..errors import ConfigError
 from ..plugins import get_host
 from ..schema_base import old_spelling
 from ..schemas import Thresholds, validate_model
-from .baselines import ScheduledSwitcher, TriggerPolicy, matched_schedule
+from .baselines import ScheduledSwitcher, TriggerPolicy, matched_schedule, withdraw_seed
 from .components import ComponentSpec, SwitcherSpec
 from .config import (
     CellResult,
@@ -120,6 +120,9 @@ def random_specs(
             if hybrid is not None
             else None
         )
+        # every hand-over counted (`baselines`): in the hash, so cells of the random trigger
+        # that took the envelope's hand-overs on top of the shield's count are run again
+        r["matched_on"] = "all_hand_overs"
         r["cell_id"] = spec["cell_id"].replace("__hybrid__", "__random__")
         r["config_hash"] = spec_hash(r)
         out.append(r)
@@ -258,7 +261,9 @@ def _policy(parts: CellParts, spec: dict[str, Any], backup: Any) -> tuple[Any, A
         window, n_peaks = th.window, th.n_peaks
     switcher: Any
     if mode == "random":
-        switcher = ScheduledSwitcher({int(k): v for k, v in spec["schedule"].items()})
+        switcher = ScheduledSwitcher(
+            {int(k): v for k, v in spec["schedule"].items()}, withdraw_seed=withdraw_seed(spec)
+        )
     elif mode == "progress":
         ref = spec["switcher"]
         switcher = get_host().create("switcher", ref["name"], **ref["config"])
