@@ -39,7 +39,12 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("--tasks", default="lift", help="tasks, comma-separated (real components)")
     p.add_argument("--out", default=None, help="run directory (default: runs/<timestamp>)")
-    p.add_argument("--demos", type=int, default=450, help="scripted demos per task")
+    p.add_argument(
+        "--demos",
+        type=int,
+        default=None,
+        help="scripted demos per task (default: the preset's: quick 450, cpu 900, paper 4000)",
+    )
     p.add_argument("--preset", default="quick", help="training preset: quick, cpu or paper")
     p.add_argument(
         "--precision",
@@ -113,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
     from ..pipeline.rollouts import check_counts
     from .config_flags import config_from_args
 
-    if args.demos > MAX_DEMOS:
+    if args.demos is not None and args.demos > MAX_DEMOS:
         raise ConfigError(
             f"--demos {args.demos} exceeds the bound {MAX_DEMOS} (the demos are held in "
             f"memory until written). Fix: pass --demos {MAX_DEMOS} or less."

@@ -19,12 +19,17 @@ from .report import build_report
 from .run_dir import RunDir
 from .stages import stage_calibrate, stage_evaluate, stage_rollouts
 
+#: scripted demos per task for each training preset (`--demos` unset). quick: 150 are too few to
+#: learn lift (docs/results/pipeline_demo.md); cpu: 900 lift 95 of 100 held-out episodes where
+#: 450 lifted 86 (docs/results/cpu_recipe_9k/); paper: 4,000 per task, as its MimicGen data
+DEMOS_FOR_PRESET: dict[str, int] = {"quick": 450, "cpu": 900, "paper": 4000}
+
 
 @dataclass
 class DemoSizes:
     """The demo's counts (each is a CLI flag)."""
 
-    demos: int = 450  # 150 are too few to learn lift (docs/results/pipeline_demo.md)
+    demos: int | None = None  # None: the preset's (`DEMOS_FOR_PRESET`)
     members: int | None = None  # None: the preset's
     epochs: int | None = None  # None: the preset's
     preset: str = "quick"
@@ -50,6 +55,10 @@ class DemoSizes:
             if base.snapshot_every is None:
                 out["snapshot_every"] = max(1, base.epochs // 4)
         return out
+
+    def n_demos(self) -> int:
+        """The scripted demos per task: `demos`, else the preset's."""
+        return self.demos if self.demos is not None else DEMOS_FOR_PRESET.get(self.preset, 450)
 
     def n_members(self) -> int:
         """The ensemble size the training will produce."""
@@ -137,8 +146,9 @@ def make_demos_and_train(
         t0 = time.perf_counter()
         done_before = demos.exists() and ckpt.exists()
         if not demos.exists():
-            say(f"demos: {sizes.demos} scripted demonstrations of {task} in {sim}")
-            rep = collect_demos(sim, task, sizes.demos, demos, n_envs=16, progress=progress)
+            n_demos = sizes.n_demos()
+            say(f"demos: {n_demos} scripted demonstrations of {task} in {sim}")
+            rep = collect_demos(sim, task, n_demos, demos, n_envs=16, progress=progress)
             say(f"demos: {rep.n_demos} of {rep.n_attempts} attempts in {rep.seconds:.0f} s")
         if not ckpt.exists():
             # with selection the training's final weights are one candidate among its snapshots

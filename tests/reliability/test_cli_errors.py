@@ -149,3 +149,6 @@ def test_demo_sizes_follow_the_preset() -> None:
     assert DemoSizes().n_members() == 5  # quick
     assert DemoSizes(preset="cpu").n_members() == 5
     assert DemoSizes(preset="cpu", members=10).train_overrides() == {"n_members": 10}
+    assert DemoSizes().n_demos() == 450  # quick
+    assert DemoSizes(preset="cpu").n_demos() == 900  # 450 lifted 86 of 100 held out, 900 95
+    assert DemoSizes(preset="cpu", demos=12).n_demos() == 12
