@@ -10,7 +10,11 @@ on the same seed the hybrid switches where the replay first fires — and scored
 * the shipped one: the configured switcher with each evaluated θ_q and the calibrated window /
   n_peaks; with a burn-in variant at the grid's θ (the step-0 artifact);
 * ``signal``: the mean over the episode of the monitored sigma2 / θ (no rule: how separable the
-  raw signal is);
+  raw signal is). It is confounded by the episode's length: the members disagree most in an
+  episode's first steps, so an episode that ends early (a violation) scores high for being short;
+* ``signal-per-step`` (when the calibration rollouts are at hand): the mean over the episode of
+  sigma2 / the successful calibration rollouts' median sigma2 at the same step, so each step is
+  compared with successes at that step and the length confound goes (no rule, no θ);
 * ``progress`` (when registered): the progress timeout, which needs no θ;
 * ``conformal`` (when registered and not the run's calibrator): split-conformal θ fitted on the
   same calibration rollouts, with the run's window / n_peaks.
@@ -19,7 +23,7 @@ on the same seed the hybrid switches where the replay first fires — and scored
 from __future__ import annotations
 
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +50,10 @@ from .components import make_switcher
 from .config import DetectorMetrics, PipelineConfig
 from .grid import chosen_settings
 from .traces import TRACES_SUFFIX, TestTraces, load_traces
+
+#: a step's reference (``signal-per-step``) needs this many successful calibration episodes still
+#: running at it; later steps keep the last such step's
+MIN_REFERENCE_EPISODES = 5
 
 #: steps of the burn-in variant: the members start from a zero LSTM state and disagree most in
 #: the first steps (measured: mean sigma2 at step 0 ~20x that at step 50)
@@ -156,6 +164,32 @@ def score_metrics(
     return DetectorMetrics.model_validate(out)
 
 
+def step_reference(
+    sigma2: Sequence[np.ndarray], success: Sequence[bool] | np.ndarray, components: list[int]
+) -> np.ndarray | None:
+    """`(T, A)`: per step t and monitored component, the median sigma2 of the successful
+    episodes still running at t, up to the last step `MIN_REFERENCE_EPISODES` of them reach
+    (None with fewer successes)."""
+    eps = [np.asarray(s)[:, components] for s, ok in zip(sigma2, success) if ok]
+    if len(eps) < MIN_REFERENCE_EPISODES:
+        return None
+    horizon = int(np.sort([e.shape[0] for e in eps])[-MIN_REFERENCE_EPISODES])
+    padded = np.full((len(eps), horizon, len(components)), np.nan)
+    for k, e in enumerate(eps):
+        padded[k, : min(horizon, e.shape[0])] = e[:horizon]
+    return np.maximum(np.nanmedian(padded, axis=0), np.finfo(np.float64).tiny)
+
+
+def per_step_signal(traces: TestTraces, reference: np.ndarray, components: list[int]) -> np.ndarray:
+    """Per test episode: the mean over its steps and components of sigma2 / `reference` at the
+    same step (steps past the reference's horizon use its last step)."""
+    out = []
+    for s, n in zip(traces.sigma2, traces.length):
+        steps = np.minimum(np.arange(int(n)), reference.shape[0] - 1)
+        out.append(float(np.mean(np.asarray(s)[: int(n), components] / reference[steps])))
+    return np.asarray(out)
+
+
 def _ci(k: int, n: int) -> list[float] | None:
     ci = wilson_interval(k, n)
     return list(ci) if ci else None
@@ -189,8 +223,11 @@ def detectors_for(
     th_path: Path,
     traces: TestTraces,
     conformal: Callable[[Thresholds], Thresholds | None] | None = None,
+    reference: np.ndarray | None = None,
 ) -> list[DetectorMetrics]:
-    """Every detector's metrics on one (simulator, task, size)'s test episodes."""
+    """Every detector's metrics on one (simulator, task, size)'s test episodes (`reference`:
+    the calibration successes' per-step median sigma2, `step_reference`, for
+    ``signal-per-step``)."""
     th = Thresholds.load(th_path)
     comps = list(th.components)
     pots = [task_potential(o) for o in traces.obs]
@@ -235,6 +272,12 @@ def detectors_for(
             traces, events, signal, None,
         )
     )  # fmt: skip
+    if reference is not None and reference.shape[1] == len(comps):
+        head = dict(base, quantile=None, detector="signal-per-step", calibrator=None)
+        head["score"] = ("mean over steps and components of sigma2 / the successful calibration "
+                         "rollouts' median sigma2 at the same step (no rule, no θ)")  # fmt: skip
+        step_score = per_step_signal(traces, reference, comps)
+        out.append(score_metrics(head, traces, events, step_score, None))
     ref = cfg.evaluation.progress_baseline
     if ref is not None and ref.name in host.available("switcher"):
         sw = host.create("switcher", ref.name, **ref.config)
@@ -301,8 +344,10 @@ def run_detection(
     thresholds: dict[tuple[str, str, int], Path],
     cell_dir: Path,
     conformal: Callable[[str, str, int, Thresholds], Thresholds | None] | None = None,
+    rollouts_of: Callable[[str, str, int], Path] | None = None,
 ) -> tuple[list[DetectorMetrics], list[str]]:
-    """Detector metrics for every calibrated (simulator, task, size) with test traces.
+    """Detector metrics for every calibrated (simulator, task, size) with test traces
+    (`rollouts_of`: the calibration rollouts' file, for ``signal-per-step``).
 
     Returns:
         `(metrics, skipped)`: `skipped` says which rows had no test traces or thresholds.
@@ -335,10 +380,28 @@ def run_detection(
                         return conformal(s, k, m, t)
 
                 try:
-                    metrics += detectors_for(cfg, sim, task, size, th_path, traces, conf)
+                    ref = _reference(rollouts_of, sim, task, size, th_path)
+                    metrics += detectors_for(cfg, sim, task, size, th_path, traces, conf, ref)
                 except SafechemError as exc:
                     skipped.append(f"{where}: {exc}")
     return metrics, skipped
+
+
+def _reference(
+    rollouts_of: Callable[[str, str, int], Path] | None,
+    sim: str,
+    task: str,
+    size: int,
+    th_path: Path,
+) -> np.ndarray | None:
+    """`step_reference` of the calibration rollouts (None without them)."""
+    from .rollouts import load_rollouts
+
+    path = rollouts_of(sim, task, size) if rollouts_of is not None else None
+    if path is None or not path.exists():
+        return None
+    ro = load_rollouts(path)
+    return step_reference(ro.sigma2, ro.success, list(Thresholds.load(th_path).components))
 
 
 def conformal_on_rollouts(

@@ -544,7 +544,7 @@ def run_sweep(
     cells = [have[s["cell_id"]] for s in specs if s["cell_id"] in have]
     rows = summarise(cells, specs)
     conformal = conformal_on_rollouts(cfg, rollouts_of) if rollouts_of is not None else None
-    detection, skipped = run_detection(cfg, thresholds, cell_dir, conformal)
+    detection, skipped = run_detection(cfg, thresholds, cell_dir, conformal, rollouts_of)
     comparisons = trigger_comparisons(cells)
     present = {key: p for key, p in thresholds.items() if p.exists()}
     warnings = (

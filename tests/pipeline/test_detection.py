@@ -9,7 +9,9 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 from safechem_core.pipeline.config import PipelineConfig
+from safechem_core.pipeline.detection import step_reference
 from safechem_core.pipeline.evaluate import run_sweep
+from safechem_core.pipeline.rollouts import load_rollouts
 from safechem_core.pipeline.run_dir import RunDir
 from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thresholds_of
 from safechem_core.schemas import Thresholds
@@ -34,7 +36,9 @@ def _plain_first_fire(sig: np.ndarray, theta: np.ndarray, w: int, k: int, m: int
 @pytest.fixture
 def swept(calibrated, tmp_path):
     run, cfg = calibrated
-    report = run_sweep(cfg, thresholds_of(run, cfg), tmp_path / "ev", figures=False)
+    report = run_sweep(
+        cfg, thresholds_of(run, cfg), tmp_path / "ev", figures=False, rollouts_of=run.rollouts
+    )
     return run, cfg, report, tmp_path / "ev"
 
 
@@ -69,6 +73,24 @@ def test_metrics_equal_a_plain_recomputation_from_the_raw_arrays(swept) -> None:
     assert m.f1 == pytest.approx(2 * tp / (2 * tp + fp + fn))
     assert m.accuracy == pytest.approx((fired == y).mean())
     assert m.f1_fire_always == pytest.approx(2 * y.sum() / (2 * y.sum() + (~y).sum()))
+
+
+def test_the_per_step_signal_is_scored_against_the_calibration_successes(swept) -> None:
+    run, cfg, report, ev = swept
+    th = Thresholds.load(run.thresholds("toy", "toy", 4))
+    m = next(x for x in report.detection if x.detector == "signal-per-step")
+    ro = load_rollouts(run.rollouts("toy", "toy", 4))
+    ref = step_reference(ro.sigma2, ro.success, list(th.components))
+    scores, failed = [], []
+    for g in range(cfg.evaluation.n_groups):
+        with np.load(ev / "cells" / f"toy__toy__ensemble__m4__none__g{g}.traces.npz") as z:
+            off, sig, ok = z["offsets"], z["sigma2"], z["success"]
+        for e in range(off.size - 1):
+            s = sig[off[e] : off[e + 1]][:, th.components]
+            scores.append(np.mean(s / ref[np.minimum(np.arange(len(s)), len(ref) - 1)]))
+            failed.append(not ok[e])
+    assert m.quantile is None and m.n_test == len(scores)
+    assert m.auroc == pytest.approx(roc_auc_score(failed, scores))
 
 
 def test_the_hybrid_switches_where_the_offline_replay_first_fires(swept) -> None:
