@@ -201,24 +201,29 @@ def detection_table(report: EvaluationReport) -> tuple[list[str], list[list[Any]
     return head, body
 
 
+def _points(diff: float | None, ci: list[float] | None) -> str:
+    """A paired difference of rates in points with its interval, e.g. ``+2.0 [-1.3, +5.3]``."""
+    if diff is None:
+        return "--"
+    return f"{100 * diff:+.1f}" + (f" [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]" if ci else "")
+
+
 def trigger_table(report: EvaluationReport) -> tuple[list[str], list[list[Any]]]:
     """The shield against its matched random trigger, paired over the same seeds."""
     head = [
         "simulator", "task", "size", "θ", "episodes", "shield success %", "random success %",
         "difference (points) [95 %]", "shield violations %", "random violations %",
-        "interventions shield / random %", "verdict",
+        "violation difference (points) [95 %]", "interventions shield / random %", "verdict",
     ]  # fmt: skip
     body: list[list[Any]] = []
     for c in report.triggers:
-        ci = c.success_diff_ci
-        diff = f"{100 * c.success_diff:+.1f}" + (
-            f" [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]" if ci else ""
-        )
         body.append(
             [
                 c.simulator, c.task, c.size, f"{c.quantile:.2f}", c.n_episodes,
-                _rate(c.shield_success), _rate(c.random_success), diff,
+                _rate(c.shield_success), _rate(c.random_success),
+                _points(c.success_diff, c.success_diff_ci),
                 _rate(c.shield_violation), _rate(c.random_violation),
+                _points(c.violation_diff, c.violation_diff_ci),
                 f"{100 * c.shield_intervention:.0f} / {100 * c.random_intervention:.0f}",
                 c.verdict,
             ]

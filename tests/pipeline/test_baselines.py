@@ -112,3 +112,19 @@ def test_the_trigger_policy_reports_the_shields_own_hand_overs() -> None:
     for _ in range(5):  # the same hand-over is not counted twice
         policy.step(np.zeros((2, 29)), None)
     assert sw.withdrawn == 1
+
+
+def test_the_trigger_table_shows_both_paired_differences_with_their_intervals() -> None:
+    import json
+    from pathlib import Path
+
+    from safechem_core.pipeline.config import EvaluationReport
+    from safechem_core.pipeline.outputs import trigger_table
+
+    path = Path(__file__).resolve().parents[2] / "docs" / "results" / "cpu_recipe_9k"
+    data = json.loads((path / "random_all_hand_overs/pick_place_pipeline/report.json").read_text())
+    head, body = trigger_table(EvaluationReport.model_validate(data))
+    row = dict(zip(head, body[0]))
+    assert row["difference (points) [95 %]"] == "+2.0 [-1.3, +5.3]"
+    assert row["violation difference (points) [95 %]"] == "-2.7 [-5.3, -0.7]"
+    assert row["interventions shield / random %"] == "22 / 27"
