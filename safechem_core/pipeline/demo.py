@@ -58,7 +58,9 @@ class DemoSizes:
 
     def n_demos(self) -> int:
         """The scripted demos per task: `demos`, else the preset's."""
-        return self.demos if self.demos is not None else DEMOS_FOR_PRESET.get(self.preset, 450)
+        if self.demos is not None:
+            return self.demos
+        return DEMOS_FOR_PRESET.get(self.preset, DEMOS_FOR_PRESET["quick"])
 
     def n_members(self) -> int:
         """The ensemble size the training will produce."""

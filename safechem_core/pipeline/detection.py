@@ -25,7 +25,7 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -50,6 +50,12 @@ from .components import make_switcher
 from .config import DetectorMetrics, PipelineConfig
 from .grid import chosen_settings
 from .traces import TRACES_SUFFIX, TestTraces, load_traces
+
+if TYPE_CHECKING:
+    from .rollouts import RolloutSet
+
+#: fits θ of the ``conformal`` calibrator to a row's calibration rollouts (`conformal_on_rollouts`)
+ConformalFit = Callable[[Thresholds, "RolloutSet"], Thresholds | None]
 
 #: a step's reference (``signal-per-step``) needs this many successful calibration episodes still
 #: running at it; later steps keep the last such step's
@@ -222,14 +228,18 @@ def detectors_for(
     size: int,
     th_path: Path,
     traces: TestTraces,
-    conformal: Callable[[Thresholds], Thresholds | None] | None = None,
-    reference: np.ndarray | None = None,
+    conformal: ConformalFit | None = None,
+    calibration: RolloutSet | None = None,
 ) -> list[DetectorMetrics]:
-    """Every detector's metrics on one (simulator, task, size)'s test episodes (`reference`:
-    the calibration successes' per-step median sigma2, `step_reference`, for
-    ``signal-per-step``)."""
+    """Every detector's metrics on one (simulator, task, size)'s test episodes (`calibration`:
+    its calibration rollouts, for ``signal-per-step``'s reference and the `conformal` θ)."""
     th = Thresholds.load(th_path)
     comps = list(th.components)
+    reference = (
+        step_reference(calibration.sigma2, calibration.success, comps)
+        if calibration is not None
+        else None
+    )
     pots = [task_potential(o) for o in traces.obs]
     events = failure_events(traces.success, traces.violation, traces.length, pots)
     host = get_host()
@@ -272,7 +282,7 @@ def detectors_for(
             traces, events, signal, None,
         )
     )  # fmt: skip
-    if reference is not None and reference.shape[1] == len(comps):
+    if reference is not None:
         head = dict(base, quantile=None, detector="signal-per-step", calibrator=None)
         head["score"] = ("mean over steps and components of sigma2 / the successful calibration "
                          "rollouts' median sigma2 at the same step (no rule, no θ)")  # fmt: skip
@@ -287,8 +297,8 @@ def detectors_for(
         out.append(score_metrics(head, traces, events, score, first))
         shipped = next((m for m in out if m.shipped and m.quantile == q0), None)
         out.append(_any_of(cfg, shipped, out[-1], traces, events, theta0, comps, q0))
-    if conformal is not None:
-        alt = conformal(th)
+    if conformal is not None and calibration is not None:
+        alt = conformal(th, calibration)
         if alt is not None:
             for q in quantiles:
                 out.append(peak(alt, q, "conformal"))
@@ -343,16 +353,17 @@ def run_detection(
     cfg: PipelineConfig,
     thresholds: dict[tuple[str, str, int], Path],
     cell_dir: Path,
-    conformal: Callable[[str, str, int, Thresholds], Thresholds | None] | None = None,
     rollouts_of: Callable[[str, str, int], Path] | None = None,
 ) -> tuple[list[DetectorMetrics], list[str]]:
     """Detector metrics for every calibrated (simulator, task, size) with test traces
-    (`rollouts_of`: the calibration rollouts' file, for ``signal-per-step``).
+    (`rollouts_of`: the calibration rollouts' file, read once a row for ``signal-per-step``
+    and the ``conformal`` θ).
 
     Returns:
         `(metrics, skipped)`: `skipped` says which rows had no test traces or thresholds.
     """
     ev = cfg.evaluation
+    fit = conformal_on_rollouts(cfg) if rollouts_of is not None else None
     metrics: list[DetectorMetrics] = []
     skipped: list[str] = []
     for sim in cfg.simulators:
@@ -373,53 +384,32 @@ def run_detection(
                 if traces is None:
                     skipped.append(f"{where}: ensemble-alone test traces missing")
                     continue
-                conf = None
-                if conformal is not None:
-
-                    def conf(t: Thresholds, s: str = sim, k: str = task, m: int = size) -> Any:
-                        return conformal(s, k, m, t)
-
                 try:
-                    ref = _reference(rollouts_of, sim, task, size, th_path)
-                    metrics += detectors_for(cfg, sim, task, size, th_path, traces, conf, ref)
+                    cal = _calibration_rollouts(rollouts_of, sim, task, size)
+                    metrics += detectors_for(cfg, sim, task, size, th_path, traces, fit, cal)
                 except SafechemError as exc:
                     skipped.append(f"{where}: {exc}")
     return metrics, skipped
 
 
-def _reference(
-    rollouts_of: Callable[[str, str, int], Path] | None,
-    sim: str,
-    task: str,
-    size: int,
-    th_path: Path,
-) -> np.ndarray | None:
-    """`step_reference` of the calibration rollouts (None without them)."""
+def _calibration_rollouts(
+    rollouts_of: Callable[[str, str, int], Path] | None, sim: str, task: str, size: int
+) -> RolloutSet | None:
+    """The row's calibration rollouts (None without them)."""
     from .rollouts import load_rollouts
 
     path = rollouts_of(sim, task, size) if rollouts_of is not None else None
-    if path is None or not path.exists():
-        return None
-    ro = load_rollouts(path)
-    return step_reference(ro.sigma2, ro.success, list(Thresholds.load(th_path).components))
+    return load_rollouts(path) if path is not None and path.exists() else None
 
 
-def conformal_on_rollouts(
-    cfg: PipelineConfig, rollouts_of: Callable[[str, str, int], Path]
-) -> Callable[[str, str, int, Thresholds], Thresholds | None] | None:
+def conformal_on_rollouts(cfg: PipelineConfig) -> ConformalFit | None:
     """θ from the ``conformal`` calibrator on the same calibration rollouts as the run's θ
     (None when it is not registered or is the run's calibrator already)."""
     host = get_host()
     if "conformal" not in host.available("calibrator") or cfg.calibrator.name == "conformal":
         return None
 
-    def fit(sim: str, task: str, size: int, th: Thresholds) -> Thresholds | None:
-        from .rollouts import load_rollouts
-
-        path = rollouts_of(sim, task, size)
-        if not path.exists():
-            return None
-        ro = load_rollouts(path)
+    def fit(th: Thresholds, ro: RolloutSet) -> Thresholds | None:
         comps = list(th.components)
         eps = [s[:, comps] for s, ok in zip(ro.sigma2, ro.success) if ok]
         cols = [

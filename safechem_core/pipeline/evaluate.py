@@ -38,7 +38,7 @@ from .config import (
     Stat,
     config_hash,
 )
-from .detection import conformal_on_rollouts, run_detection
+from .detection import run_detection
 from .detection_figures import write_detection_figures
 from .executors import run_tasks
 from .grid import chosen_settings
@@ -543,8 +543,7 @@ def run_sweep(
     missing = [s["cell_id"] for s in specs if s["cell_id"] not in have]
     cells = [have[s["cell_id"]] for s in specs if s["cell_id"] in have]
     rows = summarise(cells, specs)
-    conformal = conformal_on_rollouts(cfg, rollouts_of) if rollouts_of is not None else None
-    detection, skipped = run_detection(cfg, thresholds, cell_dir, conformal, rollouts_of)
+    detection, skipped = run_detection(cfg, thresholds, cell_dir, rollouts_of)
     comparisons = trigger_comparisons(cells)
     present = {key: p for key, p in thresholds.items() if p.exists()}
     warnings = (
