@@ -235,11 +235,6 @@ def detectors_for(
     its calibration rollouts, for ``signal-per-step``'s reference and the `conformal` θ)."""
     th = Thresholds.load(th_path)
     comps = list(th.components)
-    reference = (
-        step_reference(calibration.sigma2, calibration.success, comps)
-        if calibration is not None
-        else None
-    )
     pots = [task_potential(o) for o in traces.obs]
     events = failure_events(traces.success, traces.violation, traces.length, pots)
     host = get_host()
@@ -282,12 +277,8 @@ def detectors_for(
             traces, events, signal, None,
         )
     )  # fmt: skip
-    if reference is not None:
-        head = dict(base, quantile=None, detector="signal-per-step", calibrator=None)
-        head["score"] = ("mean over steps and components of sigma2 / the successful calibration "
-                         "rollouts' median sigma2 at the same step (no rule, no θ)")  # fmt: skip
-        step_score = per_step_signal(traces, reference, comps)
-        out.append(score_metrics(head, traces, events, step_score, None))
+    if calibration is not None:
+        out += _per_step_metrics(base, traces, events, calibration, comps)
     ref = cfg.evaluation.progress_baseline
     if ref is not None and ref.name in host.available("switcher"):
         sw = host.create("switcher", ref.name, **ref.config)
@@ -303,6 +294,23 @@ def detectors_for(
             for q in quantiles:
                 out.append(peak(alt, q, "conformal"))
     return out
+
+
+def _per_step_metrics(
+    base: dict[str, Any],
+    traces: TestTraces,
+    events: FailureEvents,
+    calibration: RolloutSet,
+    comps: list[int],
+) -> list[DetectorMetrics]:
+    """``signal-per-step`` against `calibration`'s successes ([] with too few of them)."""
+    reference = step_reference(calibration.sigma2, calibration.success, comps)
+    if reference is None:
+        return []
+    head = dict(base, quantile=None, detector="signal-per-step", calibrator=None)
+    head["score"] = ("mean over steps and components of sigma2 / the successful calibration "
+                     "rollouts' median sigma2 at the same step (no rule, no θ)")  # fmt: skip
+    return [score_metrics(head, traces, events, per_step_signal(traces, reference, comps), None)]
 
 
 def _any_of(
