@@ -123,6 +123,8 @@ def run(args: argparse.Namespace) -> int:
             f"--demos {args.demos} exceeds the bound {MAX_DEMOS} (the demos are held in "
             f"memory until written). Fix: pass --demos {MAX_DEMOS} or less."
         )
+    if args.demos is not None and args.demos < 1:  # refused before the run directory exists
+        raise ConfigError(f"--demos {args.demos}: ask for at least one. Fix: --demos 1 or more.")
     rd = demo_dir(args.out)
     if args.select_episodes < 0:
         raise ConfigError(

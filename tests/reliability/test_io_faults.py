@@ -274,3 +274,12 @@ def test_demo_demos_above_the_bound_is_refused(
     assert main(["demo", "--demos", "100000", "--out", str(tmp_path / "r"), "--no-progress"]) == 2
     assert "--demos 100000 exceeds the bound 20000" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_demo_demos_below_one_is_refused_before_the_run_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert main(["demo", "--demos", "-3", "--out", str(tmp_path / "r"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--demos -3" in err and "Fix: --demos 1 or more" in err
+    assert not (tmp_path / "r").exists()
