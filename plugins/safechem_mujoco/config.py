@@ -7,6 +7,16 @@ from pydantic import Field, model_validator
 from safechem_core.layout import CONTROL_DT_S
 from safechem_core.schemas import SimulatorConfig
 
+#: physics step (s). 1 ms, not 2: the wrist joints' servos (kp 2,000 N·m/rad, kv 200 N·m·s/rad,
+#: 12 N·m torque limit, joint 7's inertia ~0.085 kg·m² with its armature) chatter at 2 ms
+#: whenever the torque saturates. The clamped force is integrated explicitly, and one step of
+#: 12 N·m changes the velocity (h · τmax / I ≈ 0.28 rad/s) by more than the band in which the
+#: servo is unsaturated (2 τmax / kv = 0.12 rad/s), so the force flips between +12 and −12 N·m
+#: every step and joint 7's velocity reading was off by up to 0.2 rad/s in ~8 % of the control
+#: steps of a pick_place rollout. At 1 ms the readings agree with a 0.25 ms reference to
+#: 0.008 rad/s (and PyBullet's, which runs at 1 ms too); `tests/mujoco/test_servo_step.py`.
+DEFAULT_TIMESTEP_S = 0.001
+
 
 class MujocoConfig(SimulatorConfig):
     """Settings of the ``mujoco`` simulator (plus `SimulatorConfig`'s task, n_envs, seed ...).
@@ -16,10 +26,11 @@ class MujocoConfig(SimulatorConfig):
     """
 
     timestep_s: float = Field(
-        0.002,
+        DEFAULT_TIMESTEP_S,
         gt=0.0,
         le=CONTROL_DT_S,
-        description="physics step (s); 2 ms holds light glassware, 10 ms let a vial tip out",
+        description="physics step (s); at 2 ms the wrist servos chatter when their torque "
+        "saturates (joint velocity readings off by up to 0.2 rad/s), 10 ms let a vial tip out",
     )
     rate_limit: bool = Field(
         True,

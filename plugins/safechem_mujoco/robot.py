@@ -41,6 +41,8 @@ from safechem_core.robot import (
     load_description,
 )
 
+from .config import DEFAULT_TIMESTEP_S
+
 if TYPE_CHECKING:
     import mujoco
 
@@ -362,7 +364,7 @@ def _add_wrist_sensors(spec: mujoco.MjSpec, flange_site: str, p: str) -> None:
 
 
 def build_robot_spec(
-    description: RobotDescription | None = None, timestep: float = 0.002
+    description: RobotDescription | None = None, timestep: float = DEFAULT_TIMESTEP_S
 ) -> tuple[mujoco.MjSpec, Fp3Handles]:
     """A spec holding a floor plane and the robot at the origin, plus the robot's names."""
     mujoco = require("mujoco", "mujoco")
@@ -377,7 +379,7 @@ def build_robot_spec(
 
 
 def build_robot_model(
-    description: RobotDescription | None = None, timestep: float = 0.002
+    description: RobotDescription | None = None, timestep: float = DEFAULT_TIMESTEP_S
 ) -> mujoco.MjModel:
     """Compiled model of the robot on a floor (for tests and benches); timestep in s."""
     spec, _ = build_robot_spec(description, timestep)

@@ -27,6 +27,7 @@ from safechem_core.robot import RobotDescription
 from safechem_core.tasks import FixtureSpec, TaskSpec
 from safechem_core.tasks.scenery import CAMERA_FOVY_DEG, CAMERAS, RGBA, fixture_primitives
 
+from .config import DEFAULT_TIMESTEP_S
 from .robot import Fp3Handles, add_fp3
 
 if TYPE_CHECKING:
@@ -189,7 +190,7 @@ def build_scene(
     task: TaskSpec,
     description: RobotDescription | None = None,
     *,
-    timestep_s: float = 0.002,
+    timestep_s: float = DEFAULT_TIMESTEP_S,
 ) -> tuple[mujoco.MjSpec, SceneHandles]:
     """The spec of one env of `task`; fixtures and object sit at their defaults until reset."""
     mj = require("mujoco", "mujoco")
