@@ -62,7 +62,7 @@ ROBOT_CONTYPE = 2
 ROBOT_CONAFFINITY = 1
 #: joint-limit constraint (time constant s, damping ratio): stiffer than MuJoCo's 0.02 s default
 #: so a joint driven into its stop at full torque stays inside the limit; 0.005 s is still
-#: 2.5 steps at dt = 2 ms (MuJoCo wants >= 2 steps)
+#: 5 steps at the default dt = 1 ms, 2.5 at 2 ms (MuJoCo wants >= 2 steps)
 LIMIT_SOLREF = (0.005, 1.0)
 #: joint-limit impedance near 1 (MuJoCo's default 0.9-0.95): when the arm is wedged against the
 #: bench by saturated servos, the limit wins over the contact instead of sharing the violation

@@ -7,6 +7,7 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
+from safechem_mujoco.config import DEFAULT_TIMESTEP_S  # noqa: E402
 from safechem_mujoco.robot import add_fp3, build_robot_spec  # noqa: E402
 
 from safechem_core.robot import kinematics as kin  # noqa: E402
@@ -18,7 +19,7 @@ pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim
 DESC = load_description()
 LOWER, UPPER = np.array(DESC.joint_lower), np.array(DESC.joint_upper)
 CMD_LO, CMD_HI = np.array(DESC.command_lower), np.array(DESC.command_upper)
-DT = 0.002
+DT = DEFAULT_TIMESTEP_S
 
 
 @pytest.fixture(scope="module")
