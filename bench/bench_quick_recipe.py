@@ -100,6 +100,7 @@ def evaluate(
     mode: str,
     members: str = "all",
     where: tuple[str, str] = ("mujoco", "lift"),
+    gripper_vote_m: float | None = None,
 ) -> dict[str, Any]:
     """Roll the ensemble alone (its first `members`, or all) out on `where` (simulator, task;
     MuJoCo lift by default); print the outcome summary; return it."""
@@ -113,7 +114,7 @@ def evaluate(
     reset: Any = int(hidden_reset) if hidden_reset.isdigit() else hidden_reset
     k = None if members == "all" else int(members)
     est = BcRnnEnsemble.load(ckpt, device="cpu", hidden_reset=reset, action_mode=mode,  # type: ignore[arg-type]
-                             members=k)  # fmt: skip
+                             members=k, gripper_vote_m=gripper_vote_m)  # fmt: skip
     env = make_env(where[0], where[1], n_envs=16)
     t0 = time.perf_counter()
     try:
@@ -157,6 +158,7 @@ def evaluate(
         "lifted": int(lifted.sum()), "within_4cm": int((gmin <= 0.04).sum()),
         "seed_base": seed_base, "hidden_reset": hidden_reset, "action_mode": mode,
         "members": members, "simulator": where[0], "task": where[1],
+        "gripper_vote_m": gripper_vote_m,
     }  # fmt: skip
 
 
@@ -174,6 +176,8 @@ def main() -> None:
     p.add_argument("--sim", default="mujoco", help="simulator of the rollouts")
     p.add_argument("--task", default="lift", help="task of the rollouts")
     p.add_argument("--members", default="all", help="comma-separated sizes, e.g. 1,3,5,all")
+    p.add_argument("--gripper-vote", type=float, help="read the gripper as the members' vote "
+                   "at this width (m; BcRnnEnsembleSettings.gripper_vote_m)")  # fmt: skip
     p.add_argument("--posture", help="only print this demos file's grasp-posture spread")
     p.add_argument("--label", default="", help="a name for this row in --json")
     p.add_argument("--json", help="append one JSON line per evaluation to this file")
@@ -197,7 +201,16 @@ def main() -> None:
                 row["teacher_forced"] = tf
             where = (a.sim, a.task)
             row.update(
-                evaluate(ckpt, a.episodes, a.seed_base, reset, a.action_mode, members, where)
+                evaluate(
+                    ckpt,
+                    a.episodes,
+                    a.seed_base,
+                    reset,
+                    a.action_mode,
+                    members,
+                    where,
+                    a.gripper_vote,
+                )
             )
             if a.json:
                 with open(a.json, "a") as fh:

@@ -13,6 +13,7 @@ N_JOINTS = 7
 OBS_DIM = 29
 ACTION_DIM = 8  # 7 joint-position targets (rad) + gripper opening width (m)
 GRIPPER_OPEN_M = 0.08  # Franka Hand: each finger 0..0.04 m, coupled
+GRIPPER_ACTION = N_JOINTS  # the action's column holding the gripper width
 
 #: observation blocks, in order; they concatenate to the 29-D observation
 OBS_BLOCKS: tuple[tuple[str, int], ...] = (

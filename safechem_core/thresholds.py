@@ -86,6 +86,9 @@ class EstimatorIdentity(StrictModel):
     chunk_decay: float | None = Field(
         None, description="temporal ensembling of action chunks (None: one action per step)"
     )
+    gripper_vote_m: float | None = Field(
+        None, description="the gripper read as the members' vote at this width (None: mean)"
+    )
 
     @model_validator(mode="after")
     def _members_fit(self) -> EstimatorIdentity:
@@ -104,6 +107,8 @@ class EstimatorIdentity(StrictModel):
             suffix += f"+hidden_reset={self.hidden_reset or 'never'}"
         if self.chunk_decay is not None:
             suffix += f"+chunk_decay={self.chunk_decay:g}"
+        if self.gripper_vote_m is not None:
+            suffix += f"+gripper_vote={self.gripper_vote_m:g}"
         return self.content_hash + suffix
 
     def differences(self, other: EstimatorIdentity) -> list[str]:

@@ -11,6 +11,7 @@ from typing import Any, ClassVar, Literal
 from pydantic import AliasChoices, Field, field_validator
 
 from ..errors import ConfigError
+from ..layout import GRIPPER_OPEN_M
 from ..schemas import StrictModel, validate_model
 from .features import FeatureSet
 
@@ -257,6 +258,17 @@ class BcRnnEnsembleSettings(StrictModel):
         "robomimic's rollouts do (every training sequence length), 'never' carries it forever",
     )
     num_threads: int | None = Field(None, ge=1, description="torch CPU threads (None: leave)")
+    gripper_vote_m: float | None = Field(
+        None,
+        gt=0.0,
+        lt=GRIPPER_OPEN_M,
+        description="read the gripper as a decision: each member votes 'open' when its width "
+        "is above this (m), and with more than half the votes the ensemble commands the open "
+        "width, else the mean of the members voting closed; None: the members' mean width. "
+        "The GMM's most likely component carries a width between the labels' 0.04 and 0.08 "
+        "where the demos release (about 0.05), so the mean never opens a grasp there "
+        "(docs/results/physics_step/)",
+    )
     chunk_decay: float = Field(
         0.01,
         ge=0.0,

@@ -28,7 +28,7 @@ import torch
 
 from ..errors import ConfigError
 from ..interfaces import EstimatorOutput, UncertaintyEstimator
-from ..layout import JOINT_POS, N_JOINTS
+from ..layout import GRIPPER_ACTION, JOINT_POS, N_JOINTS
 from ..schemas import EstimatorIdentity
 from ..settings import settings_model
 from ..uncertainty import ensemble_variance
@@ -41,6 +41,7 @@ from .gmm import best_mode_action, inference_columns, mixture_mean_action, split
 from .int8 import Int8Stack
 from .kernels import Bfloat16Stack, Float32Stack, NetParams, NetStack
 from .model import NetShape
+from .readout import gripper_vote
 
 STACKS: dict[str, Callable[[NetShape, NetParams], NetStack]] = {
     "float32": Float32Stack,
@@ -133,6 +134,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             seq_length=checkpoint.config.seq_length,
             features=str(checkpoint.config.features),
             chunk_decay=self.chunk_decay if self.chunk_length > 1 else None,
+            gripper_vote_m=cfg.gripper_vote_m,
         )
         self.estimator_key = self.identity.key()
         t = checkpoint.tensors
@@ -283,6 +285,9 @@ class BcRnnEnsemble(UncertaintyEstimator):
             chunk[..., :N_JOINTS] += ref[None, :, None]
         a = chunk[:, :, 0] if self.chunk_length == 1 else self._temporal_ensemble(chunk)
         mean = a.mean(axis=0)
+        if self.settings.gripper_vote_m is not None:
+            cut = self.settings.gripper_vote_m
+            mean[:, GRIPPER_ACTION] = gripper_vote(a[:, :, GRIPPER_ACTION], cut)
         if frame == "command_delta":
             self._command = mean[:, :N_JOINTS].copy()
         return EstimatorOutput(action=mean, sigma2=ensemble_variance(a), member_actions=a)
