@@ -152,8 +152,9 @@ def run(args: argparse.Namespace) -> int:
         tasks = names(args.tasks)
         base = real_config(rd, sims, tasks, sizes, args.precision)
 
-        def before() -> None:
-            make_demos_and_train(rd, sims[0], tasks, sizes, say, progress)
+        def before() -> None:  # runs inside run_demo, once `cfg` below is made
+            vote = cfg.estimator.config.get("gripper_vote_m")
+            make_demos_and_train(rd, sims[0], tasks, sizes, say, progress, vote)
 
     ns = argparse.Namespace(
         rollout_episodes=args.rollout_episodes,

@@ -35,6 +35,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="episode i uses seed + i")
     p.add_argument("--n-envs", type=int, default=16, help="envs stepped together")
     p.add_argument("--out", required=True, type=Path, help="where the chosen checkpoint goes")
+    p.add_argument(
+        "--gripper-vote",
+        type=float,
+        metavar="M",
+        help="read the gripper as the members' vote at this width, as the pipeline will "
+        "(the estimator's gripper_vote_m); default: their mean width",
+    )
     add_json_flag(p, "every candidate's score and the choice")
     p.set_defaults(func=run)
 
@@ -69,7 +76,13 @@ def run(args: argparse.Namespace) -> int:
     say = say_for(args)
     say(f"scoring {len(candidates)} candidates on {args.episodes} {simulator}/{task} episodes")
     selection = select_by_rollouts(
-        candidates, simulator, task, episodes=args.episodes, seed=args.seed, n_envs=args.n_envs
+        candidates,
+        simulator,
+        task,
+        episodes=args.episodes,
+        seed=args.seed,
+        n_envs=args.n_envs,
+        gripper_vote_m=args.gripper_vote,
     )
     out = write_selection(selection, args.out)
     if args.json:

@@ -55,6 +55,7 @@ class Selection:
     simulator: str
     task: str
     seeds: list[int]
+    gripper_vote_m: float | None = None  # how the candidates' gripper was read
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -65,6 +66,7 @@ class Selection:
             "seeds": [self.seeds[0], self.seeds[-1]] if self.seeds else [],
             "n_seeds": len(self.seeds),
             "rule": "most successes, then fewest violations, then the later candidate",
+            "gripper_vote_m": self.gripper_vote_m,
         }
 
 
@@ -97,8 +99,11 @@ def score_checkpoint(
     n_envs: int = 16,
     hidden_reset: Any = "never",
     action_mode: str = "best_mode",
+    gripper_vote_m: float | None = None,
 ) -> CandidateScore:
-    """Roll the checkpoint's ensemble alone out once per seed; count successes, violations."""
+    """Roll the checkpoint's ensemble alone out once per seed; count successes, violations
+    (the estimator read as the pipeline reads it: `hidden_reset`, `action_mode`,
+    `gripper_vote_m`)."""
     from .. import make_env
     from ..ensemble.estimator import BcRnnEnsemble
     from .runner import EnsemblePolicy, run_episodes
@@ -108,6 +113,7 @@ def score_checkpoint(
         device="cpu",
         hidden_reset=hidden_reset,
         action_mode=action_mode,
+        gripper_vote_m=gripper_vote_m,
     )
     env = make_env(simulator, task, n_envs=max(1, min(n_envs, len(seeds))))
     try:
@@ -140,6 +146,7 @@ def select_by_rollouts(
     n_envs: int = 16,
     hidden_reset: Any = "never",
     action_mode: str = "best_mode",
+    gripper_vote_m: float | None = None,
 ) -> Selection:
     """Score every candidate on the same `episodes` validation seeds (`seed + i`) and choose
     the one with the most successes (ties: fewer violations, then the later candidate, i.e.
@@ -157,12 +164,12 @@ def select_by_rollouts(
     scores = [
         score_checkpoint(
             c, simulator, task, seeds, n_envs=n_envs, hidden_reset=hidden_reset,
-            action_mode=action_mode,
+            action_mode=action_mode, gripper_vote_m=gripper_vote_m,
         )
         for c in candidates
     ]  # fmt: skip
     best = max(range(len(scores)), key=lambda i: _rank(scores[i], i))
-    return Selection(scores[best], scores, simulator, task, seeds)
+    return Selection(scores[best], scores, simulator, task, seeds, gripper_vote_m)
 
 
 def write_selection(selection: Selection, out: str | Path) -> Path:

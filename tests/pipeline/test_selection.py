@@ -56,6 +56,21 @@ def test_the_rule(
     assert seen == [[77, 78, 79, 80, 81]] * 3  # every candidate on the same seeds
 
 
+def test_the_candidates_are_read_with_the_pipelines_gripper_vote(
+    candidates: list[Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    votes: list[object] = []
+
+    def fake(path, simulator, task, seeds, **kw):  # type: ignore[no-untyped-def]
+        votes.append(kw.get("gripper_vote_m"))
+        return _score(path, 1, 0)
+
+    monkeypatch.setattr(sel, "score_checkpoint", fake)
+    result = sel.select_by_rollouts(candidates, "mujoco", "lift", episodes=2, gripper_vote_m=0.045)
+    assert votes == [0.045] * 3
+    assert result.as_dict()["gripper_vote_m"] == 0.045
+
+
 def test_the_chosen_one_is_copied_with_the_scores(candidates: list[Path], tmp_path: Path) -> None:
     scores = [_score(p, s, 0) for p, s in zip(candidates, (1, 5, 2))]
     result = sel.Selection(scores[1], scores, "mujoco", "lift", list(range(10)))
