@@ -265,9 +265,9 @@ class BcRnnEnsembleSettings(StrictModel):
         description="read the gripper as a decision: each member votes 'open' when its width "
         "is above this (m), and with more than half the votes the ensemble commands the open "
         "width, else the mean of the members voting closed; None: the members' mean width. "
-        "The GMM's most likely component carries a width between the labels' 0.04 and 0.08 "
-        "where the demos release (about 0.05), so the mean never opens a grasp there "
-        "(docs/results/physics_step/)",
+        "Where the demos release, the GMM's most likely component carries a width between "
+        "the closed and open labels (pick_place: about 0.05 between 0.04 and 0.08), so the "
+        "mean never opens the grasp there (docs/results/physics_step/)",
     )
     chunk_decay: float = Field(
         0.01,
