@@ -13,9 +13,9 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-import safechem_core  # noqa: E402
-from safechem_core.layout import CONTROL_DT_S, JOINT_POS, JOINT_VEL  # noqa: E402
-from safechem_core.robot import load_description  # noqa: E402
+import safechem_core
+from safechem_core.layout import CONTROL_DT_S, JOINT_POS, JOINT_VEL
+from safechem_core.robot import load_description
 
 pytestmark = pytest.mark.sim  # needs a physics engine: outside the `-m "not sim"` lane
 
