@@ -9,7 +9,7 @@ from safechem_core.schemas import SimulatorConfig
 
 #: physics step (s). 1 ms, not 2: the wrist joints' servos (kp 2,000 N·m/rad, kv 200 N·m·s/rad,
 #: 12 N·m torque limit, joint 7's inertia ~0.085 kg·m² with its armature) chatter at 2 ms
-#: whenever the torque saturates. The clamped force is integrated explicitly, and one step of
+#: whenever the torque saturates. A clamped force steps as an explicit one would, and one step of
 #: 12 N·m changes the velocity (h · τmax / I ≈ 0.28 rad/s) by more than the band in which the
 #: servo is unsaturated (2 τmax / kv = 0.12 rad/s), so the force flips between +12 and −12 N·m
 #: every step and joint 7's velocity reading was off by up to 0.2 rad/s in ~8 % of the control
