@@ -55,17 +55,12 @@ def _replay(sim: str, timestep: float | None, actions: np.ndarray) -> tuple[np.n
     return np.array(rows), ms
 
 
-def _step_response(sim: str, timestep: float | None, joint: int = 6) -> np.ndarray:
-    kw = {} if timestep is None else {"timestep_s": timestep}
-    env = make_env(sim, "lift", n_envs=1, seed=0, **kw)
-    try:
-        obs, _ = env.reset(seed=np.array([0]))
-        target = obs[0, JOINT_POS].copy()
-        target[joint] += 0.0163
-        a = np.r_[target, 0.08][None]
-        return np.array([env.step(a)[0][0, JOINT_VEL][joint] for _ in range(5)])
-    finally:
-        env.close()
+def _step_response(sim: str, timestep: float | None, home: np.ndarray) -> np.ndarray:
+    """Joint 7's velocity readings over 5 control steps after a 16 mrad step from home."""
+    target = home.copy()
+    target[6] += 0.0163
+    obs, _ = _replay(sim, timestep, np.tile(np.r_[target, 0.08], (5, 1)))
+    return obs[1:, JOINT_VEL][:, 6]
 
 
 def main() -> None:
@@ -91,7 +86,7 @@ def main() -> None:
         q_err = np.abs(obs[:, JOINT_POS] - ref[:, JOINT_POS]).max() * 1e3
         label = f"{sim} {'default' if step is None else f'{step * 1e3:g} ms'}"
         print(f"\n{label}: {ms:.2f} ms a control step ({ms / base_ms:.2f}x the first row)")
-        print(f"  joint 7 step response: {_step_response(sim, step)}")
+        print(f"  joint 7 step response: {_step_response(sim, step, home)}")
         print(f"  velocity error vs 0.25 ms, mean per joint (rad/s): {err.mean(axis=0)}")
         print(f"  control steps > 0.05 rad/s off, per joint:         {(err > 0.05).mean(axis=0)}")
         print(f"  worst joint-position error: {q_err:.2f} mrad")

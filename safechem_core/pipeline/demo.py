@@ -179,8 +179,9 @@ def _select(
     """`ckpt` := the candidate (snapshots of `trained`, then `trained`) that succeeds most
     often alone on validation seeds disjoint from the calibration and test seeds, its gripper
     read as the pipeline's estimator reads it (`gripper_vote_m`)."""
-    sim, task = where
     from .selection import candidates_of, select_by_rollouts, write_selection
+
+    sim, task = where
 
     candidates = candidates_of(trained)
     say(f"select: {len(candidates)} candidates x {episodes} validation episodes in {sim}")
