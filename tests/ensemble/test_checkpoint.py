@@ -170,14 +170,19 @@ def test_create_through_the_registry(host: object, checkpoint_file: Path) -> Non
 
 
 @pytest.mark.parametrize(
-    ("members", "precision"), [(1, "float32"), (3, "float32"), (3, "bfloat16"), (3, "int8")]
-)
-def test_conformance_kit(checkpoint_file: Path, members: int, precision: str) -> None:
+    ("members", "precision", "vote"),
+    [(1, "float32", None), (3, "float32", None), (3, "bfloat16", None), (3, "int8", None),
+     (3, "float32", 0.045)],  # the last: the gripper read as the members' vote
+)  # fmt: skip
+def test_conformance_kit(
+    checkpoint_file: Path, members: int, precision: str, vote: float | None
+) -> None:
     check_estimator(
         lambda: BcRnnEnsemble.load(
             checkpoint_file,
             members=members,
             device="cpu",
             precision=precision,  # type: ignore[arg-type]
+            gripper_vote_m=vote,
         )
     )
