@@ -153,8 +153,8 @@ def run(args: argparse.Namespace) -> int:
         base = real_config(rd, sims, tasks, sizes, args.precision)
 
         def before() -> None:  # runs inside run_demo, once `cfg` below is made
-            vote = cfg.estimator.config.get("gripper_vote_m")
-            make_demos_and_train(rd, sims[0], tasks, sizes, say, progress, vote)
+            reading = cfg.estimator.config  # selection reads candidates as the pipeline will
+            make_demos_and_train(rd, sims[0], tasks, sizes, say, progress, reading)
 
     ns = argparse.Namespace(
         rollout_episodes=args.rollout_episodes,

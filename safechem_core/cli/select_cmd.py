@@ -42,6 +42,12 @@ def add_parser(sub: Any) -> None:
         help="read the gripper as the members' vote at this width, as the pipeline will "
         "(the estimator's gripper_vote_m); default: their mean width",
     )
+    p.add_argument(
+        "--precision",
+        default="float32",
+        choices=("float32", "bfloat16", "int8"),
+        help="the ensemble's precision, as the pipeline will run it (the estimator's precision)",
+    )
     add_json_flag(p, "every candidate's score and the choice")
     p.set_defaults(func=run)
 
@@ -82,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         seed=args.seed,
         n_envs=args.n_envs,
-        gripper_vote_m=args.gripper_vote,
+        reading={"gripper_vote_m": args.gripper_vote, "precision": args.precision},
     )
     out = write_selection(selection, args.out)
     if args.json:

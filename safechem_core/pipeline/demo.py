@@ -9,7 +9,7 @@ run in seconds; that is what the tests use.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -134,11 +134,12 @@ def make_demos_and_train(
     sizes: DemoSizes,
     say: Callable[[str], None],
     progress: bool = True,
-    gripper_vote_m: float | None = None,
+    reading: Mapping[str, Any] | None = None,
 ) -> None:
     """Scripted demonstrations (`safechem_core.demos`) and an ensemble per task
     (`safechem_core.ensemble`); existing files are kept (a rerun resumes). With selection
-    the candidates' gripper is read as `gripper_vote_m` says (the pipeline estimator's)."""
+    the candidates are read as `reading` says (the pipeline's estimator config:
+    `selection.reading_of`)."""
     from ..demos import collect_demos
     from ..ensemble.config import train_config
     from ..ensemble.train import train_ensemble
@@ -163,7 +164,7 @@ def make_demos_and_train(
                     "preset)")  # fmt: skip
                 train_ensemble(demos, tcfg, trained, progress=progress)
             if sizes.select_episodes:
-                _select(trained, ckpt, (sim, task), sizes.select_episodes, say, gripper_vote_m)
+                _select(trained, ckpt, (sim, task), sizes.select_episodes, say, reading)
         if not done_before:  # a resumed run keeps the record of the run that made them
             run.record_stage(f"train:{task}", [demos, ckpt, final], time.perf_counter() - t0)
 
@@ -174,20 +175,18 @@ def _select(
     where: tuple[str, str],
     episodes: int,
     say: Callable[[str], None],
-    gripper_vote_m: float | None,
+    reading: Mapping[str, Any] | None,
 ) -> None:
     """`ckpt` := the candidate (snapshots of `trained`, then `trained`) that succeeds most
-    often alone on validation seeds disjoint from the calibration and test seeds, its gripper
-    read as the pipeline's estimator reads it (`gripper_vote_m`)."""
+    often alone on validation seeds disjoint from the calibration and test seeds, read as the
+    pipeline's estimator reads it (`reading`)."""
     from .selection import candidates_of, select_by_rollouts, write_selection
 
     sim, task = where
 
     candidates = candidates_of(trained)
     say(f"select: {len(candidates)} candidates x {episodes} validation episodes in {sim}")
-    selection = select_by_rollouts(
-        candidates, sim, task, episodes=episodes, gripper_vote_m=gripper_vote_m
-    )
+    selection = select_by_rollouts(candidates, sim, task, episodes=episodes, reading=reading)
     write_selection(selection, ckpt)
     scores = ", ".join(f"{s.successes}" for s in selection.scores)
     say(f"select: successes {scores} of {episodes}; kept {Path(selection.chosen.path).name}")

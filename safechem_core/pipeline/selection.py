@@ -15,7 +15,7 @@ between the pipeline's calibration seeds (from 0) and its evaluation seeds (from
 from __future__ import annotations
 
 import shutil
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -27,6 +27,21 @@ from ..errors import ConfigError
 
 #: first validation seed: disjoint from the pipeline's calibration (0 + i) and test seeds
 DEFAULT_SEED = 500_000
+#: how candidates are read unless told (`reading_of`): on the CPU, the LSTM state carried for
+#: the whole episode, as the pipeline's real estimator carries it
+DEFAULT_READING: dict[str, Any] = {"device": "cpu", "hidden_reset": "never"}
+#: the estimator-config fields that name what is read, not how: selection reads every member
+_NOT_READING = ("checkpoint", "n_members", "members")
+
+
+def reading_of(estimator_config: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The `BcRnnEnsembleSettings` candidates are read with: `DEFAULT_READING` updated with
+    `estimator_config` (a pipeline's ``estimator.config``, or only some of its fields) less its
+    checkpoint and size, so a checkpoint is chosen as the pipeline will run it (its gripper
+    vote, precision, readout and LSTM-state policy)."""
+    out = dict(DEFAULT_READING)
+    out.update({k: v for k, v in (estimator_config or {}).items() if k not in _NOT_READING})
+    return out
 
 
 @dataclass(frozen=True)
@@ -55,7 +70,7 @@ class Selection:
     simulator: str
     task: str
     seeds: list[int]
-    gripper_vote_m: float | None = None  # how the candidates' gripper was read
+    reading: dict[str, Any] | None = None  # how the candidates were read (`reading_of`)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -66,7 +81,9 @@ class Selection:
             "seeds": [self.seeds[0], self.seeds[-1]] if self.seeds else [],
             "n_seeds": len(self.seeds),
             "rule": "most successes, then fewest violations, then the later candidate",
-            "gripper_vote_m": self.gripper_vote_m,
+            "reading": self.reading,
+            # the field that carried the gripper reading before `reading` (2026-12)
+            "gripper_vote_m": (self.reading or {}).get("gripper_vote_m"),
         }
 
 
@@ -97,24 +114,15 @@ def score_checkpoint(
     seeds: Sequence[int],
     *,
     n_envs: int = 16,
-    hidden_reset: Any = "never",
-    action_mode: str = "best_mode",
-    gripper_vote_m: float | None = None,
+    reading: Mapping[str, Any] | None = None,
 ) -> CandidateScore:
     """Roll the checkpoint's ensemble alone out once per seed; count successes, violations
-    (the estimator read as the pipeline reads it: `hidden_reset`, `action_mode`,
-    `gripper_vote_m`)."""
+    (the estimator read as `reading_of(reading)` says: as the pipeline reads it)."""
     from .. import make_env
     from ..ensemble.estimator import BcRnnEnsemble
     from .runner import EnsemblePolicy, run_episodes
 
-    est = BcRnnEnsemble.load(
-        path,
-        device="cpu",
-        hidden_reset=hidden_reset,
-        action_mode=action_mode,
-        gripper_vote_m=gripper_vote_m,
-    )
+    est = BcRnnEnsemble.load(path, **reading_of(reading))
     env = make_env(simulator, task, n_envs=max(1, min(n_envs, len(seeds))))
     try:
         results = run_episodes(env, EnsemblePolicy(est), list(seeds))
@@ -144,9 +152,7 @@ def select_by_rollouts(
     episodes: int = 48,
     seed: int = DEFAULT_SEED,
     n_envs: int = 16,
-    hidden_reset: Any = "never",
-    action_mode: str = "best_mode",
-    gripper_vote_m: float | None = None,
+    reading: Mapping[str, Any] | None = None,
 ) -> Selection:
     """Score every candidate on the same `episodes` validation seeds (`seed + i`) and choose
     the one with the most successes (ties: fewer violations, then the later candidate, i.e.
@@ -162,14 +168,11 @@ def select_by_rollouts(
         )
     seeds = [seed + i for i in range(episodes)]
     scores = [
-        score_checkpoint(
-            c, simulator, task, seeds, n_envs=n_envs, hidden_reset=hidden_reset,
-            action_mode=action_mode, gripper_vote_m=gripper_vote_m,
-        )
+        score_checkpoint(c, simulator, task, seeds, n_envs=n_envs, reading=reading)
         for c in candidates
-    ]  # fmt: skip
+    ]
     best = max(range(len(scores)), key=lambda i: _rank(scores[i], i))
-    return Selection(scores[best], scores, simulator, task, seeds, gripper_vote_m)
+    return Selection(scores[best], scores, simulator, task, seeds, reading_of(reading))
 
 
 def write_selection(selection: Selection, out: str | Path) -> Path:

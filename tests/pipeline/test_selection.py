@@ -56,19 +56,46 @@ def test_the_rule(
     assert seen == [[77, 78, 79, 80, 81]] * 3  # every candidate on the same seeds
 
 
-def test_the_candidates_are_read_with_the_pipelines_gripper_vote(
+def test_the_candidates_are_read_as_the_pipeline_reads_its_estimator(
     candidates: list[Path], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    votes: list[object] = []
+    readings: list[dict[str, object]] = []
 
     def fake(path, simulator, task, seeds, **kw):  # type: ignore[no-untyped-def]
-        votes.append(kw.get("gripper_vote_m"))
+        readings.append(sel.reading_of(kw.get("reading")))
         return _score(path, 1, 0)
 
     monkeypatch.setattr(sel, "score_checkpoint", fake)
-    result = sel.select_by_rollouts(candidates, "mujoco", "lift", episodes=2, gripper_vote_m=0.045)
-    assert votes == [0.045] * 3
-    assert result.as_dict()["gripper_vote_m"] == 0.045
+    pipeline_estimator = {"checkpoint": "run/checkpoints/lift.pt", "n_members": 1,
+                          "gripper_vote_m": 0.045, "precision": "bfloat16"}  # fmt: skip
+    result = sel.select_by_rollouts(
+        candidates, "mujoco", "lift", episodes=2, reading=pipeline_estimator
+    )
+    expected = {"device": "cpu", "hidden_reset": "never", "gripper_vote_m": 0.045,
+                "precision": "bfloat16"}  # fmt: skip
+    assert readings == [expected] * 3  # every member, never the pipeline's checkpoint path
+    record = result.as_dict()
+    assert record["reading"] == expected and record["gripper_vote_m"] == 0.045
+
+
+def test_a_candidate_is_loaded_with_the_reading(
+    candidates: list[Path], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from safechem_core.ensemble.estimator import BcRnnEnsemble
+
+    loaded: list[dict[str, object]] = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_load(path, settings=None, **fields):  # type: ignore[no-untyped-def]
+        loaded.append(fields)
+        raise Stop
+
+    monkeypatch.setattr(BcRnnEnsemble, "load", fake_load)
+    with pytest.raises(Stop):
+        sel.score_checkpoint(candidates[0], "toy", "toy", [0], reading={"precision": "int8"})
+    assert loaded == [{"device": "cpu", "hidden_reset": "never", "precision": "int8"}]
 
 
 def test_the_chosen_one_is_copied_with_the_scores(candidates: list[Path], tmp_path: Path) -> None:
@@ -118,9 +145,11 @@ def test_the_demo_trains_snapshots_and_keeps_the_selected_one(tmp_path: Path) ->
     sizes = DemoSizes(demos=4, members=2, epochs=2, select_episodes=2)
     assert sizes.train_overrides()["snapshot_every"] == 1  # four snapshots at most: 2 // 4 -> 1
     said: list[str] = []
-    make_demos_and_train(run, "mujoco", ["lift"], sizes, said.append, progress=False)
+    reading = {"checkpoint": "ignored.pt", "precision": "bfloat16"}  # the pipeline's estimator
+    make_demos_and_train(run, "mujoco", ["lift"], sizes, said.append, False, reading)
     ckpts = tmp_path / "run" / "checkpoints"
     record = json.loads((ckpts / "lift.selection.json").read_text())
+    assert record["reading"]["precision"] == "bfloat16"  # chosen as the pipeline will run it
     names = [Path(c["path"]).name for c in record["candidates"]]
     assert names == ["epoch_0001.pt", "lift.trained.pt"]
     assert (ckpts / "lift.pt").read_bytes() == Path(record["chosen"]["path"]).read_bytes()
