@@ -101,9 +101,11 @@ def evaluate(
     members: str = "all",
     where: tuple[str, str] = ("mujoco", "lift"),
     gripper_vote_m: float | None = None,
+    max_steps: int | None = None,
 ) -> dict[str, Any]:
     """Roll the ensemble alone (its first `members`, or all) out on `where` (simulator, task;
-    MuJoCo lift by default); print the outcome summary; return it."""
+    MuJoCo lift by default), `max_steps` a episode (None: the task's); print the outcome
+    summary; return it."""
     import torch
 
     from safechem_core import make_env
@@ -115,7 +117,8 @@ def evaluate(
     k = None if members == "all" else int(members)
     est = BcRnnEnsemble.load(ckpt, device="cpu", hidden_reset=reset, action_mode=mode,  # type: ignore[arg-type]
                              members=k, gripper_vote_m=gripper_vote_m)  # fmt: skip
-    env = make_env(where[0], where[1], n_envs=16)
+    limit = {} if max_steps is None else {"max_episode_steps": max_steps}
+    env = make_env(where[0], where[1], n_envs=16, **limit)
     t0 = time.perf_counter()
     try:
         res = run_episodes(env, EnsemblePolicy(est), [seed_base + i for i in range(episodes)],
@@ -158,7 +161,7 @@ def evaluate(
         "lifted": int(lifted.sum()), "within_4cm": int((gmin <= 0.04).sum()),
         "seed_base": seed_base, "hidden_reset": hidden_reset, "action_mode": mode,
         "members": members, "simulator": where[0], "task": where[1],
-        "gripper_vote_m": gripper_vote_m,
+        "gripper_vote_m": gripper_vote_m, "max_steps": max_steps,
     }  # fmt: skip
 
 
@@ -178,6 +181,7 @@ def main() -> None:
     p.add_argument("--members", default="all", help="comma-separated sizes, e.g. 1,3,5,all")
     p.add_argument("--gripper-vote", type=float, help="read the gripper as the members' vote "
                    "at this width (m; BcRnnEnsembleSettings.gripper_vote_m)")  # fmt: skip
+    p.add_argument("--max-steps", type=int, help="episode length limit (default: the task's)")
     p.add_argument("--posture", help="only print this demos file's grasp-posture spread")
     p.add_argument("--label", default="", help="a name for this row in --json")
     p.add_argument("--json", help="append one JSON line per evaluation to this file")
@@ -195,8 +199,10 @@ def main() -> None:
     for reset in a.hidden_reset.split(","):
         tf = teacher_forced(ckpt, a.demos, reset) if a.demos else None
         for members in a.members.split(","):
+            trained_here = a.checkpoint is None  # a loaded checkpoint's recipe is its own
             row: dict[str, Any] = {"label": a.label, "checkpoint": ckpt, "demos": a.demos,
-                                   "overrides": overrides, "preset": a.preset}  # fmt: skip
+                                   "overrides": overrides,
+                                   "preset": a.preset if trained_here else None}  # fmt: skip
             if tf is not None:
                 row["teacher_forced"] = tf
             where = (a.sim, a.task)
@@ -210,6 +216,7 @@ def main() -> None:
                     members,
                     where,
                     a.gripper_vote,
+                    a.max_steps,
                 )
             )
             if a.json:
