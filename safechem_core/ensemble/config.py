@@ -161,26 +161,30 @@ class BcRnnTrainConfig(StrictModel):
 #: machine one torch thread trained ~8x faster than two (bench/bench_ensemble.py: threads fight
 #: the other tenants), so the CPU presets pin num_threads=1.
 PRESETS: dict[str, dict[str, Any]] = {
-    # a few hundred demos train in a few minutes on 2 CPU cores. joint_delta: on MuJoCo lift
-    # (450 fsm-demo demos) the members then grasp and lift the vial in 43 of 48 rollouts,
-    # 3 of 48 with absolute targets (docs/results/pipeline_demo.md). The 37-D relative
-    # features, half-demo subsets, 3,000 steps per member on a cosine schedule with clipped
-    # gradients: docs/results/policy_recipe.md (what each bought, measured by rollouts)
+    # The README demo: 450 demos, about 6 min of training on 2 idle cores. The 2 x 128 LSTM of
+    # the cpu preset (2 x 64 lifted in 1 of 48 validation episodes), and many small steps
+    # rather than few large ones: at the same budget of sequences, batch 100 x 3,000 steps
+    # lifted in 22.9 % of the validation episodes, 50 x 6,000 in 60.4 %, 32 x 9,000 in
+    # 77.1 % and 16 x 11,000 (this preset, 115 s of CPU a member) in 72.9 %; two worker
+    # processes, one thread each (docs/results/quick_budget/). joint_delta actions, the
+    # 37-D relative features, half-demo subsets, a cosine schedule with clipped gradients
+    # (docs/results/policy_recipe.md: what each bought)
     "quick": {
         "n_members": 5,
         "action_frame": "joint_delta",
         "features": "rel_rot6d_v1",
-        "hidden_dim": 64,
+        "hidden_dim": 128,
         "n_modes": 5,
         "lr": 1e-3,
         "lr_schedule": "cosine",
         "max_grad_norm": 1.0,
-        "epochs": 60,
+        "epochs": 220,
         "steps_per_epoch": 50,
-        "batch_size": 64,
+        "batch_size": 16,
         "subset_fraction": 0.5,
+        "strategy": "processes",
         "num_threads": 1,
-        "valid_every": 10,
+        "valid_every": 44,
     },
     # Until 2026-12-17 (morning): 15 members, raw 29-D features, constant lr, 25 % subsets,
     # 1,500 steps: lift alone 45-55 %, pick_place and insertion 0 % (docs/results/cpu_run/);
