@@ -67,9 +67,19 @@ def test_estimator_adds_the_joint_positions_back_and_keeps_the_variance() -> Non
 
 def test_training_in_joint_delta_normalises_the_delta_actions(tmp_path: Path) -> None:
     path, _ = write_synthetic(tmp_path / "d.hdf5", n_demos=12, length=10, n_valid=2)
-    cfg = train_config("quick", hidden_dim=8, n_modes=2, n_members=2, epochs=1,
-                       steps_per_epoch=2, batch_size=4, seq_length=4, num_threads=1,
-                       action_frame="joint_delta")  # fmt: skip
+    cfg = train_config(
+        "quick",
+        hidden_dim=8,
+        n_modes=2,
+        n_members=2,
+        epochs=1,
+        steps_per_epoch=2,
+        batch_size=4,
+        seq_length=4,
+        num_threads=1,
+        strategy="sequential",
+        action_frame="joint_delta",
+    )
     res = train_ensemble(path, cfg, tmp_path / "d.pt")
     ckpt, _ = load_checkpoint(res.checkpoint)
     assert ckpt.config.action_frame == "joint_delta"

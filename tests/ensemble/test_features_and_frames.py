@@ -87,10 +87,23 @@ def test_estimator_adds_position_and_velocity_term_back() -> None:
 
 def test_training_with_features_and_velocity_frame_round_trips(tmp_path: Path) -> None:
     path, eps = write_synthetic(tmp_path / "d.hdf5", n_demos=12, length=10, n_valid=2)
-    cfg = train_config("quick", hidden_dim=8, n_modes=2, n_members=2, epochs=2,
-                       steps_per_epoch=3, batch_size=4, seq_length=4, num_threads=1,
-                       action_frame="joint_delta_vel", features="rel_rot6d_v1",
-                       lr_schedule="cosine", lr_warmup_steps=1, max_grad_norm=1.0)  # fmt: skip
+    cfg = train_config(
+        "quick",
+        hidden_dim=8,
+        n_modes=2,
+        n_members=2,
+        epochs=2,
+        steps_per_epoch=3,
+        batch_size=4,
+        seq_length=4,
+        num_threads=1,
+        strategy="sequential",
+        action_frame="joint_delta_vel",
+        features="rel_rot6d_v1",
+        lr_schedule="cosine",
+        lr_warmup_steps=1,
+        max_grad_norm=1.0,
+    )
     res = train_ensemble(path, cfg, tmp_path / "d.pt")
     ckpt, _ = load_checkpoint(res.checkpoint)
     assert ckpt.config.features == "rel_rot6d_v1" and ckpt.shape.obs_dim == 37

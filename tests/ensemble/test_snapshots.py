@@ -26,6 +26,7 @@ TINY = {
     "num_threads": 1,
     "lr_schedule": "constant",  # so that epoch e of a longer training is a shorter training
 }
+SEQ = dict(TINY, strategy="sequential")  # in this process (the quick preset spawns workers)
 
 
 @pytest.fixture(scope="module")
@@ -62,7 +63,9 @@ def test_a_snapshot_is_the_shorter_training(dataset: Path, tmp_path: Path, strat
 
 def test_every_strategy_keeps_the_same_snapshots(dataset: Path, tmp_path: Path) -> None:
     cfg = dict(TINY, epochs=3, snapshot_every=1)
-    seq = train_ensemble(dataset, train_config("quick", **cfg), tmp_path / "s.pt")
+    seq = train_ensemble(
+        dataset, train_config("quick", **cfg, strategy="sequential"), tmp_path / "s.pt"
+    )
     grp = train_ensemble(
         dataset, train_config("quick", **cfg, strategy="grouped"), tmp_path / "g.pt"
     )
@@ -75,9 +78,9 @@ def test_every_strategy_keeps_the_same_snapshots(dataset: Path, tmp_path: Path) 
 
 def test_retraining_without_snapshots_removes_the_old_ones(dataset: Path, tmp_path: Path) -> None:
     out = tmp_path / "e.pt"
-    first = train_ensemble(dataset, train_config("quick", **TINY, epochs=2, snapshot_every=1), out)
+    first = train_ensemble(dataset, train_config("quick", **SEQ, epochs=2, snapshot_every=1), out)
     assert len(first.snapshots) == 1 and first.snapshots[0].is_file()
-    again = train_ensemble(dataset, train_config("quick", **TINY, epochs=2), out)
+    again = train_ensemble(dataset, train_config("quick", **SEQ, epochs=2), out)
     assert again.snapshots == []
     assert list(snapshot_dir_for(out).glob("epoch_*.pt")) == []
 

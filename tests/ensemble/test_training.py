@@ -83,7 +83,7 @@ def test_processes_strategy_trains_the_same_ensemble(small_dataset: Path, tmp_pa
 
 
 def test_subsets_normalisation_logs_and_identity(small_dataset: Path, tmp_path: Path) -> None:
-    cfg = train_config("quick", **TINY)
+    cfg = train_config("quick", strategy="sequential", **TINY)
     res = train_ensemble(small_dataset, cfg, tmp_path / "ens.pt")
     ckpt, digest = load_checkpoint(res.checkpoint)
     assert digest == res.content_hash
@@ -113,7 +113,7 @@ def test_subsets_normalisation_logs_and_identity(small_dataset: Path, tmp_path: 
 
 
 def test_same_seed_same_weights(small_dataset: Path, tmp_path: Path) -> None:
-    cfg = train_config("quick", **TINY)
+    cfg = train_config("quick", strategy="sequential", **TINY)
     a = _tensors(train_ensemble(small_dataset, cfg, tmp_path / "a.pt").checkpoint)
     b = _tensors(train_ensemble(small_dataset, cfg, tmp_path / "b.pt").checkpoint)
     c = _tensors(
@@ -137,6 +137,11 @@ def test_quick_ensemble_learns_a_smooth_policy_and_is_unsure_far_away(tmp_path: 
     path, eps = write_synthetic(tmp_path / "smooth.hdf5", n_demos=400, length=25, n_valid=20)
     cfg = train_config(
         "quick",
+        # the mechanics on a small synthetic task: the network and batch the quick preset had
+        # until 2026-12-18, in this process (the preset's own are sized for the lift demos)
+        hidden_dim=64,
+        batch_size=64,
+        strategy="sequential",
         epochs=8,
         steps_per_epoch=40,
         lr=3e-3,
