@@ -3,6 +3,14 @@
 from __future__ import annotations
 
 import os
+
+# One thread per test process, set before torch (or numpy's BLAS) is first imported and
+# inherited by the CLI subprocesses: `-n auto` already runs a worker per core, and torch's
+# default of a thread per core on top of that had two workers' tiny ops spinning against
+# each other (a toy evaluation with a 3-member ensemble: 4.9 s with torch's 2 threads beside
+# the other worker, 1.2 s with 1). A developer's own OMP_NUM_THREADS is kept.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
 from collections.abc import Iterator
 
 import pytest
