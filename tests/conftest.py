@@ -17,7 +17,8 @@ import pytest
 from hypothesis import settings
 
 from safechem_core.pipeline.videos import VIDEOS_ENV
-from safechem_core.plugins import PluginHost, set_host
+from safechem_core.plugins import PluginHost
+from tests.run_helpers import builtins_host
 
 # CI runs the property tests on a fixed sequence of examples (a submission's verdict must not
 # depend on which random examples a run drew); a developer's run explores new ones each time
@@ -29,12 +30,8 @@ if os.environ.get("CI"):
 @pytest.fixture
 def host() -> Iterator[PluginHost]:
     """A process-wide host with only the core's builtins (no entry points), restored after."""
-    h = PluginHost(entrypoints=False, builtins=True)
-    previous = set_host(h)
-    try:
+    with builtins_host() as h:
         yield h
-    finally:
-        set_host(previous)
 
 
 @pytest.fixture(autouse=True)

@@ -11,10 +11,9 @@ import pytest
 from safechem_core.datasets import file_sha256
 from safechem_core.hookspecs import hookimpl
 from safechem_core.pipeline.compare import run_compare
-from safechem_core.pipeline.stages import stage_evaluate
 from safechem_core.toy import ToyTaskConfig
 
-pytestmark = pytest.mark.slow  # each test calibrates and evaluates a toy run
+pytestmark = pytest.mark.slow  # each test compares a toy run with its twin (every twin cell runs)
 
 
 @hookimpl
@@ -62,12 +61,11 @@ def test_compare_uses_the_source_thresholds_everywhere(calibrated) -> None:
 
 
 @pytest.mark.usefixtures("twin")
-def test_compare_reuses_the_evaluations_cells(calibrated) -> None:
-    run, cfg = calibrated
-    stage_evaluate(run, cfg)
-    evaluated = {p.name: p.read_bytes() for p in (run.evaluation / "cells").glob("*.json")}
+def test_compare_reuses_the_evaluations_cells(evaluated) -> None:
+    run, cfg = evaluated
+    cells = {p.name: p.read_bytes() for p in (run.evaluation / "cells").glob("*.json")}
     run_compare(run, cfg, "toy", ["toy-twin"])
     toy = {p.name: p.read_bytes() for p in (run.compare / "cells").glob("toy__*.json")}
     # the source's cells are the evaluation's, not rerun (a rerun records its own wall_s)
-    assert toy and toy == {k: evaluated[k] for k in toy}
+    assert toy and toy == {k: cells[k] for k in toy}
     assert len(list((run.compare / "cells").glob("toy-twin__*.json"))) == len(toy)

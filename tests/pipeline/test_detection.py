@@ -15,8 +15,10 @@ from safechem_core.pipeline.rollouts import load_rollouts
 from safechem_core.pipeline.run_dir import RunDir
 from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thresholds_of
 from safechem_core.schemas import Thresholds
+from tests.pipeline.pipeline_helpers import small_pipeline_config
+from tests.run_helpers import builtins_host, copy_run
 
-pytestmark = pytest.mark.slow  # every test runs a toy pipeline (rollouts, calibration, evaluation)
+pytestmark = pytest.mark.slow  # toy pipelines: rollouts, calibration, evaluation
 
 
 def _plain_first_fire(sig: np.ndarray, theta: np.ndarray, w: int, k: int, m: int) -> tuple:
@@ -33,13 +35,17 @@ def _plain_first_fire(sig: np.ndarray, theta: np.ndarray, w: int, k: int, m: int
     return first, score
 
 
-@pytest.fixture
-def swept(calibrated, tmp_path):
-    run, cfg = calibrated
-    report = run_sweep(
-        cfg, thresholds_of(run, cfg), tmp_path / "ev", figures=False, rollouts_of=run.rollouts
-    )
-    return run, cfg, report, tmp_path / "ev"
+@pytest.fixture(scope="module")
+def swept(calibrated_once, tmp_path_factory):
+    """The sweep of `small_config` over its calibrated run, made once for the tests below,
+    which only read it."""
+    tmp = tmp_path_factory.mktemp("swept")
+    run, cfg = RunDir(copy_run(calibrated_once, tmp / "run")), small_pipeline_config()
+    with builtins_host():
+        report = run_sweep(
+            cfg, thresholds_of(run, cfg), tmp / "ev", figures=False, rollouts_of=run.rollouts
+        )
+    return run, cfg, report, tmp / "ev"
 
 
 def test_metrics_equal_a_plain_recomputation_from_the_raw_arrays(swept) -> None:
@@ -110,13 +116,11 @@ def test_the_hybrid_switches_where_the_offline_replay_first_fires(swept) -> None
     assert [hybrid[s] for s in seeds] == m.first_fire_steps
 
 
-def test_random_trigger_matches_the_shields_interventions(tmp_path, host, small_config) -> None:
-    cfg = small_config().model_copy(deep=True)
+def test_random_trigger_matches_the_shields_interventions(calibrated, tmp_path) -> None:
+    run, small = calibrated  # the rollouts and thresholds do not depend on the evaluation's size
+    cfg = small.model_copy(deep=True)
     cfg.evaluation.episodes_per_group = 30
-    run = RunDir(tmp_path / "run")
-    run.write_config(cfg)
-    stage_rollouts(run, cfg)
-    stage_calibrate(run, cfg)
+    cfg.evaluation.n_envs = 30  # one batch a group: the same episodes (test_rollouts.py)
     report = run_sweep(cfg, thresholds_of(run, cfg), tmp_path / "ev", figures=False)
     assert report.triggers, "every hybrid row has its matched random trigger"
     for c in report.triggers:
@@ -134,11 +138,11 @@ def _run(tmp_path, risk: float, name: str) -> list:
     cfg = PipelineConfig.model_validate(
         {
             "estimator": {"name": "toy-risky", "config": {"risk": risk}},
-            "rollouts": {"n_episodes": 50, "n_envs": 10},
+            "rollouts": {"n_episodes": 50, "n_envs": 50},  # one batch: the same episodes
             "nominal": {"min_success": 2},
             "grid": {"windows": [10], "n_peaks": [2, 4, 8]},
             "evaluation": {"sizes": [4], "quantiles": ["none", 0.9], "n_groups": 1,
-                           "episodes_per_group": 30, "n_envs": 10, "n_traces": 0},
+                           "episodes_per_group": 30, "n_envs": 30, "n_traces": 0},
         }
     )  # fmt: skip
     run = RunDir(tmp_path / name)
@@ -214,12 +218,10 @@ def test_conformal_thresholds_and_the_progress_switcher_run_through_the_pipeline
     assert any(m.detector.startswith("progress") for m in report.detection)
 
 
-def test_the_html_report_opens_with_the_summary_box(calibrated) -> None:
+def test_the_html_report_opens_with_the_summary_box(evaluated) -> None:
     from safechem_core.pipeline.report import build_report
-    from safechem_core.pipeline.stages import stage_evaluate
 
-    run, cfg = calibrated
-    stage_evaluate(run, cfg)
+    run, _ = evaluated
     page = build_report(run).read_text(encoding="utf-8")
     box = page.index("Summary: what could undermine this result")
     assert box < page.index("<h2>Evaluation</h2>")

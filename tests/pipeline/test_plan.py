@@ -4,6 +4,7 @@ and the run directory records; the hashes by which a rerun recognises its work a
 from __future__ import annotations
 
 import json
+from pathlib import Path
 from typing import Any
 
 import h5py
@@ -25,6 +26,7 @@ from safechem_core.pipeline.stages import (
     thresholds_of,
 )
 from safechem_core.schemas import Thresholds
+from tests.run_helpers import builtins_host, copy_run
 
 #: what resolves the config: a stage that calls one of these re-derives what the plan knows
 RESOLVERS = ("size_field", "estimator_config", "estimator_spec", "env_spec", "backup_spec")
@@ -73,7 +75,7 @@ def _as_written_before_the_rename(run: RunDir, cfg: Any) -> None:
             del fh.attrs["estimator_key"]
 
 
-@pytest.mark.slow  # a toy end-to-end run and its resume: ~25 s
+@pytest.mark.slow  # evaluates a toy run, then resumes it
 def test_a_run_made_before_the_key_rename_resumes_with_nothing_recomputed(
     calibrated, monkeypatch
 ) -> None:
@@ -133,17 +135,17 @@ def _as_written_before_the_quantile_rename(run: RunDir) -> None:
             write_json(path, _old(json.loads(path.read_text(encoding="utf-8"))))
 
 
-@pytest.mark.slow  # a toy end-to-end run and its resume: ~25 s
+@pytest.mark.slow  # resumes an evaluated toy run
 def test_a_run_made_before_the_quantile_rename_resumes_with_nothing_recomputed(
-    calibrated, monkeypatch
+    evaluated, monkeypatch
 ) -> None:
     """Every cell's config_hash (and the matched random trigger's draw) was computed with the
     quantile under its old name `threshold`, and the manifest's config hash with
     `evaluation.thresholds`: a run made before the rename finds all its work current (that the
     hashes are the old code's: `PINNED_CELLS` above, and the committed runs' manifests in
     tests/test_renamed_names.py)."""
-    run, cfg = calibrated
-    first = stage_evaluate(run, cfg)
+    run, cfg = evaluated
+    first = stage_evaluate(run, cfg)  # resumed: every cell is current
     manifest = run.manifest().config_hash
     _as_written_before_the_quantile_rename(run)
     assert '"thresholds"' in run.config_path.read_text(encoding="utf-8")
@@ -204,8 +206,11 @@ def test_stages_do_not_resolve_the_config_again(tmp_path, host, small_config, mo
     assert report.complete and report.rows
 
 
-@pytest.mark.slow
-def test_a_demo_resolves_only_while_planning(tmp_path, host, monkeypatch) -> None:
+@pytest.fixture(scope="module")
+def watched_demo(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[str]]:
+    """One toy demo (`DEMO_FLAGS`) run with every resolver watched: its root, and the
+    resolvers it called outside planning. Read-only: copy it to write."""
+    root = tmp_path_factory.mktemp("demo") / "run"
     planning: list[bool] = []
     outside: list[str] = []
     real_from_config = Plan.from_config.__func__  # type: ignore[attr-defined]
@@ -218,24 +223,32 @@ def test_a_demo_resolves_only_while_planning(tmp_path, host, monkeypatch) -> Non
         finally:
             planning.pop()
 
-    monkeypatch.setattr(Plan, "from_config", classmethod(from_config))
-    for name in RESOLVERS:
-        real = getattr(components, name)
+    with pytest.MonkeyPatch.context() as monkeypatch, builtins_host():
+        monkeypatch.setattr(Plan, "from_config", classmethod(from_config))
+        for name in RESOLVERS:
+            real = getattr(components, name)
 
-        def watched(*args: Any, _real: Any = real, _name: str = name, **kw: Any) -> Any:
-            if not planning:
-                outside.append(_name)
-            return _real(*args, **kw)
+            def watched(*args: Any, _real: Any = real, _name: str = name, **kw: Any) -> Any:
+                if not planning:
+                    outside.append(_name)
+                return _real(*args, **kw)
 
-        monkeypatch.setattr(components, name, watched)
-    assert main(["demo", "--sims", "toy", "--out", str(tmp_path / "run"), *DEMO_FLAGS]) == 0
+            monkeypatch.setattr(components, name, watched)
+        assert main(["demo", "--sims", "toy", "--out", str(root), *DEMO_FLAGS]) == 0
+    return root, outside
+
+
+@pytest.mark.slow
+def test_a_demo_resolves_only_while_planning(watched_demo: tuple[Path, list[str]]) -> None:
+    _, outside = watched_demo
     assert outside == []
 
 
 @pytest.mark.slow
-def test_plan_json_records_the_run_and_a_resumed_run_is_identical(tmp_path, host) -> None:
-    root = tmp_path / "run"
-    assert main(["demo", "--sims", "toy", "--out", str(root), *DEMO_FLAGS]) == 0
+def test_plan_json_records_the_run_and_a_resumed_run_is_identical(
+    watched_demo: tuple[Path, list[str]], tmp_path: Path, host: Any
+) -> None:
+    root = copy_run(watched_demo[0], tmp_path / "run")  # the watch only counts calls
     plan = json.loads((root / "plan.json").read_text())
     manifest = json.loads((root / "manifest.json").read_text())
     cfg = json.loads((root / "config.json").read_text())
