@@ -8,8 +8,6 @@ import argparse
 import io
 import json
 import logging
-import os
-import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -21,6 +19,8 @@ from safechem_core.cli import build_parser, main
 from safechem_core.cli.common import DeprecatedAlias, HelpFormatter, resolve_aliases
 from safechem_core.errors import ConfigError
 from safechem_core.plugins import PluginHost, set_host
+from tests.cli.cli_helpers import run_cli
+from tests.run_helpers import copy_run
 
 SMALL = ["--rollout-episodes", "20", "--groups", "1", "--episodes", "4", "--n-envs", "4",
          "--quantiles", "none,0.9", "--no-progress"]  # fmt: skip
@@ -30,16 +30,6 @@ def _subparsers() -> dict[str, argparse.ArgumentParser]:
     parser = build_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return dict(sub.choices)
-
-
-def _cli(*argv: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "safechem_core", *argv],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ},
-    )
 
 
 # --- defaults in --help ---------------------------------------------------------------------
@@ -129,10 +119,17 @@ def test_old_and_new_spellings_that_disagree_are_refused() -> None:
 @pytest.mark.slow
 @pytest.mark.usefixtures("host")
 def test_an_old_spelling_runs_end_to_end_and_the_warning_reaches_stderr(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    toy_run: tuple[Path, dict[str, Any]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
+    # the toy run's demo again, with the old spellings: every stage finds its work current,
+    # so they set exactly what --sims and --rollout-episodes set
+    run = copy_run(toy_run[0], tmp_path / "run")
+    config, report = (run / "config.json").read_bytes(), (run / "evaluation" / "report.json")
+    before = report.read_bytes()
     small = ["--rollouts", "20", *SMALL[2:]]
-    assert main(["demo", "--sim", "toy", "--out", str(tmp_path / "run"), *small]) == 0
+    capsys.readouterr()
+    assert main(["demo", "--sim", "toy", "--out", str(run), *small]) == 0
+    assert (run / "config.json").read_bytes() == config and report.read_bytes() == before
     err = capsys.readouterr().err
     assert "WARNING safechem.cli: --sim is deprecated; use --sims" in err
     assert "--rollouts is deprecated; use --rollout-episodes" in err
@@ -158,8 +155,15 @@ def test_an_old_spelling_runs_end_to_end_and_the_warning_reaches_stderr(
         (("demo", "--progress", "--no-progress"), "not allowed with argument"),
     ],
 )  # fmt: skip
-def test_bad_input_exits_2_naming_the_flag_value_and_fix(argv: Any, says: str) -> None:
-    out = _cli(*argv)
+def test_bad_input_exits_2_naming_the_flag_value_and_fix(
+    argv: Any,
+    says: str,
+    capsys: pytest.CaptureFixture[str],
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.chdir(tmp_path)  # were a refusal to write anything, it would land here
+    out = run_cli(capsys, *argv)  # in process; a real process's exit: tests/cli/test_doors.py
     assert out.returncode == 2, out.stderr
     assert says in out.stderr
     assert "Traceback" not in out.stderr + out.stdout
@@ -253,7 +257,7 @@ def test_evaluate_json_matches_the_report_file(
 def test_evaluate_config_keeps_the_fields_it_does_not_use(
     toy_run: tuple[Path, dict[str, Any]], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    run, _ = toy_run
+    run = copy_run(toy_run[0], tmp_path / "run")  # this test's own: it changes the config
     before = json.loads((run / "config.json").read_text())
     other = {**before, "rollouts": {**before["rollouts"], "n_episodes": 999},
              "calibrator": {"name": "conformal", "config": {}},
@@ -268,10 +272,6 @@ def test_evaluate_config_keeps_the_fields_it_does_not_use(
     assert after["evaluation"]["n_traces"] == 1  # what evaluate uses is taken
     assert "rollouts is fixed by the run's earlier stages" in err
     assert "calibrator is fixed by the run's earlier stages" in err
-    # put the run back as the other tests expect it
-    n_traces = before["evaluation"]["n_traces"]
-    back = ["evaluate", str(run), "--set", f"evaluation.n_traces={n_traces}", "--no-progress"]
-    assert main(back) == 0
 
 
 # --- progress bars --------------------------------------------------------------------------

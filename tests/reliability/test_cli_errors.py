@@ -1,37 +1,27 @@
 """The CLI on bad input: non-zero exit, one paragraph naming the file, field and fix, no traceback.
 
-Run as real subprocesses, so a traceback anywhere (not just in-process exceptions) is caught.
+The commands run in this process (tests/cli/cli_helpers.py): an exception escaping `main` fails
+the test, and what it printed is searched for a traceback. Refusals by a real process (its exit
+status, no traceback on its stderr): tests/cli/test_doors.py.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 pytest.importorskip("torch")
 
+from tests.cli.cli_helpers import CliRun, run_cli
 from tests.ensemble.ensemble_helpers import random_checkpoint
 
-pytestmark = pytest.mark.slow  # each test runs CLI commands as subprocesses
+pytestmark = pytest.mark.slow  # each test runs CLI commands on an ensemble checkpoint
 
 
-def cli(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "safechem_core.cli", *args],
-        capture_output=True,
-        text=True,
-        cwd=cwd,
-        env=dict(os.environ),
-        timeout=300,
-    )
-
-
-def assert_clean_error(proc: subprocess.CompletedProcess[str], *needles: str) -> None:
+def assert_clean_error(proc: CliRun, *needles: str) -> None:
     assert proc.returncode != 0, proc.stdout
     assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout, proc.stderr
     for needle in needles:
@@ -44,6 +34,15 @@ def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("cli")
     random_checkpoint(n_members=3)[0].save(root / "ens.pt")
     return root
+
+
+@pytest.fixture
+def cli(
+    workdir: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> Callable[..., CliRun]:
+    """`cli(*args)`: the command run in this process, in `workdir`."""
+    monkeypatch.chdir(workdir)
+    return lambda *args: run_cli(capsys, *args)
 
 
 def rollouts_args(run: str, checkpoint: Path) -> list[str]:
@@ -69,18 +68,18 @@ def rollouts_args(run: str, checkpoint: Path) -> list[str]:
     ]
 
 
-def test_corrupted_checkpoint(workdir: Path) -> None:
+def test_corrupted_checkpoint(workdir: Path, cli: Callable[..., CliRun]) -> None:
     bad = workdir / "bad.pt"
     bad.write_bytes((workdir / "ens.pt").read_bytes()[:3000])  # truncated
-    proc = cli(*rollouts_args("run_bad", bad), cwd=workdir)
+    proc = cli(*rollouts_args("run_bad", bad))
     assert_clean_error(proc, "bad.pt", "CheckpointError", "truncated, corrupted")
 
 
-def test_mismatched_thresholds(workdir: Path) -> None:
+def test_mismatched_thresholds(workdir: Path, cli: Callable[..., CliRun]) -> None:
     from safechem_core.pipeline.run_dir import RunDir
     from safechem_core.schemas import Thresholds
 
-    proc = cli(*rollouts_args("run_mm", workdir / "ens.pt"), cwd=workdir)
+    proc = cli(*rollouts_args("run_mm", workdir / "ens.pt"))
     assert proc.returncode == 0, proc.stderr
     # thresholds that name another checkpoint, where the run expects this one's
     Thresholds(
@@ -105,7 +104,6 @@ def test_mismatched_thresholds(workdir: Path) -> None:
         "--workers",
         "0",
         "--no-progress",
-        cwd=workdir,
     )
     assert proc.returncode != 0
     out = proc.stdout + proc.stderr
@@ -114,30 +112,34 @@ def test_mismatched_thresholds(workdir: Path) -> None:
     assert "Fix: recalibrate" in out
 
 
-def test_malformed_config(workdir: Path) -> None:
+def test_malformed_config(workdir: Path, cli: Callable[..., CliRun]) -> None:
     (workdir / "cfg.json").write_text(json.dumps({"simulators": ["toy"], "taks": ["toy"]}))
-    proc = cli("evaluate", "run_mm", "--config", "cfg.json", "--no-progress", cwd=workdir)
+    proc = cli("evaluate", "run_mm", "--config", "cfg.json", "--no-progress")
     assert_clean_error(proc, "cfg.json", "field 'taks'", "remove it or use one of")
     (workdir / "cfg2.json").write_text('{"simulators": ["toy"')
-    proc = cli("evaluate", "run_mm", "--config", "cfg2.json", "--no-progress", cwd=workdir)
+    proc = cli("evaluate", "run_mm", "--config", "cfg2.json", "--no-progress")
     assert_clean_error(proc, "cfg2.json", "not valid JSON")
-    proc = cli("evaluate", "run_mm", "--config", "missing.json", "--no-progress", cwd=workdir)
+    proc = cli("evaluate", "run_mm", "--config", "missing.json", "--no-progress")
     assert_clean_error(proc, "missing.json", "cannot read the file")
 
 
-def test_not_a_dataset(workdir: Path) -> None:
-    proc = cli("train", "--dataset", "ens.pt", "--out", "x.pt", cwd=workdir)
+def test_not_a_dataset(workdir: Path, cli: Callable[..., CliRun]) -> None:
+    proc = cli("train", "--dataset", "ens.pt", "--out", "x.pt")
     assert_clean_error(proc, "ens.pt", "not a readable HDF5 file")
 
 
-def test_unknown_demo_preset_is_refused_before_any_work(workdir: Path) -> None:
-    proc = cli("demo", "--preset", "laptop", "--out", "run_preset", "--no-progress", cwd=workdir)
+def test_unknown_demo_preset_is_refused_before_any_work(
+    workdir: Path, cli: Callable[..., CliRun]
+) -> None:
+    proc = cli("demo", "--preset", "laptop", "--out", "run_preset", "--no-progress")
     assert_clean_error(proc, "unknown preset 'laptop'", "cpu")
     assert not (workdir / "run_preset" / "demos").exists()  # refused before the demos stage
 
 
-def test_unknown_demo_precision_is_refused_before_any_work(workdir: Path) -> None:
-    proc = cli("demo", "--precision", "half", "--out", "run_half", "--no-progress", cwd=workdir)
+def test_unknown_demo_precision_is_refused_before_any_work(
+    workdir: Path, cli: Callable[..., CliRun]
+) -> None:
+    proc = cli("demo", "--precision", "half", "--out", "run_half", "--no-progress")
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert "--precision: invalid choice: 'half'" in proc.stderr and "'bfloat16'" in proc.stderr
     assert not (workdir / "run_half").exists()
