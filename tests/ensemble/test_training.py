@@ -142,6 +142,11 @@ def test_quick_ensemble_learns_a_smooth_policy_and_is_unsure_far_away(tmp_path: 
         hidden_dim=64,
         batch_size=64,
         strategy="sequential",
+        # 3 members (the spread needs a few, not the preset's 5) on 8-step windows: less than
+        # half the work of 5 on 16, about the same margins on this seed (held-out R2 0.913,
+        # 0.916 with 5 on 16; far/held-out variance 5.3x with both)
+        n_members=3,
+        seq_length=8,
         epochs=8,
         steps_per_epoch=40,
         lr=3e-3,
