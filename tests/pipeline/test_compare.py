@@ -38,8 +38,8 @@ def twin(host) -> Iterator[None]:
 
 
 @pytest.mark.usefixtures("twin")
-def test_compare_uses_the_source_thresholds_everywhere(calibrated) -> None:
-    run, cfg = calibrated
+def test_compare_uses_the_source_thresholds_everywhere(evaluated) -> None:
+    run, cfg = evaluated  # the source's own cells are the evaluation's (the test below)
     rep = run_compare(run, cfg, "toy", ["toy-twin"])
     assert rep.simulators == ["toy", "toy-twin"] and rep.complete
     hybrid = [r for r in rep.rows if r.mode == "hybrid"]

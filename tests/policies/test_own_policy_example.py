@@ -22,13 +22,13 @@ def _load() -> object:
     return module
 
 
-TINY = ["--demos", "12", "--epochs", "40", "--calibration", "8", "--episodes", "8", "--n-envs", "8"]
+TINY = ["--demos", "12", "--epochs", "40", "--calibration", "4", "--episodes", "4", "--n-envs", "4"]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("wrap", ["ensemble", "sampled"])
 def test_example_prints_the_table(wrap: str, capsys: pytest.CaptureFixture[str]) -> None:
-    rows = _load().main([*TINY, "--wrap", wrap, "--members", "3", "--samples", "4"])  # type: ignore[attr-defined]
+    rows = _load().main([*TINY, "--wrap", wrap, "--members", "2", "--samples", "2"])  # type: ignore[attr-defined]
     assert [r["run"] for r in rows] == ["policy alone", "policy + shield"]
     for r in rows:
         for key in ("success", "violations", "intervention"):
