@@ -15,6 +15,13 @@ import pytest
 
 from safechem_core.cli import main
 
+#: a small toy demo (`demo --sims toy DEMO_FLAGS`): 30 calibration rollouts, 2 groups of 6 test
+#: episodes, θ0.9; tests/cli/conftest.py runs it once per test process
+DEMO_FLAGS = [
+    "--rollout-episodes", "30", "--groups", "2", "--episodes", "6", "--n-envs", "4",
+    "--quantiles", "none,0.9", "--no-progress",
+]  # fmt: skip
+
 
 @dataclass(frozen=True)
 class CliRun:

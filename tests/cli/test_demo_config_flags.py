@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -11,7 +12,7 @@ from safechem_core.cli import main
 SMALL = ["--rollout-episodes", "30", "--groups", "1", "--episodes", "6", "--n-envs", "6",
          "--quantiles", "none,0.9", "--no-progress"]  # fmt: skip
 
-pytestmark = pytest.mark.slow  # each test runs the demo or a calibration grid
+pytestmark = pytest.mark.slow  # the demo (three times), a calibration grid
 
 
 @pytest.mark.usefixtures("host")
@@ -39,12 +40,10 @@ def test_demo_takes_a_yaml_config_set_overrides_and_a_switcher(tmp_path, capsys)
     assert previous == written
 
 
-@pytest.mark.usefixtures("host")
 def test_calibrate_grid_takes_the_config_flags_and_says_when_the_config_changes(
-    tmp_path, capsys
+    toy_demo: tuple[Path, str], capsys
 ) -> None:
-    run = tmp_path / "run"
-    assert main(["demo", "--sims", "toy", "--out", str(run), *SMALL]) == 0
+    run, _ = toy_demo  # a toy demo's run (tests/cli/conftest.py), this test's copy
     capsys.readouterr()
     assert main(["calibrate", str(run), "--grid", "--set", "grid.n_peaks=[2, 3]"]) == 0
     out = capsys.readouterr().out

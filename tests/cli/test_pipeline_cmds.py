@@ -5,31 +5,17 @@ from __future__ import annotations
 
 import json
 import re
+from pathlib import Path
 
 import pytest
 
 from safechem_core.cli import main
+from tests.cli.cli_helpers import DEMO_FLAGS
 
 
 @pytest.mark.slow
-@pytest.mark.usefixtures("host")
-def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
-    run = tmp_path / "run"
-    flags = [
-        "--rollout-episodes",
-        "30",
-        "--groups",
-        "2",
-        "--episodes",
-        "6",
-        "--n-envs",
-        "4",
-        "--quantiles",
-        "none,0.9",
-        "--no-progress",
-    ]
-    assert main(["demo", "--sims", "toy", "--out", str(run), *flags]) == 0
-    out = capsys.readouterr().out
+def test_demo_toy_then_each_command(toy_demo: tuple[Path, str], capsys) -> None:
+    run, out = toy_demo  # `demo --sims toy DEMO_FLAGS` (tests/cli/conftest.py), then copied
     assert "success rate %" in out and "safety violations %" in out
     for rel in (
         "config.json",
@@ -67,29 +53,19 @@ def test_demo_toy_then_each_command(tmp_path, capsys) -> None:
 
 @pytest.mark.slow
 @pytest.mark.usefixtures("host")
-def test_demo_twice_with_the_same_seeds_gives_identical_reports(tmp_path) -> None:
-    flags = [
-        "--sims",
-        "toy",
-        "--rollout-episodes",
-        "20",
-        "--groups",
-        "2",
-        "--episodes",
-        "5",
-        "--quantiles",
-        "none,0.95",
-        "--no-progress",
-    ]
-    for name in ("a", "b"):
-        assert main(["demo", "--out", str(tmp_path / name), *flags]) == 0
+def test_demo_twice_with_the_same_seeds_gives_identical_reports(
+    toy_demo_once: tuple[Path, str], tmp_path: Path
+) -> None:
+    first, _ = toy_demo_once  # the first run: `demo --sims toy DEMO_FLAGS`, earlier
+    again = tmp_path / "again"
+    assert main(["demo", "--sims", "toy", "--out", str(again), *DEMO_FLAGS]) == 0
     for rel in (
         "evaluation/report.json",
         "evaluation/tables/success.md",
         "calibration/toy/toy/m5/thresholds.json",
         "calibration/toy/toy/m5/grid.csv",
     ):
-        assert (tmp_path / "a" / rel).read_bytes() == (tmp_path / "b" / rel).read_bytes(), rel
+        assert (first / rel).read_bytes() == (again / rel).read_bytes(), rel
 
 
 def test_not_a_run_directory_is_a_clear_error(tmp_path, capsys) -> None:
