@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -11,6 +12,12 @@ SOURCES = sorted(p for d in ("safechem_core", "plugins") for p in (ROOT / d).rgl
 
 def _calls(tree: ast.AST) -> list[ast.Call]:
     return [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+
+
+@functools.cache
+def _source_calls() -> list[tuple[Path, list[ast.Call]]]:
+    """Every source file with its calls, parsed once for all the rules below."""
+    return [(path, _calls(ast.parse(path.read_text(), str(path)))) for path in SOURCES]
 
 
 def _name(func: ast.expr) -> str:
@@ -33,8 +40,8 @@ def test_no_eval_exec_or_pickle_loading() -> None:
         "np.load",
     }
     found = []
-    for path in SOURCES:
-        for call in _calls(ast.parse(path.read_text(), str(path))):
+    for path, calls in _source_calls():
+        for call in calls:
             name = _name(call.func)
             if name in {"np.load", "numpy.load"}:
                 # numpy.load may only be used with allow_pickle=False (its default) spelled out
@@ -53,8 +60,8 @@ def test_no_eval_exec_or_pickle_loading() -> None:
 
 def test_torch_load_is_always_weights_only() -> None:
     found = []
-    for path in SOURCES:
-        for call in _calls(ast.parse(path.read_text(), str(path))):
+    for path, calls in _source_calls():
+        for call in calls:
             if _name(call.func).endswith("torch.load"):
                 ok = any(
                     k.arg == "weights_only"
@@ -69,8 +76,8 @@ def test_torch_load_is_always_weights_only() -> None:
 
 def test_no_shell_subprocesses() -> None:
     found = []
-    for path in SOURCES:
-        for call in _calls(ast.parse(path.read_text(), str(path))):
+    for path, calls in _source_calls():
+        for call in calls:
             if any(
                 k.arg == "shell" and isinstance(k.value, ast.Constant) and k.value.value
                 for k in call.keywords
