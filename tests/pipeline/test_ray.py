@@ -5,18 +5,13 @@ from __future__ import annotations
 import pytest
 
 from safechem_core.pipeline.run_dir import RunDir
-from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thresholds_of
-
-ray = pytest.importorskip("ray")
+from safechem_core.pipeline.stages import stage_rollouts, thresholds_of
 
 
 @pytest.mark.slow
-def test_ray_and_local_reports_are_identical(tmp_path, host, small_config) -> None:
-    run = RunDir(tmp_path / "run")
-    cfg = small_config()
-    run.write_config(cfg)
-    stage_rollouts(run, cfg)
-    stage_calibrate(run, cfg)
+def test_ray_and_local_reports_are_identical(tmp_path, calibrated, small_config) -> None:
+    ray = pytest.importorskip("ray")  # here, not at collection: every worker collects this file
+    run, cfg = calibrated  # small_config's rollouts and thresholds, made by the local executor
     from safechem_core.pipeline.evaluate import run_sweep
 
     th = thresholds_of(run, cfg)
