@@ -15,22 +15,31 @@ from safechem_core.pipeline.evaluate import cell_specs, run_sweep
 from safechem_core.pipeline.run_dir import RunDir
 from safechem_core.pipeline.stages import stage_calibrate, stage_rollouts, thresholds_of
 from safechem_core.pipeline.toy import RiskyToyConfig, RiskyToyEstimator
+from tests.pipeline.pipeline_helpers import small_pipeline_config
+from tests.run_helpers import builtins_host, copy_run
+
+
+@pytest.fixture(scope="module")
+def two_sweeps(calibrated_once: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    """`small_config`'s sweep run twice over its calibrated run, into a/ and b/ (read-only)."""
+    tmp = tmp_path_factory.mktemp("sweeps")
+    run, cfg = RunDir(copy_run(calibrated_once, tmp / "run")), small_pipeline_config()
+    with builtins_host():
+        th = thresholds_of(run, cfg)
+        a = run_sweep(cfg, th, tmp / "a", figures=False)
+        b = run_sweep(cfg, th, tmp / "b", figures=False)
+    return run, cfg, th, (a, tmp / "a"), (b, tmp / "b")
 
 
 @pytest.mark.slow
-def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(calibrated, tmp_path) -> None:
-    run, cfg = calibrated
-    th = thresholds_of(run, cfg)
-    a = run_sweep(cfg, th, tmp_path / "a", figures=False)
-    b = run_sweep(cfg, th, tmp_path / "b", figures=False)
+def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(two_sweeps: tuple) -> None:
+    _, _, _, (a, a_dir), (b, b_dir) = two_sweeps
     assert b == a
     assert a.complete and not a.missing_cells
-    assert (tmp_path / "a" / "report.json").read_bytes() == (
-        tmp_path / "b" / "report.json"
-    ).read_bytes()
+    assert (a_dir / "report.json").read_bytes() == (b_dir / "report.json").read_bytes()
     for name in ("success", "violations", "details"):
-        assert (tmp_path / "a" / "tables" / f"{name}.md").read_text() == (
-            tmp_path / "b" / "tables" / f"{name}.md"
+        assert (a_dir / "tables" / f"{name}.md").read_text() == (
+            b_dir / "tables" / f"{name}.md"
         ).read_text()
     rows = {(r.mode, r.size, r.quantile): r for r in a.rows}
     assert ("backup", None, None) in rows and ("hybrid", 1, 0.9) not in rows
@@ -45,11 +54,9 @@ def test_sweep_is_reproducible_and_the_hybrid_beats_the_ensemble(calibrated, tmp
 
 
 @pytest.mark.slow
-def test_rerun_skips_current_cells_and_reruns_changed_ones(calibrated, tmp_path) -> None:
-    run, cfg = calibrated
-    th = thresholds_of(run, cfg)
-    out = tmp_path / "ev"
-    run_sweep(cfg, th, out, figures=False)
+def test_rerun_skips_current_cells_and_reruns_changed_ones(two_sweeps: tuple, tmp_path) -> None:
+    _, cfg, th, (_, a_dir), _ = two_sweeps
+    out = copy_run(a_dir, tmp_path / "ev")  # a finished sweep, this test's own copy
     cells = sorted((out / "cells").glob("*.json"))
     before = {p.name: p.stat().st_mtime_ns for p in cells}
     run_sweep(cfg, th, out, figures=False)
