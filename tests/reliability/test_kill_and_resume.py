@@ -13,7 +13,10 @@ from pathlib import Path
 import h5py
 import pytest
 
-DEMO = [sys.executable, "-m", "safechem_core.cli", "demo", "--sim", "toy", "--no-progress"]
+from safechem_core.cli import main
+
+DEMO_ARGS = ["demo", "--sim", "toy", "--no-progress"]
+DEMO = [sys.executable, "-m", "safechem_core.cli", *DEMO_ARGS]
 
 
 def _check_artifacts(run: Path) -> None:
@@ -28,9 +31,12 @@ def _check_artifacts(run: Path) -> None:
 
 
 @pytest.mark.slow
-def test_killed_demo_leaves_intact_artifacts_and_resumes(tmp_path: Path) -> None:
-    ref = tmp_path / "ref"
-    subprocess.run([*DEMO, "--out", str(ref)], check=True, capture_output=True, timeout=600)
+def test_killed_demo_leaves_intact_artifacts_and_resumes(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    ref = tmp_path / "ref"  # the uninterrupted run: in this process (it is never killed)
+    assert main([*DEMO_ARGS, "--out", str(ref)]) == 0
+    capsys.readouterr()
     run = tmp_path / "run"
     for delay in (1.0, 2.5, 4.0):
         proc = subprocess.Popen(
