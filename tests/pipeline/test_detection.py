@@ -36,16 +36,17 @@ def _plain_first_fire(sig: np.ndarray, theta: np.ndarray, w: int, k: int, m: int
 
 
 @pytest.fixture(scope="module")
-def swept(calibrated_once, tmp_path_factory):
-    """The sweep of `small_config` over its calibrated run, made once for the tests below,
-    which only read it."""
-    tmp = tmp_path_factory.mktemp("swept")
-    run, cfg = RunDir(copy_run(calibrated_once, tmp / "run")), small_pipeline_config()
+def swept(evaluated_once, tmp_path_factory):
+    """The sweep of `small_config` over its calibrated run, for the tests below, which only
+    read it: the shared evaluated run's cells, swept again without figures (every cell is
+    current, so the report is computed from them and nothing reruns)."""
+    run = RunDir(copy_run(evaluated_once, tmp_path_factory.mktemp("swept") / "run"))
+    cfg = small_pipeline_config()
     with builtins_host():
         report = run_sweep(
-            cfg, thresholds_of(run, cfg), tmp / "ev", figures=False, rollouts_of=run.rollouts
+            cfg, thresholds_of(run, cfg), run.evaluation, figures=False, rollouts_of=run.rollouts
         )
-    return run, cfg, report, tmp / "ev"
+    return run, cfg, report, run.evaluation
 
 
 def test_metrics_equal_a_plain_recomputation_from_the_raw_arrays(swept) -> None:
