@@ -4,16 +4,20 @@ from __future__ import annotations
 
 import json
 import sys
-from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
 
 import pytest
 
 from safechem_core.datasets import file_sha256
 from safechem_core.hookspecs import hookimpl
 from safechem_core.pipeline.compare import run_compare
+from safechem_core.pipeline.run_dir import RunDir
 from safechem_core.toy import ToyTaskConfig
+from tests.pipeline.pipeline_helpers import small_pipeline_config
+from tests.run_helpers import builtins_host, copy_run
 
-pytestmark = pytest.mark.slow  # each test compares a toy run with its twin (every twin cell runs)
+pytestmark = pytest.mark.slow  # a comparison of a toy run with its twin (every twin cell runs)
 
 
 @hookimpl
@@ -27,20 +31,20 @@ def safechem_register(register) -> None:  # type: ignore[no-untyped-def]
     )
 
 
-@pytest.fixture
-def twin(host) -> Iterator[None]:
-    """ "toy-twin" registered for the test."""
-    host.register_plugin(sys.modules[__name__], name="twin-test")
-    try:
-        yield
-    finally:
-        host.unregister_plugin("twin-test")
+@pytest.fixture(scope="module")
+def compared(evaluated_once: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, ...]:
+    """The evaluated toy run compared with "toy-twin" (registered for the comparison): the
+    run, its evaluation's cells as they were before, and the report. The tests only read it."""
+    run = RunDir(copy_run(evaluated_once, tmp_path_factory.mktemp("compare") / "run"))
+    cells = {p.name: p.read_bytes() for p in (run.evaluation / "cells").glob("*.json")}
+    with builtins_host() as host:
+        host.register_plugin(sys.modules[__name__], name="twin-test")
+        rep = run_compare(run, small_pipeline_config(), "toy", ["toy-twin"])
+    return run, cells, rep
 
 
-@pytest.mark.usefixtures("twin")
-def test_compare_uses_the_source_thresholds_everywhere(evaluated) -> None:
-    run, cfg = evaluated  # the source's own cells are the evaluation's (the test below)
-    rep = run_compare(run, cfg, "toy", ["toy-twin"])
+def test_compare_uses_the_source_thresholds_everywhere(compared: tuple[Any, ...]) -> None:
+    run, _, rep = compared
     assert rep.simulators == ["toy", "toy-twin"] and rep.complete
     hybrid = [r for r in rep.rows if r.mode == "hybrid"]
     # ensemble M=1, 4; hybrid and its matched random trigger at θ0.9, 0.99; progress; backup
@@ -60,12 +64,9 @@ def test_compare_uses_the_source_thresholds_everywhere(evaluated) -> None:
     assert "Δ success" in (run.compare / "comparison.md").read_text()
 
 
-@pytest.mark.usefixtures("twin")
-def test_compare_reuses_the_evaluations_cells(evaluated) -> None:
-    run, cfg = evaluated
-    cells = {p.name: p.read_bytes() for p in (run.evaluation / "cells").glob("*.json")}
-    run_compare(run, cfg, "toy", ["toy-twin"])
+def test_compare_reuses_the_evaluations_cells(compared: tuple[Any, ...]) -> None:
+    run, evaluated, _ = compared
     toy = {p.name: p.read_bytes() for p in (run.compare / "cells").glob("toy__*.json")}
     # the source's cells are the evaluation's, not rerun (a rerun records its own wall_s)
-    assert toy and toy == {k: cells[k] for k in toy}
+    assert toy and toy == {k: evaluated[k] for k in toy}
     assert len(list((run.compare / "cells").glob("toy-twin__*.json"))) == len(toy)
