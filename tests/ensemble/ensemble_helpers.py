@@ -13,7 +13,7 @@ torch = pytest.importorskip("torch")
 
 from safechem_core.datasets import Episode, write_robomimic  # noqa: E402
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint  # noqa: E402
-from safechem_core.ensemble.config import train_config  # noqa: E402
+from safechem_core.ensemble.config import BcRnnTrainConfig, train_config  # noqa: E402
 from safechem_core.ensemble.model import MemberNet, NetShape, stack_members  # noqa: E402
 
 
@@ -118,3 +118,14 @@ def has_loop(module: ModuleType, loop: str) -> bool:
     finally:
         module.select(before)
     return True
+
+
+def tiny_train_config(**overrides: object) -> BcRnnTrainConfig:
+    """A seconds-long training of the quick preset: 2 members of a 2 x 8 LSTM, 2 epochs of 3
+    steps on 4 windows of 4 steps, in this process; `overrides` on top."""
+    fields: dict[str, object] = {
+        "hidden_dim": 8, "n_modes": 2, "n_members": 2, "epochs": 2, "steps_per_epoch": 3,
+        "batch_size": 4, "seq_length": 4, "num_threads": 1, "strategy": "sequential",
+    }  # fmt: skip
+    fields.update(overrides)
+    return train_config("quick", **fields)

@@ -9,12 +9,13 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
+from safechem_core.ensemble import BcRnnEnsemble, train_ensemble  # noqa: E402
 from safechem_core.ensemble.data import chunk_labels, in_action_frame  # noqa: E402
 from tests.ensemble.ensemble_helpers import (  # noqa: E402
     random_checkpoint,
     smooth_policy,
     synthetic_episodes,
+    tiny_train_config,
     write_synthetic,
 )
 
@@ -82,20 +83,7 @@ def test_reset_mask_drops_an_envs_pending_predictions() -> None:
 @pytest.mark.slow
 def test_trained_chunks_round_trip_and_bind_the_decay(tmp_path: Path) -> None:
     path, eps = write_synthetic(tmp_path / "d.hdf5", n_demos=10, length=8, n_valid=2)
-    cfg = train_config(
-        "quick",
-        hidden_dim=8,
-        n_modes=2,
-        n_members=2,
-        epochs=2,
-        steps_per_epoch=3,
-        batch_size=4,
-        seq_length=4,
-        num_threads=1,
-        strategy="sequential",
-        action_frame="joint_delta",
-        chunk_length=4,
-    )
+    cfg = tiny_train_config(action_frame="joint_delta", chunk_length=4)
     res = train_ensemble(path, cfg, tmp_path / "d.pt")
     a = BcRnnEnsemble.load(res.checkpoint, device="cpu")
     b = BcRnnEnsemble.load(res.checkpoint, device="cpu", chunk_decay=0.5)

@@ -10,12 +10,12 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from safechem_core.datasets import Episode, read_robomimic  # noqa: E402
-from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
+from safechem_core.ensemble import BcRnnEnsemble, train_ensemble  # noqa: E402
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint, load_checkpoint  # noqa: E402
 from safechem_core.ensemble.data import in_action_frame  # noqa: E402
 from safechem_core.errors import DatasetError  # noqa: E402
 from safechem_core.layout import JOINT_POS  # noqa: E402
-from tests.ensemble.ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint, tiny_train_config, write_synthetic  # noqa: E402
 
 
 def _episode(seed: int, length: int = 7) -> Episode:
@@ -67,19 +67,7 @@ def test_estimator_adds_the_joint_positions_back_and_keeps_the_variance() -> Non
 
 def test_training_in_joint_delta_normalises_the_delta_actions(tmp_path: Path) -> None:
     path, _ = write_synthetic(tmp_path / "d.hdf5", n_demos=12, length=10, n_valid=2)
-    cfg = train_config(
-        "quick",
-        hidden_dim=8,
-        n_modes=2,
-        n_members=2,
-        epochs=1,
-        steps_per_epoch=2,
-        batch_size=4,
-        seq_length=4,
-        num_threads=1,
-        strategy="sequential",
-        action_frame="joint_delta",
-    )
+    cfg = tiny_train_config(epochs=1, steps_per_epoch=2, action_frame="joint_delta")
     res = train_ensemble(path, cfg, tmp_path / "d.pt")
     ckpt, _ = load_checkpoint(res.checkpoint)
     assert ckpt.config.action_frame == "joint_delta"

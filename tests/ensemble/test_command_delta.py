@@ -11,12 +11,12 @@ torch = pytest.importorskip("torch")
 
 from safechem_core.datasets import Episode  # noqa: E402
 from safechem_core.demos import STATE_DIM  # noqa: E402
-from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
+from safechem_core.ensemble import BcRnnEnsemble, train_ensemble  # noqa: E402
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint, load_checkpoint  # noqa: E402
 from safechem_core.ensemble.data import learning_view, previous_commands  # noqa: E402
 from safechem_core.ensemble.diagnostics import teacher_forced_actions  # noqa: E402
 from safechem_core.ensemble.features import features  # noqa: E402
-from tests.ensemble.ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint, tiny_train_config, write_synthetic  # noqa: E402
 
 EXECUTED = slice(32, 40)  # states' executed_action block (safechem_core.demos.STATE_COLUMNS)
 
@@ -102,20 +102,7 @@ def test_observe_command_replaces_the_mean_and_checks_its_shape() -> None:
 
 def test_trained_command_delta_round_trips_teacher_forced(tmp_path: Path) -> None:
     path, eps = write_synthetic(tmp_path / "d.hdf5", n_demos=10, length=8, n_valid=2)
-    cfg = train_config(
-        "quick",
-        hidden_dim=8,
-        n_modes=2,
-        n_members=2,
-        epochs=2,
-        steps_per_epoch=3,
-        batch_size=4,
-        seq_length=4,
-        num_threads=1,
-        strategy="sequential",
-        action_frame="command_delta",
-        features="rel_rot6d_v1",
-    )
+    cfg = tiny_train_config(action_frame="command_delta", features="rel_rot6d_v1")
     res = train_ensemble(path, cfg, tmp_path / "d.pt")
     ckpt, digest = load_checkpoint(res.checkpoint)
     assert ckpt.config.action_frame == "command_delta" and ckpt.shape.obs_dim == 44

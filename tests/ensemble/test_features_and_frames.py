@@ -18,7 +18,7 @@ from safechem_core.ensemble.features import feature_dim, features, rotation_6d  
 from safechem_core.ensemble.strategies import lr_factor  # noqa: E402
 from safechem_core.errors import ConfigError  # noqa: E402
 from safechem_core.robot.rotations import matrix_from_quat  # noqa: E402
-from tests.ensemble.ensemble_helpers import random_checkpoint, write_synthetic  # noqa: E402
+from tests.ensemble.ensemble_helpers import random_checkpoint, tiny_train_config, write_synthetic  # noqa: E402
 
 
 def _unit_quats(n: int, seed: int = 0) -> np.ndarray:
@@ -87,17 +87,7 @@ def test_estimator_adds_position_and_velocity_term_back() -> None:
 
 def test_training_with_features_and_velocity_frame_round_trips(tmp_path: Path) -> None:
     path, eps = write_synthetic(tmp_path / "d.hdf5", n_demos=12, length=10, n_valid=2)
-    cfg = train_config(
-        "quick",
-        hidden_dim=8,
-        n_modes=2,
-        n_members=2,
-        epochs=2,
-        steps_per_epoch=3,
-        batch_size=4,
-        seq_length=4,
-        num_threads=1,
-        strategy="sequential",
+    cfg = tiny_train_config(
         action_frame="joint_delta_vel",
         features="rel_rot6d_v1",
         lr_schedule="cosine",
