@@ -9,7 +9,9 @@ and tests/cli/test_module_entry.py."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
@@ -41,3 +43,11 @@ def run_cli(capsys: pytest.CaptureFixture[str], *argv: str) -> CliRun:
         code = exc.code if isinstance(exc.code, int) else int(exc.code is not None)
     out, err = capsys.readouterr()
     return CliRun(code, out, err)
+
+
+def cli_in(
+    workdir: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> Callable[..., CliRun]:
+    """`cli(*args)`: `run_cli` with `workdir` as the current directory (for a test's fixture)."""
+    monkeypatch.chdir(workdir)
+    return lambda *args: run_cli(capsys, *args)

@@ -15,7 +15,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from tests.cli.cli_helpers import CliRun, run_cli
+from tests.cli.cli_helpers import CliRun, cli_in
 from tests.ensemble.ensemble_helpers import random_checkpoint
 
 pytestmark = pytest.mark.slow  # each test runs CLI commands on an ensemble checkpoint
@@ -41,8 +41,7 @@ def cli(
     workdir: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> Callable[..., CliRun]:
     """`cli(*args)`: the command run in this process, in `workdir`."""
-    monkeypatch.chdir(workdir)
-    return lambda *args: run_cli(capsys, *args)
+    return cli_in(workdir, capsys, monkeypatch)
 
 
 def rollouts_args(run: str, checkpoint: Path) -> list[str]:

@@ -24,7 +24,7 @@ pytest.importorskip("torch")
 from safechem_core.cli import main
 from safechem_core.datasets import Episode, write_robomimic
 from safechem_core.pipeline.run_dir import RunDir
-from tests.cli.cli_helpers import CliRun, run_cli
+from tests.cli.cli_helpers import CliRun, cli_in
 from tests.ensemble.ensemble_helpers import random_checkpoint
 
 TINY = ["--set", "hidden_dim=8", "--set", "n_modes=2", "--set", "steps_per_epoch=2"]
@@ -77,8 +77,7 @@ def cli(
     work: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> Callable[..., CliRun]:
     """`cli(*args)`: the command run in this process, in `work`."""
-    monkeypatch.chdir(work)
-    return lambda *args: run_cli(capsys, *args)
+    return cli_in(work, capsys, monkeypatch)
 
 
 TOY_RO = Path("run_toy") / "rollouts" / "toy" / "toy" / "m3.hdf5"
