@@ -276,13 +276,39 @@ def _row(
 # ---------------------------------------------------------------------- worker processes
 
 
+#: a worker sends its progress at most this often (seconds): one message a gradient step went
+#: through the manager's queue at about 200 a second with the quick preset's small steps, and
+#: the parent and the manager spent about a fifth of a core relaying them
+PROGRESS_EVERY_S = 0.25
+
+
+class _Batched:
+    """A worker's `Progress` that sums the steps per member and sends them at most every
+    `PROGRESS_EVERY_S` (each with the member's latest loss), and on `flush`."""
+
+    def __init__(self, queue: Any) -> None:
+        self.queue = queue
+        self.pending: dict[int, tuple[int, float]] = {}
+        self.sent = time.perf_counter()
+
+    def __call__(self, member: int, n: int, loss: float) -> None:
+        steps = self.pending.get(member, (0, loss))[0]
+        self.pending[member] = (steps + n, loss)
+        if time.perf_counter() - self.sent >= PROGRESS_EVERY_S:
+            self.flush()
+
+    def flush(self) -> None:
+        for member, (steps, loss) in self.pending.items():
+            self.queue.put((member, steps, loss))
+        self.pending.clear()
+        self.sent = time.perf_counter()
+
+
 def _worker(job: Job, threads: int, queue: Any) -> tuple[dict[str, np.ndarray], list[MemberLog]]:
     torch.set_num_threads(threads)
-
-    def report(member: int, n: int, loss: float) -> None:
-        queue.put((member, n, loss))
-
+    report = _Batched(queue)
     tensors, logs = train_sequential(job, report)
+    report.flush()
     for log in logs:  # numpy across the process boundary, as the final weights
         log.snapshots = {e: {k: v.numpy() for k, v in t.items()} for e, t in log.snapshots.items()}  # type: ignore[misc]
     return {k: v.numpy() for k, v in tensors.items()}, logs

@@ -174,3 +174,24 @@ def test_quick_ensemble_learns_a_smooth_policy_and_is_unsure_far_away(tmp_path: 
     )
     assert r2 >= 0.9
     assert var_out >= 3.0 * var_in
+
+
+def test_a_workers_progress_is_batched_and_adds_up(monkeypatch: pytest.MonkeyPatch) -> None:
+    from safechem_core.ensemble import strategies
+
+    sent: list[tuple[int, int, float]] = []
+
+    class Queue:
+        def put(self, item: tuple[int, int, float]) -> None:
+            sent.append(item)
+
+    clock = iter([0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    monkeypatch.setattr(strategies.time, "perf_counter", lambda: next(clock))
+    report = strategies._Batched(Queue())  # created at t = 0
+    for member, loss in [(0, 1.0), (0, 0.9), (1, 2.0)]:  # t = 0.1, 0.2, 0.3: under 0.25 s
+        report(member, 1, loss)
+    assert sent == [(0, 2, 0.9), (1, 1, 2.0)]  # sent at t = 0.3, each with its latest loss
+    report(1, 1, 1.5)  # t = 0.5 (0.4 was the send): kept
+    report.flush()
+    assert sent[2:] == [(1, 1, 1.5)]
+    assert sum(n for _, n, _ in sent) == 4
