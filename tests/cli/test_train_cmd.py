@@ -15,6 +15,10 @@ from safechem_core.datasets import Episode, write_robomimic
 from safechem_core.ensemble.checkpoint import load_checkpoint
 
 TINY = [
+    # in this process: the quick preset now trains on two spawned workers, whose start (torch
+    # imported in each) cost more than these trainings (tests/ensemble does the same)
+    "--set",
+    "strategy=sequential",
     "--set",
     "hidden_dim=8",
     "--set",
@@ -94,6 +98,7 @@ def test_config_file_and_obs_keys(dataset: Path, tmp_path: Path) -> None:
                 "batch_size": 2,
                 "seq_length": 3,
                 "action_frame": "absolute",  # obs_keys below give 7-D observations
+                "strategy": "sequential",  # in this process (the quick preset spawns two)
             }
         )
     )
