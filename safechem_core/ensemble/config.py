@@ -161,10 +161,12 @@ class BcRnnTrainConfig(StrictModel):
 #: machine one torch thread trained ~8x faster than two (bench/bench_ensemble.py: threads fight
 #: the other tenants), so the CPU presets pin num_threads=1.
 PRESETS: dict[str, dict[str, Any]] = {
-    # The README demo: 450 demos, about 6 min of training on 2 idle cores. The 2 x 128 LSTM of
+    # The README demo: 450 demos, about 6 min of training on 2 idle cores by its CPU time (not
+    # timed idle; 577 s on the loaded machine). The 2 x 128 LSTM of
     # the cpu preset (2 x 64 lifted in 1 of 48 validation episodes), and many small steps
-    # rather than few large ones: at the same budget of sequences, batch 100 x 3,000 steps
-    # lifted in 22.9 % of the validation episodes, 50 x 6,000 in 60.4 %, 32 x 9,000 in
+    # rather than few large ones: at about the same number of sequences, batch 100 x 3,000
+    # steps lifted in 22.9 % of 96 validation episodes (on older 2 ms demos), and on the
+    # demo's own 50 x 6,000 in 60.4 % of 48, 32 x 9,000 in
     # 77.1 % and 16 x 11,000 (this preset, 115 s of CPU a member) in 72.9 %; two worker
     # processes, one thread each (docs/results/quick_budget/). joint_delta actions, the
     # 37-D relative features, half-demo subsets, a cosine schedule with clipped gradients
