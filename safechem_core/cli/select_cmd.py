@@ -11,8 +11,9 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
+from ..ensemble.config import Precision
 from ..errors import ConfigError
 from .common import add_json_flag, emit_json, names, say_for
 
@@ -45,7 +46,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument(
         "--precision",
         default="float32",
-        choices=("float32", "bfloat16", "int8"),
+        choices=get_args(Precision),
         help="the ensemble's precision, as the pipeline will run it (the estimator's precision)",
     )
     add_json_flag(p, "every candidate's score and the choice")
