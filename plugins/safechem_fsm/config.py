@@ -106,6 +106,15 @@ class FsmDemoConfig(FsmConfig):
         "executed, the expert's correction is the label) or 'executed' the noisy command",
     )
     noise_corr_s: float = Field(0.3, gt=0.0, description="noise correlation time (s)")
+    placing_noise: float = Field(
+        0.0,
+        ge=0.0,
+        le=1.0,
+        description="fraction of the joint noise kept while a held object is lowered and "
+        "inserted ('lower', 'insert'), with the clean target as the label: recovery data for "
+        "the final alignment, which a learned policy reaches off the demos' path. 0: the noise "
+        "fades out in every precise phase",
+    )
     # DART for the gripper (pick_place, insertion): the release is the one decision the
     # observation shows only at its single step (the fingers open at once, and every later
     # state shows them open), so a policy that reaches the release pose a few millimetres past

@@ -152,13 +152,20 @@ class FsmDemonstrator(FsmController):
         if c.noise_rad <= 0.0:
             return self.q_cmd
         a = float(np.exp(-CONTROL_DT_S / c.noise_corr_s))
-        names = [ph.PHASES[p] for p in self.phase]
-        free = np.array([n not in ph.PRECISE and n not in ("hold", "done", "hold_goal")
-                         for n in names])  # fmt: skip
+        gain = np.array([self._noise_target(ph.PHASES[p]) for p in self.phase])
         for i in np.flatnonzero(active).tolist():
             xi = self._rngs[i].standard_normal(7)
             self.noise[i] = a * self.noise[i] + np.sqrt(1.0 - a * a) * c.noise_rad * xi
         self.noise_gain = np.where(
-            active, self.noise_gain + 0.1 * (free.astype(float) - self.noise_gain), self.noise_gain
+            active, self.noise_gain + 0.1 * (gain - self.noise_gain), self.noise_gain
         )
         return self.q_cmd + self.noise_gain[:, None] * self.noise
+
+    def _noise_target(self, phase: str) -> float:
+        """The gain the noise fades towards in `phase`: 1 in free motion, 0 in the precise
+        phases and at rest, `FsmDemoConfig.placing_noise` while a held object goes down."""
+        if phase in ("lower", "insert"):
+            return self.config.placing_noise
+        if phase in ph.PRECISE or phase in ("hold", "done", "hold_goal"):
+            return 0.0
+        return 1.0
