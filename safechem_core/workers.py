@@ -37,6 +37,17 @@ class WorkerProcessDied(SafechemError, RuntimeError):
     in native code); the pool is unusable and the work is lost."""
 
 
+#: the most worker processes the SDK starts unasked: each loads torch, the simulators and
+#: the IK (about half a GB), and the demo's work comes in a few dozen pieces
+DEFAULT_MAX_WORKERS = 4
+
+
+def default_workers(cap: int = DEFAULT_MAX_WORKERS) -> int:
+    """Worker processes for work the SDK spreads unasked (the demo's demonstrations and its
+    evaluation cells): one per CPU core, at most `cap`; 1 on a one-core machine."""
+    return max(1, min(os.cpu_count() or 1, cap))
+
+
 def exit_with_parent(owner_pid: int | None = None, poll_s: float = 0.5) -> None:
     """Pool initializer: end this worker (exit status 1) within `poll_s` of the pool's owner
     `owner_pid` (default: this worker's parent) exiting.

@@ -81,7 +81,12 @@ def add_parser(sub: Any) -> None:
         "--executor", choices=["local", "ray"], default=None, help="where work runs (demo: local)"
     )
     p.add_argument("--address", default=None, help="Ray cluster address")
-    p.add_argument("--workers", type=int, default=None, help="local worker processes (demo: 0)")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="local worker processes, 0: in this process (demo: one a CPU core, at most 4; toy: 0)",
+    )
     add_progress_flags(p)
     add_json_flag(p, "the run's paths and evaluation report")
     from .config_flags import add_component_flags

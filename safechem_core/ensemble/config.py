@@ -121,7 +121,10 @@ class BcRnnTrainConfig(StrictModel):
         "processes), 'auto' (the fastest measured for the device: see bench/bench_ensemble.py)",
     )
     n_workers: int | None = Field(
-        None, ge=1, description="worker processes for strategy 'processes' (None: CPU count)"
+        None,
+        ge=1,
+        description="worker processes for strategy 'processes' (None: the fewest that "
+        "finish soonest on the CPU cores, e.g. 5 for 5 members on 2 cores, 2 for 4)",
     )
     num_threads: int | None = Field(
         None, ge=1, description="torch CPU threads in the training process (None: CPU count)"

@@ -318,9 +318,10 @@ def train_processes(
     job: Job, progress: Progress | None = None, n_workers: int | None = None
 ) -> tuple[dict[str, torch.Tensor], list[MemberLog]]:
     """Members spread round-robin over worker processes (spawned), each with its share of the
-    CPU threads; the per-member results are re-stacked in member order."""
+    CPU threads; the per-member results are re-stacked in member order. `n_workers` None:
+    `balanced_workers` for the machine's cores."""
     cores = os.cpu_count() or 1
-    workers = max(1, min(n_workers or cores, len(job.plans)))
+    workers = max(1, min(n_workers or balanced_workers(len(job.plans), cores), len(job.plans)))
     threads = max(1, cores // workers)
     shares = [job.plans[i::workers] for i in range(workers)]
     ctx = mp.get_context("spawn")
@@ -357,6 +358,23 @@ def train_processes(
         for name in names
     }
     return stacked, [by_member[m][2] for m in order]
+
+
+def balanced_workers(members: int, cores: int) -> int:
+    """The fewest worker processes that finish `members` equal trainings soonest on `cores`.
+
+    A worker trains its members one after another, and workers beyond the core count share
+    the cores. So the wall time is ceil(members / w) * max(1, w / cores) member-trainings.
+    With 5 members on 2 cores, 2 workers take 3 units (one idles for the last), 5 take 2.5.
+    """
+    if members <= 1 or cores <= 1:
+        return 1
+    best, best_wall = members, float("inf")
+    for w in range(min(cores, members), members + 1):
+        wall = -(-members // w) * max(1.0, w / cores)
+        if wall < best_wall - 1e-9:
+            best, best_wall = w, wall
+    return best
 
 
 def _sub_job(job: Job, plans: list[MemberPlan]) -> Job:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ..workers import default_workers
 from .config import EvaluationReport, PipelineConfig
 from .report import build_report
 from .run_dir import RunDir
@@ -123,6 +124,8 @@ def real_config(
                 "episodes_per_group": sizes.episodes,
                 "n_envs": 16,
             },
+            # the cells in worker processes: the same report, in half the time on 2 cores
+            "executor": {"workers": default_workers()},
         }
     )
 
@@ -153,7 +156,9 @@ def make_demos_and_train(
         if not demos.exists():
             n_demos = sizes.n_demos()
             say(f"demos: {n_demos} scripted demonstrations of {task} in {sim}")
-            rep = collect_demos(sim, task, n_demos, demos, n_envs=16, progress=progress)
+            rep = collect_demos(
+                sim, task, n_demos, demos, n_envs=16, workers=default_workers(), progress=progress
+            )  # the same file whatever the worker count
             say(f"demos: {rep.n_demos} of {rep.n_attempts} attempts in {rep.seconds:.0f} s")
         if not ckpt.exists():
             # with selection the training's final weights are one candidate among its snapshots

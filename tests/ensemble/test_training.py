@@ -195,3 +195,19 @@ def test_a_workers_progress_is_batched_and_adds_up(monkeypatch: pytest.MonkeyPat
     report.flush()
     assert sent[2:] == [(1, 1, 1.5)]
     assert sum(n for _, n, _ in sent) == 4
+
+
+@pytest.mark.parametrize(
+    ("members", "cores", "workers"),
+    [(5, 2, 5), (4, 2, 2), (15, 2, 3), (3, 2, 3), (5, 16, 5), (10, 4, 5), (5, 1, 1), (1, 8, 1)],
+)
+def test_members_are_spread_so_no_core_idles_at_the_end(
+    members: int, cores: int, workers: int
+) -> None:
+    from safechem_core.ensemble.strategies import balanced_workers
+
+    w = balanced_workers(members, cores)
+    assert w == workers
+    # no worker count finishes sooner (in member-trainings of wall time), and none fewer as soon
+    wall = [-(-members // k) * max(1.0, k / cores) for k in range(1, members + 1)]
+    assert wall[w - 1] == min(wall) and min(wall) < min(wall[: w - 1], default=float("inf"))
