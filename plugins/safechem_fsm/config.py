@@ -110,10 +110,11 @@ class FsmDemoConfig(FsmConfig):
         0.0,
         ge=0.0,
         le=1.0,
-        description="fraction of the joint noise kept while a held object is lowered and "
-        "inserted ('lower', 'insert'), with the clean target as the label: recovery data for "
-        "the final alignment, which a learned policy reaches off the demos' path. 0: the noise "
-        "fades out in every precise phase",
+        description="fraction of the joint noise kept while a held object is lowered onto "
+        "its support or to just above its slot ('lower'), with the clean target as the label: "
+        "recovery data for the final alignment, which a learned policy reaches off the demos' "
+        "path. The insertion itself stays clean (its 1.5 mm of clearance jams a noisy vial: "
+        "11 of 96 noisy insertions succeeded). 0: the noise fades out in every precise phase",
     )
     # DART for the gripper (pick_place, insertion): the release is the one decision the
     # observation shows only at its single step (the fingers open at once, and every later

@@ -163,8 +163,8 @@ class FsmDemonstrator(FsmController):
 
     def _noise_target(self, phase: str) -> float:
         """The gain the noise fades towards in `phase`: 1 in free motion, 0 in the precise
-        phases and at rest, `FsmDemoConfig.placing_noise` while a held object goes down."""
-        if phase in ("lower", "insert"):
+        phases and at rest, `FsmDemoConfig.placing_noise` while a held object is lowered."""
+        if phase == "lower":
             return self.config.placing_noise
         if phase in ph.PRECISE or phase in ("hold", "done", "hold_goal"):
             return 0.0

@@ -213,7 +213,7 @@ def test_demonstrator_is_diverse_within_its_bounds() -> None:
 
 @pytest.mark.parametrize("placing", [0.0, 0.5])
 def test_demonstrator_noise_fades_by_phase_and_placing_noise_keeps_a_share(placing: float) -> None:
-    # envs 0-3: transport (free), reach (precise), lower and insert (a held object goes down)
+    # envs 0-3: transport (free), reach (precise), lower (a held object goes down), insert
     demo = FsmDemonstrator(FsmDemoConfig(seed=0, task="insertion", placing_noise=placing))
     demo.reset(n_envs=4)
     demo.envs.phase[:] = [ph.PHASE_ID[n] for n in ("transport", "reach", "lower", "insert")]
@@ -221,6 +221,6 @@ def test_demonstrator_noise_fades_by_phase_and_placing_noise_keeps_a_share(placi
     active = np.ones(4, dtype=bool)
     for _ in range(200):  # the gain follows its phase's target with a 10-step time constant
         q = demo._output_q(active)
-    np.testing.assert_allclose(demo.noise_gain, [1.0, 0.0, placing, placing], atol=1e-6)
+    np.testing.assert_allclose(demo.noise_gain, [1.0, 0.0, placing, 0.0], atol=1e-6)
     assert np.all(q[1] == 0.0) and np.any(q[0] != 0.0)
     assert np.any(q[2] != 0.0) == (placing > 0.0)
