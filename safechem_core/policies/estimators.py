@@ -301,6 +301,11 @@ class SampledPolicy(PolicyEstimator):
             # the policy draws from torch's global generator: seed it from this env's stream
             # and restore it afterwards, so the user's other torch code sees no difference
             with torch.random.fork_rng(devices=devices):
-                torch.manual_seed(seed)
+                if devices:
+                    torch.manual_seed(seed)
+                else:
+                    # the CPU generator alone: torch.manual_seed also seeds CUDA, which without
+                    # a GPU queues a lazy call (with its stack trace) per step, without bound
+                    torch.default_generator.manual_seed(seed)
                 samples.append(self.member(np.repeat(obs[j : j + 1], k, axis=0), self._rows(e)))
         return np.stack(samples, axis=1)

@@ -196,6 +196,24 @@ def test_sampled_policy_leaves_torchs_global_generator_alone() -> None:
     assert torch.equal(torch.rand(3), expected)
 
 
+def test_sampled_policy_seeds_the_cpu_generator_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    # torch.manual_seed also seeds CUDA and XPU lazily, formatting a stack trace for each (about
+    # 2 ms a call, once per env and step); on the CPU the default generator is all there is
+    expected = SAMPLED["torch global generator"]()
+    expected.reset(n_envs=2)
+    seq = _obs(3, 2)
+    want = [expected.predict(o).member_actions for o in seq]
+
+    def refuse(seed: int) -> None:
+        raise AssertionError("torch.manual_seed called by a CPU policy's step")
+
+    est = SAMPLED["torch global generator"]()  # the double seeds its weights when built
+    monkeypatch.setattr(torch, "manual_seed", refuse)
+    est.reset(n_envs=2)
+    for o, w in zip(seq, want):
+        np.testing.assert_array_equal(est.predict(o).member_actions, w)
+
+
 def test_thresholds_bind_to_the_parameters() -> None:
     a = PolicyEnsemble([pd.MlpPolicy(i) for i in range(3)])
     b = PolicyEnsemble([pd.MlpPolicy(i) for i in range(3)])
