@@ -1,0 +1,65 @@
+"""Where an ensemble's insertion episodes end: the vial's offset from the slot during the descent.
+
+Rolls the ensemble alone (no shield) out on MuJoCo insertion and prints, per episode, its
+outcome, the vial's horizontal distance from the slot axis (xy, mm) and its height above the
+goal point (dz, mm; the vial rests on the rack's top at dz = 30.5 and is seated at 0) at the
+end, and its xy the first time it came below each of several heights.
+
+    python scripts/insertion_probe.py CHECKPOINT [--episodes 16] [--seed-base 500000]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from safechem_core.layout import GOAL_POS, OBJECT_POS
+
+HEIGHTS_MM = (80, 50, 40, 35, 32)
+NEAR_MM = 30.0  # horizontal distance that counts as over the rack (mm)
+
+
+def probe(checkpoint: str, episodes: int, seed_base: int) -> list[str]:
+    """One line per episode (see the module docstring)."""
+    import torch
+
+    from safechem_core import make_env
+    from safechem_core.ensemble.estimator import BcRnnEnsemble
+    from safechem_core.pipeline.runner import EnsemblePolicy, run_episodes
+
+    torch.set_num_threads(1)
+    est = BcRnnEnsemble.load(checkpoint, device="cpu", hidden_reset="never")
+    env = make_env("mujoco", "insertion", n_envs=16)
+    try:
+        seeds = [seed_base + i for i in range(episodes)]
+        results = run_episodes(env, EnsemblePolicy(est), seeds, record=True)
+    finally:
+        env.close()
+    lines = []
+    for r in results:
+        obj, goal = r.obs[:, OBJECT_POS], r.obs[:, GOAL_POS]
+        xy = np.linalg.norm(obj[:, :2] - goal[:, :2], axis=1) * 1000
+        dz = (obj[:, 2] - goal[:, 2]) * 1000
+        kind = "success" if r.success else (r.violation_kind or "timeout")
+        line = f"{kind:8s} len {r.length:3d} end xy {xy[-1]:5.1f} mm dz {dz[-1]:6.1f} mm"
+        for h in HEIGHTS_MM:
+            idx = np.flatnonzero((dz < h) & (xy < NEAR_MM))
+            line += f" | dz<{h}: xy {xy[idx[0]]:5.1f}@{idx[0]}" if len(idx) else f" | dz<{h}: -"
+        low = dz < 45
+        line += f" | min xy while dz<45: {xy[low].min() if low.any() else float('nan'):5.1f}"
+        lines.append(line)
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("checkpoint")
+    ap.add_argument("--episodes", type=int, default=16)
+    ap.add_argument("--seed-base", type=int, default=500000, help="the validation seeds")
+    args = ap.parse_args()
+    print("\n".join(probe(args.checkpoint, args.episodes, args.seed_base)))
+
+
+if __name__ == "__main__":
+    main()
