@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
@@ -77,9 +78,34 @@ def exit_with_parent(owner_pid: int | None = None, poll_s: float = 0.5) -> None:
     threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
+#: the thread-count variables of the numeric libraries a worker may load (torch's OpenMP,
+#: MKL, OpenBLAS)
+THREAD_ENV = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
+
+
+def share_cores(threads: int) -> None:
+    """Pool initializer part: cap this worker's numeric threads at `threads` (its share of the
+    cores), unless the user set the variables. Measured: two evaluation workers on 2 cores
+    that each ran torch's two default threads took 224 s for the demo's sweep, where one
+    process took 126 s; spinning threads that wait for a core burn it."""
+    if any(name in os.environ for name in THREAD_ENV):
+        return  # the user's word (inherited from the pool's owner)
+    for name in THREAD_ENV:
+        os.environ[name] = str(threads)  # read when torch is imported, after this
+    torch = sys.modules.get("torch")  # already imported ("fork", or imported by __main__)
+    if torch is not None:
+        torch.set_num_threads(threads)
+
+
+def _start_worker(owner_pid: int, threads: int) -> None:
+    exit_with_parent(owner_pid)
+    share_cores(threads)
+
+
 @contextlib.contextmanager
 def process_pool(workers: int, *, start_method: str = "spawn") -> Iterator[ProcessPoolExecutor]:
-    """A `ProcessPoolExecutor` of `workers` processes whose workers end with this process.
+    """A `ProcessPoolExecutor` of `workers` processes whose workers end with this process,
+    each with its share of the cores (`share_cores`).
 
     Leaving the block waits for the submitted tasks (``shutdown(wait=True)``); a pool whose
     worker died is already torn down, so that does not wait either.
@@ -90,8 +116,9 @@ def process_pool(workers: int, *, start_method: str = "spawn") -> Iterator[Proce
             otherwise: the pipeline's ``executor.start_method``).
     """
     ctx = mp.get_context(start_method)
+    threads = max(1, (os.cpu_count() or 1) // max(1, workers))
     with ProcessPoolExecutor(
-        workers, mp_context=ctx, initializer=exit_with_parent, initargs=(os.getpid(),)
+        workers, mp_context=ctx, initializer=_start_worker, initargs=(os.getpid(), threads)
     ) as pool:
         yield pool
 

@@ -33,6 +33,12 @@ def _die_on_3(x: int) -> int:
     return x
 
 
+def _threads_seen(_: int) -> tuple[str | None, int]:
+    import torch
+
+    return os.environ.get("OMP_NUM_THREADS"), torch.get_num_threads()
+
+
 def _raise_on_2(x: int) -> int:
     if x == 2:
         raise ValueError("job 2 is bad")
@@ -99,3 +105,23 @@ def test_demo_collection_with_a_killed_worker_raises_instead_of_hanging(
     message = str(error)
     assert "demo-collection worker process died" in message
     assert "--workers" in message  # the fix
+
+
+@pytest.mark.parametrize("user_set", [None, "3"])
+def test_each_worker_gets_its_share_of_the_cores_unless_the_user_said(
+    monkeypatch: pytest.MonkeyPatch, user_set: str | None
+) -> None:
+    # two workers that each ran torch's default (one thread a core) made the demo's sweep
+    # 1.8x slower on 2 cores than one process
+    pytest.importorskip("torch")
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        monkeypatch.delenv(name, raising=False)  # tests/conftest.py sets it for the suite
+    if user_set is not None:
+        monkeypatch.setenv("OMP_NUM_THREADS", user_set)
+    share = max(1, (os.cpu_count() or 1) // 2)
+    with process_pool(2) as pool:
+        seen = map_jobs(pool, _threads_seen, [0, 1])
+    if user_set is None:
+        assert seen == [(str(share), share)] * 2
+    else:  # left as the user set it (torch itself caps a thread count above the cores)
+        assert [env for env, _ in seen] == [user_set] * 2
