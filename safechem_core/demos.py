@@ -82,7 +82,7 @@ _POOL_FIX = (
 _EPISODE_KEYS = ("object_start_m", "goal_m", "start_fixture_m", "goal_fixture_m", "slot_m")
 
 
-def _state_slice(name: str) -> slice:
+def state_slice(name: str) -> slice:
     """Where column block `name` of `STATE_COLUMNS` sits in a demo's ``states``."""
     start = 0
     for key, width in STATE_COLUMNS:
@@ -515,7 +515,7 @@ def replay_demo(path: str | os.PathLike[str], demo: str) -> tuple[np.ndarray, np
             seed = np.array([int(seed)], dtype=np.int64)
         obs, _ = env.reset(seed=seed)
         row = int(info["env_index"])
-        cols = _state_slice("executed_action")
+        cols = state_slice("executed_action")
         executed = (
             ep.states[:, cols]
             if ep.states is not None and ep.states.shape[1] >= cols.stop

@@ -15,25 +15,16 @@ import argparse
 
 import numpy as np
 
-from safechem_core.demos import STATE_COLUMNS
+from safechem_core.demos import state_slice
 
 NEAR_GOAL_M = 0.05  # horizontal distance that counts as "at the goal" (m)
-
-
-def _state_slice(name: str) -> slice:
-    start = 0
-    for col, width in STATE_COLUMNS:
-        if col == name:
-            return slice(start, start + width)
-        start += width
-    raise KeyError(name)
 
 
 def alignment(path: str, n_demos: int) -> dict[str, np.ndarray]:
     """Per demo: offsets (m) 8 and 4 cm above the final height, and the perturbation (rad)."""
     import h5py
 
-    executed = _state_slice("executed_action")
+    executed = state_slice("executed_action")
     out: dict[str, list[float]] = {"8cm": [], "4cm": [], "perturbation": []}
     with h5py.File(path, "r") as f:
         names = sorted(f["data"].keys(), key=lambda s: int(s.split("_")[-1]))[:n_demos]

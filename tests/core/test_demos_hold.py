@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import safechem_core as sc
-from safechem_core.demos import DEFAULT_HOLD_STEPS, _state_slice, collect_episodes
+from safechem_core.demos import DEFAULT_HOLD_STEPS, collect_episodes, state_slice
 from safechem_core.errors import ConfigError
 
 pytest.importorskip("casadi")
@@ -44,7 +44,7 @@ def test_default_demos_end_at_rest_with_clean_labels_beside_the_executed_noise()
         assert ep.success
         speed = np.linalg.norm(ep.obs[-1, 16:23])
         assert speed < 0.15, speed  # DEFAULT_HOLD_STEPS lets the arm stop at the goal
-        executed = ep.states[:, _state_slice("executed_action")]
+        executed = ep.states[:, state_slice("executed_action")]
         gap = np.abs(executed[:, :7] - ep.actions[:, :7]).max(axis=1)
         # DART-style: the noise is executed in free motion, the label is the clean target
         assert gap.max() > 1e-4 and gap.max() < 0.05
