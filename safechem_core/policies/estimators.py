@@ -304,8 +304,8 @@ class SampledPolicy(PolicyEstimator):
                 if devices:
                     torch.manual_seed(seed)
                 else:
-                    # the CPU generator alone: torch.manual_seed also seeds CUDA, which without
-                    # a GPU queues a lazy call (with its stack trace) per step, without bound
+                    # the CPU generator alone: torch.manual_seed also seeds CUDA and XPU
+                    # lazily, formatting a stack trace for each (about 2 ms a call)
                     torch.default_generator.manual_seed(seed)
                 samples.append(self.member(np.repeat(obs[j : j + 1], k, axis=0), self._rows(e)))
         return np.stack(samples, axis=1)
