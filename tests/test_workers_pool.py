@@ -14,7 +14,13 @@ import pytest
 
 from safechem_core import demos
 from safechem_core.errors import SafechemError
-from safechem_core.workers import WorkerProcessDied, map_jobs, process_pool
+from safechem_core.workers import (
+    THREAD_ENV,
+    WorkerProcessDied,
+    map_jobs,
+    process_pool,
+    share_cores,
+)
 
 pytestmark = pytest.mark.slow  # worker processes: seconds each, outside the fast lane
 
@@ -107,21 +113,23 @@ def test_demo_collection_with_a_killed_worker_raises_instead_of_hanging(
     assert "--workers" in message  # the fix
 
 
-@pytest.mark.parametrize("user_set", [None, "3"])
-def test_each_worker_gets_its_share_of_the_cores_unless_the_user_said(
-    monkeypatch: pytest.MonkeyPatch, user_set: str | None
-) -> None:
+def test_each_worker_gets_its_share_of_the_cores(monkeypatch: pytest.MonkeyPatch) -> None:
     # two workers that each ran torch's default (one thread a core) made the demo's sweep
     # 1.8x slower on 2 cores than one process
     pytest.importorskip("torch")
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    for name in THREAD_ENV:
         monkeypatch.delenv(name, raising=False)  # tests/conftest.py sets it for the suite
-    if user_set is not None:
-        monkeypatch.setenv("OMP_NUM_THREADS", user_set)
     share = max(1, (os.cpu_count() or 1) // 2)
     with process_pool(2) as pool:
-        seen = map_jobs(pool, _threads_seen, [0, 1])
-    if user_set is None:
-        assert seen == [(str(share), share)] * 2
-    else:  # left as the user set it (torch itself caps a thread count above the cores)
-        assert [env for env, _ in seen] == [user_set] * 2
+        assert map_jobs(pool, _threads_seen, [0, 1]) == [(str(share), share)] * 2
+
+
+def test_a_thread_count_the_user_set_is_left_alone(monkeypatch: pytest.MonkeyPatch) -> None:
+    torch = pytest.importorskip("torch")
+    for name in THREAD_ENV:
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    before = torch.get_num_threads()
+    share_cores(1)  # what a worker's initializer does, here in the test's process
+    assert os.environ["OMP_NUM_THREADS"] == "3" and "MKL_NUM_THREADS" not in os.environ
+    assert torch.get_num_threads() == before
