@@ -197,8 +197,8 @@ def test_sampled_policy_leaves_torchs_global_generator_alone() -> None:
 
 
 def test_sampled_policy_seeds_the_cpu_generator_alone(monkeypatch: pytest.MonkeyPatch) -> None:
-    # torch.manual_seed also seeds CUDA and XPU lazily, formatting a stack trace for each (about
-    # 2 ms a call, once per env and step); on the CPU the default generator is all there is
+    # torch.manual_seed also seeds CUDA and XPU lazily, formatting a stack trace for each (0.4
+    # ms a call, once per env and step); on the CPU the default generator is all there is
     expected = SAMPLED["torch global generator"]()
     expected.reset(n_envs=2)
     seq = _obs(3, 2)
