@@ -305,7 +305,7 @@ class SampledPolicy(PolicyEstimator):
                     torch.manual_seed(seed)
                 else:
                     # the CPU generator alone: torch.manual_seed also seeds CUDA and XPU
-                    # lazily, formatting a stack trace for each (0.4 ms a call; the CPU generator: 2 us)
+                    # lazily, formatting a stack trace for each (0.4 ms a call, against 2 us)
                     torch.default_generator.manual_seed(seed)
                 samples.append(self.member(np.repeat(obs[j : j + 1], k, axis=0), self._rows(e)))
         return np.stack(samples, axis=1)
