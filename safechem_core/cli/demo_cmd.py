@@ -85,7 +85,8 @@ def add_parser(sub: Any) -> None:
         "--workers",
         type=int,
         default=None,
-        help="local worker processes, 0: in this process (demo: one a CPU core, at most 4; toy: 0)",
+        help="local worker processes for the demonstrations and the evaluation cells, 0: in "
+        "this process (demo: one a CPU core, at most 4; toy: 0)",
     )
     add_progress_flags(p)
     add_json_flag(p, "the run's paths and evaluation report")
@@ -159,7 +160,9 @@ def run(args: argparse.Namespace) -> int:
 
         def before() -> None:  # runs inside run_demo, once `cfg` below is made
             reading = cfg.estimator.config  # selection reads candidates as the pipeline will
-            make_demos_and_train(rd, sims[0], tasks, sizes, say, progress, reading)
+            # the demos in as many local workers as the cells (--workers 0: in this process)
+            workers = max(1, cfg.executor.workers)
+            make_demos_and_train(rd, sims[0], tasks, sizes, say, progress, reading, workers)
 
     ns = argparse.Namespace(
         rollout_episodes=args.rollout_episodes,

@@ -138,11 +138,12 @@ def make_demos_and_train(
     say: Callable[[str], None],
     progress: bool = True,
     reading: Mapping[str, Any] | None = None,
+    workers: int = 1,
 ) -> None:
-    """Scripted demonstrations (`safechem_core.demos`) and an ensemble per task
-    (`safechem_core.ensemble`); existing files are kept (a rerun resumes). With selection
-    the candidates are read as `reading` says (the pipeline's estimator config:
-    `selection.reading_of`)."""
+    """Scripted demonstrations (`safechem_core.demos`, in `workers` processes; 1: in this
+    one) and an ensemble per task (`safechem_core.ensemble`); existing files are kept (a
+    rerun resumes). With selection the candidates are read as `reading` says (the pipeline's
+    estimator config: `selection.reading_of`)."""
     from ..demos import collect_demos
     from ..ensemble.config import train_config
     from ..ensemble.train import train_ensemble
@@ -157,7 +158,7 @@ def make_demos_and_train(
             n_demos = sizes.n_demos()
             say(f"demos: {n_demos} scripted demonstrations of {task} in {sim}")
             rep = collect_demos(
-                sim, task, n_demos, demos, n_envs=16, workers=default_workers(), progress=progress
+                sim, task, n_demos, demos, n_envs=16, workers=workers, progress=progress
             )  # the same file whatever the worker count
             say(f"demos: {rep.n_demos} of {rep.n_attempts} attempts in {rep.seconds:.0f} s")
         if not ckpt.exists():

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from safechem_core import workers
-from safechem_core.pipeline.demo import DemoSizes, real_config, toy_config
+from safechem_core import demos, workers
+from safechem_core.pipeline.demo import DemoSizes, make_demos_and_train, real_config, toy_config
 from safechem_core.pipeline.run_dir import RunDir
 
 
@@ -19,3 +19,25 @@ def test_the_real_demo_runs_its_cells_in_one_worker_a_core(
     assert cfg.executor.kind == "local" and cfg.executor.workers == expected
     # the toy chain stays in this process: its cells take milliseconds, a worker seconds
     assert toy_config().executor.workers == 0
+
+
+def test_the_demonstrations_are_collected_in_the_workers_asked_for(
+    tmp_path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    asked: list[int] = []
+
+    class Stop(Exception):
+        pass
+
+    def collect(*args: object, workers: int, **kwargs: object) -> None:
+        asked.append(workers)
+        raise Stop
+
+    monkeypatch.setattr(demos, "collect_demos", collect)
+    for n in (1, 3):
+        with pytest.raises(Stop):
+            make_demos_and_train(
+                RunDir(tmp_path / f"run{n}"), "mujoco", ["lift"], DemoSizes(), lambda _: None,
+                progress=False, workers=n,
+            )  # fmt: skip
+    assert asked == [1, 3]
