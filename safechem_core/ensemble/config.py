@@ -164,14 +164,14 @@ class BcRnnTrainConfig(StrictModel):
 #: machine one torch thread trained ~8x faster than two (bench/bench_ensemble.py: threads fight
 #: the other tenants), so the CPU presets pin num_threads=1.
 PRESETS: dict[str, dict[str, Any]] = {
-    # The README demo: 450 demos, about 6 min of training on 2 idle cores by its CPU time (not
-    # timed idle; 577 s on the loaded machine). The 2 x 128 LSTM of
+    # The README demo: 450 demos, 357 s of training on 2 idle cores (timed from a fresh
+    # clone, docs/results/quick_budget/). The 2 x 128 LSTM of
     # the cpu preset (2 x 64 lifted in 1 of 48 validation episodes), and many small steps
     # rather than few large ones: at about the same number of sequences, batch 100 x 3,000
     # steps lifted in 22.9 % of 96 validation episodes (on older 2 ms demos), and on the
     # demo's own 50 x 6,000 in 60.4 % of 48, 32 x 9,000 in
-    # 77.1 % and 16 x 11,000 (this preset, 115 s of CPU a member) in 72.9 %; two worker
-    # processes, one thread each (docs/results/quick_budget/). joint_delta actions, the
+    # 77.1 % and 16 x 11,000 (this preset) in 72.9 %; one worker process a member
+    # (`strategies.balanced_workers` on 2 cores), one thread each. joint_delta actions, the
     # 37-D relative features, half-demo subsets, a cosine schedule with clipped gradients
     # (docs/results/policy_recipe.md: what each bought)
     "quick": {
@@ -197,10 +197,10 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Steps are what it lacked: with 9,000 steps a member, M = 5 alone lifts in 86 of 100
     # held-out MuJoCo episodes (its snapshots after 3,000 / 6,000 steps, mid-schedule: 54 /
     # 82; docs/results/cpu_recipe_9k/). 5 members (the paper's sizes 1/5/10/15 need
-    # --members 15: 3x the time), two worker processes (59 min of training on the loaded
-    # 2-core machine, 30 min of CPU for the busier worker: about 30 min on 2 idle cores, not
-    # timed idle), a snapshot every 30 epochs for `safechem-shield select` / `demo
-    # --select-episodes`
+    # --members 15: 3x the time), one worker process a member (21 min of training for 900
+    # insertion demos on 2 cores, docs/results/insertion_recipe/; 59 min on the loaded
+    # machine with two workers), a snapshot every 30 epochs for `safechem-shield select` /
+    # `demo --select-episodes`
     "cpu": {
         "n_members": 5,
         "action_frame": "joint_delta",
