@@ -5,7 +5,12 @@ outcome, the vial's horizontal distance from the slot axis (xy, mm) and its heig
 goal point (dz, mm; the vial rests on the rack's top at dz = 30.5 and is seated at 0) at the
 end, and its xy the first time it came below each of several heights.
 
+The last columns say where the release began (the vial's dz and xy at the first step the
+fingers' observed opening grew by more than 2 mm over the grasp's width) and how far the hand
+slid down along the vial (mm) from the lift to the end.
+
     python scripts/insertion_probe.py CHECKPOINT [--episodes 16] [--seed-base 500000]
+        [--gripper-vote M]
 """
 
 from __future__ import annotations
@@ -14,13 +19,15 @@ import argparse
 
 import numpy as np
 
-from safechem_core.layout import GOAL_POS, OBJECT_POS
+from safechem_core.layout import GOAL_POS, GRIPPER, OBJECT_POS, TCP_POS
 
 HEIGHTS_MM = (80, 50, 40, 35, 32)
 NEAR_MM = 30.0  # horizontal distance that counts as over the rack (mm)
+LIFTED_M = 0.02  # the vial this far above where it started is held: the grasp's width is known
+OPENING_MM = 2.0  # growth of the observed finger opening over the grasp's that marks a release
 
 
-def probe(checkpoint: str, episodes: int, seed_base: int) -> list[str]:
+def probe(checkpoint: str, episodes: int, seed_base: int, vote: float | None = None) -> list[str]:
     """One line per episode (see the module docstring)."""
     import torch
 
@@ -29,7 +36,7 @@ def probe(checkpoint: str, episodes: int, seed_base: int) -> list[str]:
     from safechem_core.pipeline.runner import EnsemblePolicy, run_episodes
 
     torch.set_num_threads(1)
-    est = BcRnnEnsemble.load(checkpoint, device="cpu", hidden_reset="never")
+    est = BcRnnEnsemble.load(checkpoint, device="cpu", hidden_reset="never", gripper_vote_m=vote)
     env = make_env("mujoco", "insertion", n_envs=16)
     try:
         seeds = [seed_base + i for i in range(episodes)]
@@ -48,8 +55,33 @@ def probe(checkpoint: str, episodes: int, seed_base: int) -> list[str]:
             line += f" | dz<{h}: xy {xy[idx[0]]:5.1f}@{idx[0]}" if len(idx) else f" | dz<{h}: -"
         low = dz < 45
         line += f" | min xy while dz<45: {xy[low].min() if low.any() else float('nan'):5.1f}"
+        lifted = np.flatnonzero(obj[:, 2] > obj[0, 2] + LIFTED_M)
+        i = int(lifted[0]) if len(lifted) else None
+        line += _release(r.obs[:, GRIPPER].sum(axis=1) * 1000, xy, dz, i)
+        line += _slip(r.obs[:, TCP_POS][:, 2] - obj[:, 2], i)
         lines.append(line)
     return lines
+
+
+def _release(width_mm: np.ndarray, xy: np.ndarray, dz: np.ndarray, lifted: int | None) -> str:
+    """Where the release began (module docstring), from the observed finger opening (mm);
+    `lifted`: the first step the vial was held aloft (None: never)."""
+    if lifted is None:
+        return " | release: -"
+    grasp = width_mm[lifted]
+    after = np.flatnonzero((np.arange(len(dz)) > lifted) & (width_mm > grasp + OPENING_MM))
+    if not len(after):
+        return " | release: -"
+    i = after[0]
+    return f" | release at dz {dz[i]:5.1f} xy {xy[i]:4.1f}@{i}"
+
+
+def _slip(hand_above_vial_m: np.ndarray, lifted: int | None) -> str:
+    """How far the hand slid down along the vial between the lift and the end (mm): a vial
+    that jams on the rack's top while the hand goes on down slips in the grasp."""
+    if lifted is None:
+        return " | slip: -"
+    return f" | slip {(hand_above_vial_m[lifted] - hand_above_vial_m[-1]) * 1000:5.1f}"
 
 
 def main() -> None:
@@ -57,8 +89,11 @@ def main() -> None:
     ap.add_argument("checkpoint")
     ap.add_argument("--episodes", type=int, default=16)
     ap.add_argument("--seed-base", type=int, default=500000, help="the validation seeds")
+    ap.add_argument(
+        "--gripper-vote", type=float, default=None, help="read the gripper as the members' vote"
+    )
     args = ap.parse_args()
-    print("\n".join(probe(args.checkpoint, args.episodes, args.seed_base)))
+    print("\n".join(probe(args.checkpoint, args.episodes, args.seed_base, args.gripper_vote)))
 
 
 if __name__ == "__main__":

@@ -31,6 +31,13 @@ above), so the members cannot copy the servo's lag from the velocity (the "copyc
 ``target - q ~ g * qdot`` holds in the demos, and a policy that follows it feeds the velocity
 back into its own command).
 
+``"rel_rot6d_fine_v1"`` (43 floats): ``rel_rot6d_v1`` and, at 37:43, the two relative
+vectors once more at millimetre scale, ``tanh(v / FINE_SCALE_M)`` (object - TCP, then goal -
+object). The members read their inputs z-scored over the whole dataset, where a relative
+vector spans tens of centimetres, so the few millimetres that decide whether a vial enters a
+rack's hole (1.5 mm of clearance) are a hundredth of a standard deviation there; in the
+saturating copy they are a fifth of one near the goal, and far from it the copy sits at +-1.
+
 A new transform gets a new name (``..._v2``); a name's meaning never changes, so a checkpoint
 trained on it keeps working.
 """
@@ -44,8 +51,15 @@ import numpy as np
 from ..errors import ConfigError
 from ..layout import GOAL_POS, GRIPPER, JOINT_POS, JOINT_VEL, OBJECT_POS, OBS_DIM, TCP_POS, TCP_QUAT
 
-FeatureSet = Literal["raw", "rel_rot6d_v1", "rel_rot6d_novel_v1"]
-FEATURE_DIMS: dict[str, int] = {"rel_rot6d_v1": 37, "rel_rot6d_novel_v1": 30}
+FeatureSet = Literal["raw", "rel_rot6d_v1", "rel_rot6d_novel_v1", "rel_rot6d_fine_v1"]
+FEATURE_DIMS: dict[str, int] = {
+    "rel_rot6d_v1": 37,
+    "rel_rot6d_novel_v1": 30,
+    "rel_rot6d_fine_v1": 43,
+}
+# The fine copies' scale (m): tanh is within 4 % of linear up to 3 mm off and saturates beyond
+# about 3 cm, so the copy resolves the last centimetre of a placement.
+FINE_SCALE_M = 0.01
 
 
 def rotation_6d(quat: np.ndarray) -> np.ndarray:
@@ -77,6 +91,8 @@ def features(name: str, obs: np.ndarray) -> np.ndarray:
     vel = [] if name == "rel_rot6d_novel_v1" else [x[..., JOINT_VEL]]
     parts = [tcp, rotation_6d(x[..., TCP_QUAT]), x[..., GRIPPER], x[..., JOINT_POS], *vel,
              obj, goal, obj - tcp, goal - obj]  # fmt: skip
+    if name == "rel_rot6d_fine_v1":
+        parts += [np.tanh((obj - tcp) / FINE_SCALE_M), np.tanh((goal - obj) / FINE_SCALE_M)]
     return np.concatenate(parts, axis=-1)
 
 

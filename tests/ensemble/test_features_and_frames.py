@@ -49,6 +49,20 @@ def test_rel_features_layout() -> None:
         features("rel_rot6d_v1", obs[:, :12])
 
 
+def test_fine_features_resolve_millimetres_near_the_goal() -> None:
+    obs = np.random.default_rng(2).normal(size=(5, 29)) * 0.05
+    f = features("rel_rot6d_fine_v1", obs)
+    assert f.shape == (5, 43) == (5, feature_dim("rel_rot6d_fine_v1", 29))
+    np.testing.assert_array_equal(f[:, :37], features("rel_rot6d_v1", obs))
+    np.testing.assert_allclose(f[:, 37:40], np.tanh((obs[:, 23:26] - obs[:, 0:3]) / 0.01))
+    np.testing.assert_allclose(f[:, 40:43], np.tanh((obs[:, 26:29] - obs[:, 23:26]) / 0.01))
+    near, far = np.zeros((2, 29)), np.zeros((2, 29))
+    near[1, 26], far[0, 26], far[1, 26] = 0.002, 0.30, 0.302  # the goal 2 mm apart in x
+    d_near = np.diff(features("rel_rot6d_fine_v1", near)[:, 40])[0]
+    d_far = np.diff(features("rel_rot6d_fine_v1", far)[:, 40])[0]
+    assert d_near > 0.19 and abs(d_far) < 1e-6  # steep at the goal, flat far from it
+
+
 def _lagging_episode(seed: int, gain: np.ndarray, length: int = 30) -> Episode:
     rng = np.random.default_rng(seed)
     obs = rng.normal(size=(length, 29))
