@@ -14,6 +14,8 @@ import os
 LOGGER = "safechem"
 LEVEL_ENV = "SAFECHEM_LOG_LEVEL"
 LEVEL_NAMES = ("DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL")
+#: how a command's records read on stderr, in its process and in its worker processes
+LOG_FORMAT = "%(levelname)s %(name)s: %(message)s"
 
 
 def apply_level_from_env(environ: os._Environ[str] | dict[str, str] = os.environ) -> None:
@@ -31,3 +33,22 @@ def apply_level_from_env(environ: os._Environ[str] | dict[str, str] = os.environ
         )
         return
     logger.setLevel(name)
+
+
+def command_handler() -> logging.Handler:
+    """A handler writing to the current stderr as a command does (`LOG_FORMAT`)."""
+    handler = logging.StreamHandler()
+    handler.setFormatter(logging.Formatter(LOG_FORMAT))
+    return handler
+
+
+def follow_command_in_worker(environ: os._Environ[str] | dict[str, str] = os.environ) -> None:
+    """In a worker process a command started (``SAFECHEM_LOG_LEVEL`` set): its records read as
+    the command's own (`command_handler`), not as bare messages. Without the variable (a
+    library user's own pool) nothing is installed: the library never adds handlers there."""
+    if not environ.get(LEVEL_ENV, "").strip():
+        return
+    logger = logging.getLogger(LOGGER)
+    if not logger.handlers:
+        logger.addHandler(command_handler())
+        logger.propagate = False

@@ -28,6 +28,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import TypeVar
 
 from .errors import SafechemError
+from .logs import follow_command_in_worker
 
 J = TypeVar("J")
 R = TypeVar("R")
@@ -100,6 +101,7 @@ def share_cores(threads: int) -> None:
 def _start_worker(owner_pid: int, threads: int) -> None:
     exit_with_parent(owner_pid)
     share_cores(threads)
+    follow_command_in_worker()
 
 
 @contextlib.contextmanager

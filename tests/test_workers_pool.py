@@ -45,6 +45,13 @@ def _threads_seen(_: int) -> tuple[str | None, int]:
     return os.environ.get("OMP_NUM_THREADS"), torch.get_num_threads()
 
 
+def _warn(x: int) -> int:
+    import logging
+
+    logging.getLogger("safechem.shield").warning("clamped in worker %d", x)
+    return x
+
+
 def _raise_on_2(x: int) -> int:
     if x == 2:
         raise ValueError("job 2 is bad")
@@ -133,3 +140,15 @@ def test_a_thread_count_the_user_set_is_left_alone(monkeypatch: pytest.MonkeyPat
     share_cores(1)  # what a worker's initializer does, here in the test's process
     assert os.environ["OMP_NUM_THREADS"] == "3" and "MKL_NUM_THREADS" not in os.environ
     assert torch.get_num_threads() == before
+
+
+def test_a_commands_workers_log_as_the_command_does(
+    capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A worker of a command (SAFECHEM_LOG_LEVEL set) writes `LEVEL logger: message`, as the
+    command's own process does, not the bare message of Python's last-resort handler."""
+    monkeypatch.setenv("SAFECHEM_LOG_LEVEL", "WARNING")
+    with process_pool(1) as pool:
+        assert pool.submit(_warn, 7).result(timeout=RETURN_WITHIN_S) == 7
+    err = capfd.readouterr().err
+    assert "WARNING safechem.shield: clamped in worker 7" in err

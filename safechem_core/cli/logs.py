@@ -7,7 +7,7 @@ import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-from ..logs import LEVEL_ENV, LOGGER
+from ..logs import LEVEL_ENV, LOGGER, command_handler
 
 
 def level_for(quiet: int, verbose: int) -> int:
@@ -21,8 +21,7 @@ def command_logging(level: int) -> Iterator[None]:
     as ``LEVEL logger: message``; worker processes follow through ``SAFECHEM_LOG_LEVEL``.
     Everything is restored afterwards (`main` may run many times in one process)."""
     logger = logging.getLogger(LOGGER)
-    handler = logging.StreamHandler()  # the current sys.stderr
-    handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+    handler = command_handler()  # the current sys.stderr
     saved = (logger.level, logger.propagate, os.environ.get(LEVEL_ENV))
     logger.addHandler(handler)
     logger.setLevel(level)

@@ -148,3 +148,24 @@ def test_a_bad_exported_level_is_named_and_ignored() -> None:
     assert out.stdout.strip() == "0"
     assert "SAFECHEM_LOG_LEVEL='loud' is not a log level" in out.stderr
     assert "DEBUG, INFO, WARNING, ERROR, CRITICAL" in out.stderr
+
+
+def test_a_library_users_worker_gets_no_handler_from_the_sdk() -> None:
+    """Without the command's exported level the SDK installs nothing in a worker: handlers are
+    the application's to choose; with it, one handler in the command's format."""
+    from safechem_core.logs import LOG_FORMAT, follow_command_in_worker
+
+    logger = logging.getLogger("safechem")
+    saved = (list(logger.handlers), logger.propagate)
+    try:
+        logger.handlers.clear()
+        follow_command_in_worker({})
+        assert logger.handlers == [] and logger.propagate
+        follow_command_in_worker({LEVEL_ENV: "WARNING"})
+        follow_command_in_worker({LEVEL_ENV: "WARNING"})  # a second call adds no second one
+        (handler,) = logger.handlers
+        assert handler.formatter is not None and handler.formatter._fmt == LOG_FORMAT
+        assert not logger.propagate
+    finally:
+        logger.handlers[:] = saved[0]
+        logger.propagate = saved[1]
