@@ -193,31 +193,32 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     # Until 2026-12-17 (morning): 15 members, raw 29-D features, constant lr, 25 % subsets,
     # 1,500 steps: lift alone 45-55 %, pick_place and insertion 0 % (docs/results/cpu_run/);
-    # then the quick preset's changes at 3,000 steps: lift 31 % (docs/results/cpu_run_v2/).
-    # Steps are what it lacked: with 9,000 steps a member, M = 5 alone lifts in 86 of 100
-    # held-out MuJoCo episodes (its snapshots after 3,000 / 6,000 steps, mid-schedule: 54 /
-    # 82; docs/results/cpu_recipe_9k/). 5 members (the paper's sizes 1/5/10/15 need
-    # --members 15: 3x the time), one worker process a member (21 min of training for 900
-    # insertion demos on 2 cores, docs/results/insertion_recipe/; 59 min on the loaded
-    # machine with two workers), a snapshot every 30 epochs for `safechem-shield select` /
-    # `demo --select-episodes`
+    # then the quick preset's changes at 3,000 steps: lift 31 % (docs/results/cpu_run_v2/);
+    # then 9,000 steps of batch 100: lift 95 %, pick_place 83 % (docs/results/cpu_recipe_9k/),
+    # insertion 13 % (docs/results/physics_step/). Until 2026-12-18 (morning) that recipe;
+    # now the relative vectors also at millimetre scale (rel_rot6d_fine_v1: insertion's
+    # alignment, 2-5 mm off the slot's axis before) and batch 32 x 28,000 steps (about the
+    # same sequences; the small-batch lesson of the quick preset): 25.8 min of training for
+    # 900 insertion demos on 2 cores (docs/results/insertion_recipe/). 5 members (the
+    # paper's sizes 1/5/10/15 need --members 15: 3x the time), one worker process a member,
+    # a snapshot every 70 epochs for `safechem-shield select` / `demo --select-episodes`
     "cpu": {
         "n_members": 5,
         "action_frame": "joint_delta",
-        "features": "rel_rot6d_v1",
+        "features": "rel_rot6d_fine_v1",
         "hidden_dim": 128,
         "n_modes": 5,
         "lr": 1e-3,
         "lr_schedule": "cosine",
         "max_grad_norm": 1.0,
-        "epochs": 180,
+        "epochs": 560,
         "steps_per_epoch": 50,
-        "batch_size": 100,
+        "batch_size": 32,
         "subset_fraction": 0.5,
         "strategy": "processes",
         "num_threads": 1,
-        "valid_every": 5,
-        "snapshot_every": 30,
+        "valid_every": 20,
+        "snapshot_every": 70,
     },
     # the paper's sizes (for a GPU)
     "paper": {"valid_every": 10},
