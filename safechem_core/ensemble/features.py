@@ -35,8 +35,9 @@ back into its own command).
 vectors once more at millimetre scale, ``tanh(v / FINE_SCALE_M)`` (object - TCP, then goal -
 object). The members read their inputs z-scored over the whole dataset, where a relative
 vector spans tens of centimetres, so the few millimetres that decide whether a vial enters a
-rack's hole (1.5 mm of clearance) are a hundredth of a standard deviation there; in the
-saturating copy they are a fifth of one near the goal, and far from it the copy sits at +-1.
+rack's hole (1.5 mm of clearance) are 0.01-0.04 of a standard deviation there (goal - object
+in x and y, measured on 900 insertion demos); in the saturating copy 2 mm near the goal are
+0.3-0.4 of one, and far from it the copy sits at +-1.
 
 A new transform gets a new name (``..._v2``); a name's meaning never changes, so a checkpoint
 trained on it keeps working.
