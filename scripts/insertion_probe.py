@@ -7,10 +7,13 @@ end, and its xy the first time it came below each of several heights.
 
 The last columns say where the release began (the vial's dz and xy at the first step the
 fingers' observed opening grew by more than 2 mm over the grasp's width) and how far the hand
-slid down along the vial (mm) from the lift to the end.
+slid down along the vial (mm) from the lift to the end. The grasp column says where the
+fingers began to close: the step, the TCP's height above the vial's centre then (mm), and
+the narrowest opening observed (mm; the fingers close on a 20 mL vial at about 27.7 mm, so
+an opening far below it closed on nothing or on the cap).
 
     python scripts/insertion_probe.py CHECKPOINT [--episodes 16] [--seed-base 500000]
-        [--gripper-vote M]
+        [--gripper-vote M] [--sim pybullet]
 """
 
 from __future__ import annotations
@@ -27,7 +30,13 @@ LIFTED_M = 0.02  # the vial this far above where it started is held: the grasp's
 OPENING_MM = 2.0  # growth of the observed finger opening over the grasp's that marks a release
 
 
-def probe(checkpoint: str, episodes: int, seed_base: int, vote: float | None = None) -> list[str]:
+def probe(
+    checkpoint: str,
+    episodes: int,
+    seed_base: int,
+    vote: float | None = None,
+    sim: str = "mujoco",
+) -> list[str]:
     """One line per episode (see the module docstring)."""
     import torch
 
@@ -37,7 +46,7 @@ def probe(checkpoint: str, episodes: int, seed_base: int, vote: float | None = N
 
     torch.set_num_threads(1)
     est = BcRnnEnsemble.load(checkpoint, device="cpu", hidden_reset="never", gripper_vote_m=vote)
-    env = make_env("mujoco", "insertion", n_envs=16)
+    env = make_env(sim, "insertion", n_envs=16)
     try:
         seeds = [seed_base + i for i in range(episodes)]
         results = run_episodes(env, EnsemblePolicy(est), seeds, record=True)
@@ -59,6 +68,7 @@ def probe(checkpoint: str, episodes: int, seed_base: int, vote: float | None = N
         i = int(lifted[0]) if len(lifted) else None
         line += _release(r.obs[:, GRIPPER].sum(axis=1) * 1000, xy, dz, i)
         line += _slip(r.obs[:, TCP_POS][:, 2] - obj[:, 2], i)
+        line += _grasp(r.obs[:, GRIPPER].sum(axis=1) * 1000, r.obs[:, TCP_POS][:, 2] - obj[:, 2])
         lines.append(line)
     return lines
 
@@ -84,6 +94,18 @@ def _slip(hand_above_vial_m: np.ndarray, lifted: int | None) -> str:
     return f" | slip {(hand_above_vial_m[lifted] - hand_above_vial_m[-1]) * 1000:5.1f}"
 
 
+def _grasp(width_mm: np.ndarray, hand_above_vial_m: np.ndarray) -> str:
+    """Where the fingers began to close (module docstring)."""
+    closing = np.flatnonzero(width_mm < width_mm[0] - 10.0)
+    if not len(closing):
+        return " | grasp: -"
+    i = int(closing[0])
+    return (
+        f" | grasp@{i} hand {hand_above_vial_m[i] * 1000:5.1f} mm above the vial,"
+        f" narrowest {width_mm.min():4.1f} mm"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("checkpoint")
@@ -92,8 +114,10 @@ def main() -> None:
     ap.add_argument(
         "--gripper-vote", type=float, default=None, help="read the gripper as the members' vote"
     )
+    ap.add_argument("--sim", default="mujoco", help="the simulator (mujoco or pybullet)")
     args = ap.parse_args()
-    print("\n".join(probe(args.checkpoint, args.episodes, args.seed_base, args.gripper_vote)))
+    lines = probe(args.checkpoint, args.episodes, args.seed_base, args.gripper_vote, args.sim)
+    print("\n".join(lines))
 
 
 if __name__ == "__main__":
