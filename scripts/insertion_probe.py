@@ -54,6 +54,7 @@ def probe(
         env.close()
     lines = []
     for r in results:
+        assert r.obs is not None  # recorded: record=True
         obj, goal = r.obs[:, OBJECT_POS], r.obs[:, GOAL_POS]
         xy = np.linalg.norm(obj[:, :2] - goal[:, :2], axis=1) * 1000
         dz = (obj[:, 2] - goal[:, 2]) * 1000
