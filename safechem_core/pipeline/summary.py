@@ -25,6 +25,8 @@ MAX_FALSE_ALARM_RATE = 0.2
 MAX_INTERVENTION_RATE = 0.8
 #: an AUROC below this (or an interval that reaches 0.5) is not a usable detector
 MIN_AUROC = 0.7
+#: an AUROC on fewer failed test episodes than this ranks a handful of episodes: not judged
+MIN_FAILED_FOR_AUROC = 5
 #: a chosen cell whose F1 is within this of firing on every episode shows the class balance
 FIRE_ALWAYS_MARGIN = 0.05
 
@@ -143,13 +145,27 @@ def calibration_checks(thresholds: dict[tuple[str, str, int], Path]) -> list[Rep
     return out
 
 
-def detector_checks(detection: list[DetectorMetrics], grid_q: float) -> list[ReportWarning]:
-    """False alarms, AUROC and the fire-always margin of each shipped detector at θ_grid."""
-    out = []
+def checked_quantiles(detection: list[DetectorMetrics], grid_q: float) -> dict[Any, float]:
+    """The θ each (simulator, task, size) is checked at: the grid's quantile where the sweep
+    evaluated it, else the evaluated one nearest to it (ties: the higher). A sweep run without
+    the grid's quantile (``--quantiles none,0.95`` with the grid at 0.90) is still checked."""
+    evaluated: dict[Any, set[float]] = {}
     for m in detection:
-        if not (m.shipped and m.quantile == grid_q):
+        if m.shipped and m.quantile is not None:
+            evaluated.setdefault((m.simulator, m.task, m.size), set()).add(float(m.quantile))
+    return {k: min(qs, key=lambda q: (abs(q - grid_q), -q)) for k, qs in evaluated.items()}
+
+
+def detector_checks(detection: list[DetectorMetrics], grid_q: float) -> list[ReportWarning]:
+    """False alarms, AUROC and the fire-always margin of each shipped detector at the θ of
+    `checked_quantiles` (θ_grid wherever the sweep evaluated it)."""
+    out = []
+    at = checked_quantiles(detection, grid_q)
+    for m in detection:
+        q = at.get((m.simulator, m.task, m.size))
+        if not (m.shipped and q is not None and m.quantile == q):
             continue
-        where = f"{m.simulator}/{m.task} M={m.size} θ{grid_q:.2f}"
+        where = f"{m.simulator}/{m.task} M={m.size} θ{q:.2f}"
         if m.fpr is not None:
             ok = m.fpr <= MAX_FALSE_ALARM_RATE
             out.append(
@@ -163,15 +179,19 @@ def detector_checks(detection: list[DetectorMetrics], grid_q: float) -> list[Rep
             )
         if m.auroc is not None:
             lo = m.auroc_ci[0] if m.auroc_ci else None
-            ok = m.auroc >= MIN_AUROC and (lo is None or lo > 0.5)
+            few = m.n_failed < MIN_FAILED_FOR_AUROC
+            ok = m.auroc >= MIN_AUROC and (lo is None or lo > 0.5) and not few
             ci = f" [{m.auroc_ci[0]:.2f}, {m.auroc_ci[1]:.2f}]" if m.auroc_ci else ""
+            want = f"want ≥ {MIN_AUROC} and above 0.5"
+            if few:
+                want = f"too few failures to judge it (want ≥ {MIN_FAILED_FOR_AUROC})"
             out.append(
                 ReportWarning(
                     code="auroc",
                     ok=ok,
                     where=where,
                     message=f"episode-level AUROC {m.auroc:.2f}{ci} on {m.n_failed} failed / "
-                    f"{m.n_success} successful test episodes; want ≥ {MIN_AUROC} and above 0.5",
+                    f"{m.n_success} successful test episodes; {want}",
                 )
             )
         else:
