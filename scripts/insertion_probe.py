@@ -67,9 +67,10 @@ def probe(
         line += f" | min xy while dz<45: {xy[low].min() if low.any() else float('nan'):5.1f}"
         lifted = np.flatnonzero(obj[:, 2] > obj[0, 2] + LIFTED_M)
         i = int(lifted[0]) if len(lifted) else None
-        line += _release(r.obs[:, GRIPPER].sum(axis=1) * 1000, xy, dz, i)
-        line += _slip(r.obs[:, TCP_POS][:, 2] - obj[:, 2], i)
-        line += _grasp(r.obs[:, GRIPPER].sum(axis=1) * 1000, r.obs[:, TCP_POS][:, 2] - obj[:, 2])
+        width_mm = r.obs[:, GRIPPER].sum(axis=1) * 1000
+        hand_above_vial = r.obs[:, TCP_POS][:, 2] - obj[:, 2]
+        line += _release(width_mm, xy, dz, i) + _slip(hand_above_vial, i)
+        line += _grasp(width_mm, hand_above_vial)
         lines.append(line)
     return lines
 

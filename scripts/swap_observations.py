@@ -15,6 +15,7 @@ differently in the two engines.
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
 import numpy as np
 
@@ -22,13 +23,12 @@ from safechem_core.layout import OBS_BLOCKS, OBS_SLICES
 
 
 def tcp_height_mm(
-    checkpoint: str, task: str, seeds: np.ndarray, steps: int, swap: list[str]
+    est: Any, task: str, seeds: np.ndarray, steps: int, swap: list[str]
 ) -> np.ndarray:
-    """PyBullet's TCP heights `(len(seeds),)` (mm) after `steps`, MuJoCo's `swap` blocks fed."""
+    """PyBullet's TCP heights `(len(seeds),)` (mm) after `steps`, MuJoCo's `swap` blocks fed to
+    the ensemble `est` (reset here: every call starts its episodes afresh)."""
     from safechem_core import make_env
-    from safechem_core.ensemble.estimator import BcRnnEnsemble
 
-    est = BcRnnEnsemble.load(checkpoint, device="cpu", hidden_reset="never")
     est.reset(n_envs=len(seeds))
     pb, mj = (make_env(s, task, n_envs=len(seeds)) for s in ("pybullet", "mujoco"))
     try:
@@ -54,11 +54,14 @@ def main() -> None:
     ap.add_argument("--seeds", default="20000,20002,20004,20006")
     ap.add_argument("--steps", type=int, default=60)
     a = ap.parse_args()
+    from safechem_core.ensemble.estimator import BcRnnEnsemble
+
     torch.set_num_threads(1)
+    est = BcRnnEnsemble.load(a.checkpoint, device="cpu", hidden_reset="never")
     seeds = np.array([int(s) for s in a.seeds.split(",")])
     names = [name for name, _ in OBS_BLOCKS]
     for swap in [[], *([n] for n in names), names]:
-        z = tcp_height_mm(a.checkpoint, a.task, seeds, a.steps, swap)
+        z = tcp_height_mm(est, a.task, seeds, a.steps, swap)
         label = "+".join(swap) if swap else "none (PyBullet's own)"
         print(f"MuJoCo's {label:>40s} fed: TCP z {np.round(z, 1)} mm after {a.steps} steps")
 
