@@ -54,6 +54,17 @@ class BcRnnTrainConfig(StrictModel):
         "(regression dilution): the demos' label follows the servo lag g * qdot, and a policy "
         "that copies it feeds its own velocity back into its command",
     )
+    vel_input_scale: float = Field(
+        0.0,
+        ge=0.0,
+        lt=1.0,
+        description="half-width s of a per-sequence gain on the joint-velocity inputs of every "
+        "training batch: each sequence's velocities (in rad/s, before normalising) are "
+        "multiplied by one factor drawn log-uniformly from [exp(-s), exp(s)] (0: off). Two "
+        "engines can report the same motion's velocity with a gain between them (3-6 % on "
+        "the FP3's joints 1-4, PyBullet against MuJoCo); a member trained so cannot lean on "
+        "the velocity's exact scale",
+    )
     lr_final_fraction: float = Field(
         0.05, ge=0.0, le=1.0, description="cosine schedule: the final learning rate / lr"
     )

@@ -39,6 +39,14 @@ rack's hole (1.5 mm of clearance) are 0.01-0.04 of a standard deviation there (g
 in x and y, measured on 900 insertion demos); in the saturating copy 2 mm near the goal are
 0.3-0.4 of one, and far from it the copy sits at +-1.
 
+``"rel_rot6d_fine_novel_v1"`` (36 floats): ``rel_rot6d_fine_v1`` without the joint
+velocities: ``rel_rot6d_novel_v1`` and, at 30:36, the two fine copies. The engines report a
+joint's velocity at the end of a control step differently under the same motion (PyBullet's
+servo is a first-order lag, MuJoCo's a PD servo on the link's inertia, whose velocity peaks
+later in the step: 3-6 % higher on joints 1-4 on the same actions), and a member that reads
+the velocity carries that difference into its command; without it, the members infer the
+motion from the joint positions' history.
+
 A new transform gets a new name (``..._v2``); a name's meaning never changes, so a checkpoint
 trained on it keeps working.
 """
@@ -52,12 +60,17 @@ import numpy as np
 from ..errors import ConfigError
 from ..layout import GOAL_POS, GRIPPER, JOINT_POS, JOINT_VEL, OBJECT_POS, OBS_DIM, TCP_POS, TCP_QUAT
 
-FeatureSet = Literal["raw", "rel_rot6d_v1", "rel_rot6d_novel_v1", "rel_rot6d_fine_v1"]
+FeatureSet = Literal[
+    "raw", "rel_rot6d_v1", "rel_rot6d_novel_v1", "rel_rot6d_fine_v1", "rel_rot6d_fine_novel_v1"
+]
 FEATURE_DIMS: dict[str, int] = {
     "rel_rot6d_v1": 37,
     "rel_rot6d_novel_v1": 30,
     "rel_rot6d_fine_v1": 43,
+    "rel_rot6d_fine_novel_v1": 36,
 }
+_NO_VELOCITY = ("rel_rot6d_novel_v1", "rel_rot6d_fine_novel_v1")
+_FINE = ("rel_rot6d_fine_v1", "rel_rot6d_fine_novel_v1")
 # The fine copies' scale (m): tanh is within 4 % of linear up to 3 mm off and saturates beyond
 # about 3 cm, so the copy resolves the last centimetre of a placement.
 FINE_SCALE_M = 0.01
@@ -89,10 +102,10 @@ def features(name: str, obs: np.ndarray) -> np.ndarray:
         return x
     _check(name, x.shape[-1])
     tcp, obj, goal = x[..., TCP_POS], x[..., OBJECT_POS], x[..., GOAL_POS]
-    vel = [] if name == "rel_rot6d_novel_v1" else [x[..., JOINT_VEL]]
+    vel = [] if name in _NO_VELOCITY else [x[..., JOINT_VEL]]
     parts = [tcp, rotation_6d(x[..., TCP_QUAT]), x[..., GRIPPER], x[..., JOINT_POS], *vel,
              obj, goal, obj - tcp, goal - obj]  # fmt: skip
-    if name == "rel_rot6d_fine_v1":
+    if name in _FINE:
         parts += [np.tanh((obj - tcp) / FINE_SCALE_M), np.tanh((goal - obj) / FINE_SCALE_M)]
     return np.concatenate(parts, axis=-1)
 
@@ -102,7 +115,7 @@ def velocity_columns(name: str, obs_dim: int) -> slice | None:
     if name == "raw":
         return JOINT_VEL if obs_dim == OBS_DIM else None
     _check(name, obs_dim)
-    return None if name == "rel_rot6d_novel_v1" else slice(18, 25)
+    return None if name in _NO_VELOCITY else slice(18, 25)
 
 
 def _check(name: str, obs_dim: int) -> None:

@@ -62,6 +62,7 @@ class Job:
     plans: list[MemberPlan]
     device: str
     vel_columns: slice | None = None  # joint velocities in the features (vel_input_noise)
+    vel_mean_over_std: np.ndarray | None = None  # their normaliser's mean / std (vel_input_scale)
 
 
 def _masked_nll(raw: torch.Tensor, act: torch.Tensor, mask: torch.Tensor, job: Job) -> torch.Tensor:
@@ -84,13 +85,21 @@ def _batch(data: SequenceData, windows: np.ndarray, job: Job) -> tuple[torch.Ten
 
 
 def _train_batch(data: SequenceData, windows: np.ndarray, job: Job) -> tuple[torch.Tensor, ...]:
-    """A training batch, with `vel_input_noise` on the joint-velocity inputs (torch's generator,
-    seeded per member by `_init_member`)."""
+    """A training batch, with `vel_input_scale` and `vel_input_noise` on the joint-velocity
+    inputs (torch's generator, seeded per member by `_init_member`)."""
     obs, act, mask = _batch(data, windows, job)
-    cols = job.vel_columns
-    if job.config.vel_input_noise > 0.0 and cols is not None:
-        obs = obs.clone()
-        obs[..., cols] += job.config.vel_input_noise * torch.randn_like(obs[..., cols])
+    cols, cfg = job.vel_columns, job.config
+    if cols is None or (cfg.vel_input_noise <= 0.0 and cfg.vel_input_scale <= 0.0):
+        return obs, act, mask
+    obs = obs.clone()
+    if cfg.vel_input_scale > 0.0 and job.vel_mean_over_std is not None:
+        # x = (v - m) / s; the velocity times f is f * x + (f - 1) * m / s in normalised units
+        u = torch.rand((*obs.shape[:-2], 1, 1), device=obs.device, dtype=obs.dtype)
+        f = torch.exp((2.0 * u - 1.0) * cfg.vel_input_scale)
+        offset = torch.as_tensor(job.vel_mean_over_std, device=obs.device, dtype=obs.dtype)
+        obs[..., cols] = f * obs[..., cols] + (f - 1.0) * offset
+    if cfg.vel_input_noise > 0.0:
+        obs[..., cols] += cfg.vel_input_noise * torch.randn_like(obs[..., cols])
     return obs, act, mask
 
 

@@ -219,7 +219,10 @@ def _prepare(
         n_modes=config.n_modes,
     )
     vel_cols = velocity_columns(config.features, int(train_eps[0].obs.shape[1]))
-    job = Job(config, shape, train_data, valid_data, valid_windows, plans, device, vel_cols)
+    vel_offset = None if vel_cols is None else norm.obs_mean[vel_cols] / norm.obs_std[vel_cols]
+    job = Job(
+        config, shape, train_data, valid_data, valid_windows, plans, device, vel_cols, vel_offset
+    )
     return job, norm, gain, subsets
 
 

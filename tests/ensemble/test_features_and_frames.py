@@ -14,7 +14,12 @@ from safechem_core.datasets import Episode  # noqa: E402
 from safechem_core.ensemble import BcRnnEnsemble, train_config, train_ensemble  # noqa: E402
 from safechem_core.ensemble.checkpoint import EnsembleCheckpoint, load_checkpoint  # noqa: E402
 from safechem_core.ensemble.data import in_action_frame, velocity_gain  # noqa: E402
-from safechem_core.ensemble.features import feature_dim, features, rotation_6d  # noqa: E402
+from safechem_core.ensemble.features import (  # noqa: E402
+    feature_dim,
+    features,
+    rotation_6d,
+    velocity_columns,
+)
 from safechem_core.ensemble.strategies import lr_factor  # noqa: E402
 from safechem_core.errors import ConfigError  # noqa: E402
 from safechem_core.robot.rotations import matrix_from_quat  # noqa: E402
@@ -61,6 +66,20 @@ def test_fine_features_resolve_millimetres_near_the_goal() -> None:
     d_near = np.diff(features("rel_rot6d_fine_v1", near)[:, 40])[0]
     d_far = np.diff(features("rel_rot6d_fine_v1", far)[:, 40])[0]
     assert d_near > 0.19 and abs(d_far) < 1e-6  # steep at the goal, flat far from it
+
+
+def test_fine_novel_features_are_fine_without_the_velocities() -> None:
+    obs = np.random.default_rng(3).normal(size=(5, 29)) * 0.05
+    f = features("rel_rot6d_fine_novel_v1", obs)
+    assert f.shape == (5, 36) == (5, feature_dim("rel_rot6d_fine_novel_v1", 29))
+    fine = features("rel_rot6d_fine_v1", obs)
+    np.testing.assert_array_equal(f, np.delete(fine, np.s_[18:25], axis=1))
+    np.testing.assert_array_equal(f[:, :30], features("rel_rot6d_novel_v1", obs))
+    moved = obs.copy()
+    moved[:, 16:23] += 1.0  # the joint velocities change nothing
+    np.testing.assert_array_equal(features("rel_rot6d_fine_novel_v1", moved), f)
+    assert velocity_columns("rel_rot6d_fine_novel_v1", 29) is None
+    assert velocity_columns("rel_rot6d_fine_v1", 29) == slice(18, 25)
 
 
 def _lagging_episode(seed: int, gain: np.ndarray, length: int = 30) -> Episode:
@@ -130,3 +149,31 @@ def test_cosine_schedule_warms_up_and_decays_to_the_floor() -> None:
     assert f[-1] == pytest.approx(0.1) and all(a >= b for a, b in itertools.pairwise(f[9:]))
     flat = train_config("quick", lr_schedule="constant")
     assert {lr_factor(s, total, flat) for s in range(total)} == {1.0}
+
+
+def test_vel_input_scale_multiplies_each_sequences_velocities_by_one_factor() -> None:
+    from safechem_core.ensemble.strategies import _train_batch
+    from safechem_core.ensemble.train import _prepare
+
+    eps = [_lagging_episode(s, np.full(7, 0.1), length=12) for s in range(4)]
+    for ep in eps:
+        ep.obs[:, 16:23] += 2.0  # velocities off zero, so the normaliser's mean matters
+    cfg = tiny_train_config(features="rel_rot6d_v1", vel_input_scale=0.2, seq_length=6)
+    job, norm, _, _ = _prepare(eps, [], cfg, "cpu")
+    windows = np.arange(job.train.n_windows)
+    clean = job.train.gather(windows, cfg.seq_length)[0]
+    torch.manual_seed(0)
+    obs, act, _ = (t.numpy() for t in _train_batch(job.train, windows, job))
+    cols = slice(18, 25)
+    raw_clean = clean[..., cols] * norm.obs_std[cols] + norm.obs_mean[cols]
+    raw_got = obs[..., cols] * norm.obs_std[cols] + norm.obs_mean[cols]
+    ratio = raw_got / raw_clean
+    per_seq = ratio.reshape(len(windows), -1)
+    np.testing.assert_allclose(per_seq, np.broadcast_to(per_seq[:, :1], per_seq.shape), rtol=1e-4)
+    assert np.all((per_seq > np.exp(-0.2) - 1e-5) & (per_seq < np.exp(0.2) + 1e-5))
+    assert np.ptp(per_seq[:, 0]) > 0.05  # the factors differ between sequences
+    np.testing.assert_array_equal(np.delete(obs, np.s_[18:25], axis=-1),
+                                  np.delete(clean, np.s_[18:25], axis=-1))  # fmt: skip
+    np.testing.assert_array_equal(act, job.train.gather(windows, cfg.seq_length)[1])
+    with pytest.raises(ValueError, match="vel_input_scale"):
+        tiny_train_config(vel_input_scale=1.5)
