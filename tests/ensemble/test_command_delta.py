@@ -117,5 +117,7 @@ def test_trained_command_delta_round_trips_teacher_forced(tmp_path: Path) -> Non
         if t > 0:
             again.observe_command(prev[t][None])
         out = again.predict(eps[0].obs[t][None])
-        np.testing.assert_allclose(out.member_actions[:, 0], acts[0][:, t], rtol=1e-9)
+        # one env here, two there: torch may pick another float32 GEMM kernel for another
+        # batch size (seen on an AVX-512 machine: 1.5e-8 apart), so float32's tolerance
+        np.testing.assert_allclose(out.member_actions[:, 0], acts[0][:, t], rtol=1e-6, atol=1e-7)
     assert view.obs.shape[1] == 44
