@@ -42,7 +42,10 @@ def test_silent_address_times_out() -> None:
     finally:
         srv.close()
     assert proc.returncode != 0
-    assert "Ray did not answer within 3 s" in proc.stderr
+    assert f"executor.address '127.0.0.1:{port}'" in proc.stderr and "Fix:" in proc.stderr
+    # Ray 2.61 hangs on it ("did not answer within 3 s"); in one run of the whole lane it
+    # refused at once instead, asking for an auth token ("ray.init failed"): both are bounded
+    assert "Ray did not answer within 3 s" in proc.stderr or "ray.init failed" in proc.stderr
     assert time.monotonic() - t0 < 60
 
 
