@@ -40,12 +40,12 @@ in x and y, measured on 900 insertion demos); in the saturating copy 2 mm near t
 0.3-0.4 of one, and far from it the copy sits at +-1.
 
 ``"rel_rot6d_fine_novel_v1"`` (36 floats): ``rel_rot6d_fine_v1`` without the joint
-velocities: ``rel_rot6d_novel_v1`` and, at 30:36, the two fine copies. The engines report a
-joint's velocity at the end of a control step differently under the same motion (PyBullet's
-servo is a first-order lag, MuJoCo's a PD servo on the link's inertia, whose velocity peaks
-later in the step: 3-6 % higher on joints 1-4 on the same actions), and a member that reads
-the velocity carries that difference into its command; without it, the members infer the
-motion from the joint positions' history.
+velocities: ``rel_rot6d_novel_v1`` and, at 30:36, the two fine copies. The engines read a
+joint's velocity at the end of a control step differently under the same actions: PyBullet's
+servo sets the velocity at once on a new target, MuJoCo's PD servo moves it over the step
+against the link's inertia, and on the FP3's joints 1-4 PyBullet reads 3-6 % less
+(`scripts/velocity_readings.py`). A member that reads the velocity carries the difference
+into its command; without it, the members infer the motion from the joint positions' history.
 
 A new transform gets a new name (``..._v2``); a name's meaning never changes, so a checkpoint
 trained on it keeps working.
