@@ -138,7 +138,10 @@ class BcRnnTrainConfig(StrictModel):
         "finish soonest on the CPU cores, e.g. 5 for 5 members on 2 cores, 2 for 4)",
     )
     num_threads: int | None = Field(
-        None, ge=1, description="torch CPU threads in the training process (None: CPU count)"
+        None,
+        ge=1,
+        description="torch CPU threads in the training process, and at most this many in each "
+        "worker of strategy='processes' (None: the CPU count; a worker: its share of the cores)",
     )
     valid_every: int = Field(1, ge=1, description="validation loss every this many epochs")
     snapshot_every: int | None = Field(

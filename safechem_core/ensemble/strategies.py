@@ -331,7 +331,7 @@ def train_processes(
     `balanced_workers` for the machine's cores."""
     cores = os.cpu_count() or 1
     workers = max(1, min(n_workers or balanced_workers(len(job.plans), cores), len(job.plans)))
-    threads = max(1, cores // workers)
+    threads = worker_threads(cores, workers, job.config.num_threads)
     shares = [job.plans[i::workers] for i in range(workers)]
     ctx = mp.get_context("spawn")
     with ctx.Manager() as manager:
@@ -367,6 +367,14 @@ def train_processes(
         for name in names
     }
     return stacked, [by_member[m][2] for m in order]
+
+
+def worker_threads(cores: int, workers: int, num_threads: int | None) -> int:
+    """Torch threads a training worker gets: its share of the cores, at most `num_threads`
+    (the config's cap; the CPU presets pin 1, and one worker on 2 cores then runs 1 thread,
+    not 2 that fight whatever else runs there)."""
+    share = max(1, cores // max(1, workers))
+    return share if num_threads is None else max(1, min(share, num_threads))
 
 
 def balanced_workers(members: int, cores: int) -> int:

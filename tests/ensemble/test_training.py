@@ -211,3 +211,15 @@ def test_members_are_spread_so_no_core_idles_at_the_end(
     # no worker count finishes sooner (in member-trainings of wall time), and none fewer as soon
     wall = [-(-members // k) * max(1.0, k / cores) for k in range(1, members + 1)]
     assert wall[w - 1] == min(wall) and min(wall) < min(wall[: w - 1], default=float("inf"))
+
+
+@pytest.mark.parametrize(
+    ("cores", "workers", "num_threads", "threads"),
+    [(2, 1, 1, 1), (2, 1, None, 2), (16, 2, 4, 4), (16, 2, None, 8), (2, 5, 1, 1), (8, 2, 16, 4)],
+)
+def test_a_training_worker_gets_its_share_of_the_cores_capped_by_num_threads(
+    cores: int, workers: int, num_threads: int | None, threads: int
+) -> None:
+    from safechem_core.ensemble.strategies import worker_threads
+
+    assert worker_threads(cores, workers, num_threads) == threads
