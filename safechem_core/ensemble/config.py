@@ -62,8 +62,9 @@ class BcRnnTrainConfig(StrictModel):
         "training batch: each sequence's velocities (in rad/s, before normalising) are "
         "multiplied by one factor drawn log-uniformly from [exp(-s), exp(s)] (0: off). Two "
         "engines can report the same motion's velocity with a gain between them (3-6 % on "
-        "the FP3's joints 1-4, PyBullet against MuJoCo); a member trained so cannot lean on "
-        "the velocity's exact scale",
+        "the FP3's joints 1-4, PyBullet against MuJoCo). At 0.1 it did not help insertion's "
+        "transfer to PyBullet (19 against 22 %); dropping the velocities did "
+        "(features='rel_rot6d_fine_novel_v1')",
     )
     lr_final_fraction: float = Field(
         0.05, ge=0.0, le=1.0, description="cosine schedule: the final learning rate / lr"
