@@ -11,8 +11,12 @@ from .tables import csv_table, markdown_table
 
 
 def _pct(s: Stat | None) -> str:
+    """``mean ± sd`` over the seed groups in %; the mean alone from one group, whose "± 0.0"
+    would read as certainty."""
     if s is None or s.mean is None:
         return "--"
+    if s.n < 2:
+        return f"{100 * s.mean:.1f}"
     return f"{100 * s.mean:.1f} ± {100 * (s.sd or 0.0):.1f}"
 
 
@@ -126,7 +130,9 @@ def _baseline_lines(
 
 
 def _mean_sd(s: Stat) -> str:
-    return "--" if s.mean is None else f"{s.mean:.2f} ± {s.sd or 0.0:.2f}"
+    if s.mean is None:
+        return "--"
+    return f"{s.mean:.2f}" if s.n < 2 else f"{s.mean:.2f} ± {s.sd or 0.0:.2f}"
 
 
 def write_tables(report: EvaluationReport, out: Path) -> None:

@@ -128,3 +128,23 @@ def test_the_trigger_table_shows_both_paired_differences_with_their_intervals() 
     assert row["difference (points) [95 %]"] == "+2.0 [-1.3, +5.3]"
     assert row["violation difference (points) [95 %]"] == "-2.7 [-5.3, -0.7]"
     assert row["interventions shield / random %"] == "22 / 27"
+
+
+def test_one_seed_group_shows_its_mean_without_a_spread() -> None:
+    import json
+    from pathlib import Path
+
+    from safechem_core.pipeline.config import EvaluationReport
+    from safechem_core.pipeline.outputs import paper_tables
+
+    results = Path(__file__).resolve().parents[2] / "docs" / "results" / "cpu_recipe_fine"
+
+    def cells(run: str) -> list[str]:
+        data = json.loads((results / run / "report.json").read_text())
+        tables = paper_tables(EvaluationReport.model_validate(data))
+        return [str(c) for _, body in tables.values() for row in body for c in row[1:]]
+
+    one = cells("pybullet_insertion_novel_pipeline")  # 1 x 50 test episodes a row
+    assert "64.0" in one and not any("±" in c for c in one)
+    three = cells("insertion_pipeline")  # 3 x 50
+    assert any(" ± " in c for c in three)
