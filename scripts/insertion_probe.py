@@ -40,18 +40,13 @@ def probe(
     """One line per episode (see the module docstring)."""
     import torch
 
-    from safechem_core import make_env
     from safechem_core.ensemble.estimator import BcRnnEnsemble
-    from safechem_core.pipeline.runner import EnsemblePolicy, run_episodes
+    from safechem_core.pipeline.runner import EnsemblePolicy, run_in
 
     torch.set_num_threads(1)
     est = BcRnnEnsemble.load(checkpoint, device="cpu", hidden_reset="never", gripper_vote_m=vote)
-    env = make_env(sim, "insertion", n_envs=16)
-    try:
-        seeds = [seed_base + i for i in range(episodes)]
-        results = run_episodes(env, EnsemblePolicy(est), seeds, record=True)
-    finally:
-        env.close()
+    seeds = [seed_base + i for i in range(episodes)]
+    results = run_in(sim, "insertion", EnsemblePolicy(est), seeds, record=True)
     lines = []
     for r in results:
         assert r.obs is not None  # recorded: record=True

@@ -37,17 +37,12 @@ def replay(checkpoint: str, sim: str, task: str, seeds: list[int], steps: int) -
     """One line per seed and step of `AT_STEPS` (see the module docstring)."""
     import torch
 
-    from safechem_core import make_env
     from safechem_core.ensemble.estimator import BcRnnEnsemble
-    from safechem_core.pipeline.runner import EnsemblePolicy, run_episodes
+    from safechem_core.pipeline.runner import EnsemblePolicy, run_in
 
     torch.set_num_threads(1)
     est = BcRnnEnsemble.load(checkpoint, device="cpu", hidden_reset="never")
-    env = make_env(sim, task, n_envs=1)
-    try:
-        results = run_episodes(env, EnsemblePolicy(est), seeds, record=True)
-    finally:
-        env.close()
+    results = run_in(sim, task, EnsemblePolicy(est), seeds, n_envs=1, record=True)
     lines = []
     for r, seed in zip(results, seeds):
         assert r.obs is not None and r.actions is not None  # recorded: record=True

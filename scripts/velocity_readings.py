@@ -27,17 +27,13 @@ def _rms(x: np.ndarray) -> str:
 
 def readings(task: str, seeds: list[int], steps: int) -> list[str]:
     """A block of lines per seed (see the module docstring)."""
-    from safechem_core import create, make_env
-    from safechem_core.pipeline.runner import BackupPolicy, run_episodes
+    from safechem_core import create
+    from safechem_core.pipeline.runner import BackupPolicy, run_in
 
     lines = []
     for seed in seeds:
-        env = make_env("mujoco", task, n_envs=1)
-        try:
-            demo = create("backup", "fsm-demo")
-            r = run_episodes(env, BackupPolicy(demo), [seed], record=True)[0]
-        finally:
-            env.close()
+        demo = BackupPolicy(create("backup", "fsm-demo"))
+        r = run_in("mujoco", task, demo, [seed], record=True)[0]
         assert r.actions is not None  # recorded: record=True
         mj, pb = (_replay(s, task, seed, r.actions[:steps]) for s in ("mujoco", "pybullet"))
         fd_mj, fd_pb = (np.diff(o[:, JOINT_POS], axis=0) / CONTROL_DT_S for o in (mj, pb))

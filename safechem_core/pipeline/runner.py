@@ -320,6 +320,27 @@ def run_episodes(
     return [r for r in run.results if r is not None]
 
 
+def run_in(
+    simulator: str,
+    task: str,
+    policy: Policy,
+    seeds: Sequence[int],
+    *,
+    n_envs: int = 16,
+    record: bool = False,
+    **env_config: Any,
+) -> list[EpisodeResult]:
+    """`run_episodes` on a new `make_env(simulator, task, ...)` of at most `n_envs` envs (no
+    more than there are seeds), closed afterwards whatever happens."""
+    from .. import make_env
+
+    env = make_env(simulator, task, n_envs=max(1, min(n_envs, len(seeds))), **env_config)
+    try:
+        return run_episodes(env, policy, list(seeds), record=record)
+    finally:
+        env.close()
+
+
 @dataclass
 class _Run:
     """The bookkeeping of one `run_episodes` call: which slot runs which episode, what each

@@ -118,16 +118,11 @@ def score_checkpoint(
 ) -> CandidateScore:
     """Roll the checkpoint's ensemble alone out once per seed; count successes, violations
     (the estimator read as `reading_of(reading)` says: as the pipeline reads it)."""
-    from .. import make_env
     from ..ensemble.estimator import BcRnnEnsemble
-    from .runner import EnsemblePolicy, run_episodes
+    from .runner import EnsemblePolicy, run_in
 
     est = BcRnnEnsemble.load(path, **reading_of(reading))
-    env = make_env(simulator, task, n_envs=max(1, min(n_envs, len(seeds))))
-    try:
-        results = run_episodes(env, EnsemblePolicy(est), list(seeds))
-    finally:
-        env.close()
+    results = run_in(simulator, task, EnsemblePolicy(est), seeds, n_envs=n_envs)
     steps = [r.length for r in results if r.success]
     return CandidateScore(
         path=str(path),

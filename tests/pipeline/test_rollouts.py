@@ -39,6 +39,42 @@ def test_results_do_not_depend_on_n_envs() -> None:
 
 
 @pytest.mark.usefixtures("host")
+def test_run_in_makes_runs_and_closes_its_own_env(monkeypatch: pytest.MonkeyPatch) -> None:
+    import safechem_core
+    from safechem_core.pipeline.runner import run_in
+
+    made: list = []
+    closed: list = []
+    real = safechem_core.make_env
+
+    def spy(*args, **kw):  # the envs run_in makes, each close counted
+        env = real(*args, **kw)
+        inner = env.close
+        env.close = lambda: (closed.append(env), inner())[1]
+        made.append(env)
+        return env
+
+    monkeypatch.setattr(safechem_core, "make_env", spy)
+    seeds = [7, 8, 9]
+    est = create("estimator", "toy-risky", n_members=4)
+    got = run_in("toy", "toy", EnsemblePolicy(est), seeds, record=True)
+    ref = _run(1, seeds)
+    assert [r.seed for r in got] == seeds
+    for a, b in zip(got, ref):
+        np.testing.assert_array_equal(a.actions, b.actions)
+    assert len(made) == 1 and made[0].n_envs == 3  # no more envs than seeds
+    assert closed == made
+
+    class Broken(EnsemblePolicy):
+        def step(self, obs, state):
+            raise RuntimeError("policy broke")
+
+    with pytest.raises(RuntimeError, match="policy broke"):
+        run_in("toy", "toy", Broken(est), seeds, n_envs=2)
+    assert len(made) == 2 and closed == made  # closed on the error too
+
+
+@pytest.mark.usefixtures("host")
 def test_episode_i_is_the_single_env_episode_of_seed_i() -> None:
     """Each refilled slot runs exactly what a fresh one-env reset with that seed runs."""
     batch = _run(3, [7, 8, 9, 10, 11])
