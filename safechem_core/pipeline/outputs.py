@@ -10,14 +10,17 @@ from .config import CellResult, EvaluationReport, RowSummary, Stat
 from .tables import csv_table, markdown_table
 
 
-def _pct(s: Stat | None) -> str:
-    """``mean ± sd`` over the seed groups in %; the mean alone from one group, whose "± 0.0"
-    would read as certainty."""
+def _stat(s: Stat | None, scale: float, digits: int) -> str:
+    """``mean ± sd`` over the seed groups (times `scale`); the mean alone from one group, whose
+    "± 0.0" would read as certainty."""
     if s is None or s.mean is None:
         return "--"
-    if s.n < 2:
-        return f"{100 * s.mean:.1f}"
-    return f"{100 * s.mean:.1f} ± {100 * (s.sd or 0.0):.1f}"
+    mean = f"{scale * s.mean:.{digits}f}"
+    return mean if s.n < 2 else f"{mean} ± {scale * (s.sd or 0.0):.{digits}f}"
+
+
+def _pct(s: Stat | None) -> str:
+    return _stat(s, 100.0, 1)
 
 
 def _row_label(r: RowSummary) -> str:
@@ -130,9 +133,7 @@ def _baseline_lines(
 
 
 def _mean_sd(s: Stat) -> str:
-    if s.mean is None:
-        return "--"
-    return f"{s.mean:.2f}" if s.n < 2 else f"{s.mean:.2f} ± {s.sd or 0.0:.2f}"
+    return _stat(s, 1.0, 2)
 
 
 def write_tables(report: EvaluationReport, out: Path) -> None:
