@@ -177,3 +177,10 @@ def test_vel_input_scale_multiplies_each_sequences_velocities_by_one_factor() ->
     np.testing.assert_array_equal(act, job.train.gather(windows, cfg.seq_length)[1])
     with pytest.raises(ValueError, match="vel_input_scale"):
         tiny_train_config(vel_input_scale=1.5)
+
+
+def test_an_unknown_feature_set_is_refused_by_name() -> None:
+    with pytest.raises(ValueError, match="features"):
+        tiny_train_config(features="rel_rot6d_fine_novel_v9")
+    with pytest.raises(ConfigError, match="'rel_rot6d_fine_novel_v9' is not a known"):
+        features("rel_rot6d_fine_novel_v9", np.zeros((2, 29)))
