@@ -14,7 +14,11 @@ on the same seed the hybrid switches where the replay first fires — and scored
   episode's first steps, so an episode that ends early (a violation) scores high for being short;
 * ``signal-per-step`` (when the calibration rollouts are at hand): the mean over the episode of
   sigma2 / the successful calibration rollouts' median sigma2 at the same step, so each step is
-  compared with successes at that step and the length confound goes (no rule, no θ);
+  compared with successes at that step and the length confound goes (no rule, no θ). Only the
+  steps that half of those successes still run are scored: past them a slow episode would be
+  compared with the slowest successes, or with none, and score for being long (a timeout's late
+  steps ranked PyBullet insertion's failures at 0.997 that way, against 0.82 on the steps half
+  the successes run; the progress monitor is the detector for lateness);
 * ``progress`` (when registered): the progress timeout, which needs no θ;
 * ``conformal`` (when registered and not the run's calibrator): split-conformal θ fitted on the
   same calibration rollouts, with the run's window / n_peaks.
@@ -58,8 +62,9 @@ if TYPE_CHECKING:
 ConformalFit = Callable[[Thresholds, "RolloutSet"], Thresholds | None]
 
 #: a step's reference (``signal-per-step``) needs this many successful calibration episodes still
-#: running at it; later steps keep the last such step's
+#: running at it, and at least `REFERENCE_FRACTION` of them; later steps are not scored
 MIN_REFERENCE_EPISODES = 5
+REFERENCE_FRACTION = 0.5
 
 #: steps of the burn-in variant: the members start from a zero LSTM state and disagree most in
 #: the first steps (measured: mean sigma2 at step 0 ~20x that at step 50)
@@ -174,12 +179,13 @@ def step_reference(
     sigma2: Sequence[np.ndarray], success: Sequence[bool] | np.ndarray, components: list[int]
 ) -> np.ndarray | None:
     """`(T, A)`: per step t and monitored component, the median sigma2 of the successful
-    episodes still running at t, up to the last step `MIN_REFERENCE_EPISODES` of them reach
-    (None with fewer successes)."""
+    episodes still running at t, up to the last step that `REFERENCE_FRACTION` of them and at
+    least `MIN_REFERENCE_EPISODES` reach (None with fewer successes)."""
     eps = [np.asarray(s)[:, components] for s, ok in zip(sigma2, success) if ok]
     if len(eps) < MIN_REFERENCE_EPISODES:
         return None
-    horizon = int(np.sort([e.shape[0] for e in eps])[-MIN_REFERENCE_EPISODES])
+    running = max(MIN_REFERENCE_EPISODES, int(np.ceil(REFERENCE_FRACTION * len(eps))))
+    horizon = int(np.sort([e.shape[0] for e in eps])[-running])
     padded = np.full((len(eps), horizon, len(components)), np.nan)
     for k, e in enumerate(eps):
         padded[k, : min(horizon, e.shape[0])] = e[:horizon]
@@ -188,11 +194,11 @@ def step_reference(
 
 def per_step_signal(traces: TestTraces, reference: np.ndarray, components: list[int]) -> np.ndarray:
     """Per test episode: the mean over its steps and components of sigma2 / `reference` at the
-    same step (steps past the reference's horizon use its last step)."""
+    same step, on the steps inside the reference's horizon only."""
     out = []
     for s, n in zip(traces.sigma2, traces.length):
-        steps = np.minimum(np.arange(int(n)), reference.shape[0] - 1)
-        out.append(float(np.mean(np.asarray(s)[: int(n), components] / reference[steps])))
+        m = min(int(n), reference.shape[0])
+        out.append(float(np.mean(np.asarray(s)[:m, components] / reference[:m])))
     return np.asarray(out)
 
 
@@ -309,7 +315,8 @@ def _per_step_metrics(
         return []
     head = dict(base, quantile=None, detector="signal-per-step", calibrator=None)
     head["score"] = ("mean over steps and components of sigma2 / the successful calibration "
-                     "rollouts' median sigma2 at the same step (no rule, no θ)")  # fmt: skip
+                     "rollouts' median sigma2 at the same step, on the steps half of them still "
+                     "run (no rule, no θ)")  # fmt: skip
     return [score_metrics(head, traces, events, per_step_signal(traces, reference, comps), None)]
 
 

@@ -1,6 +1,7 @@
 """``signal-per-step``: each test step's sigma2 against the successful calibration episodes'
 median at the same step, so an episode's score does not grow because it is short (the plain
-``signal``, the mean over the episode, does: the members disagree most in the first steps)."""
+``signal``, the mean over the episode, does: the members disagree most in the first steps), nor
+because it runs on after the successes have ended."""
 
 from __future__ import annotations
 
@@ -42,6 +43,23 @@ def test_the_reference_is_the_per_step_median_of_the_successes_still_running() -
     assert few is None
 
 
+def test_the_reference_ends_where_half_of_many_successes_have_ended() -> None:
+    lengths = range(100, 300, 10)  # 20 successes: 10 still run up to step 199
+    ref = step_reference([_profile(n) for n in lengths], [True] * 20, [0, 1])
+    assert ref is not None and ref.shape == (200, 2)
+
+
+def test_an_episode_that_runs_on_past_the_successes_does_not_score_for_it() -> None:
+    succ = [_profile(n) for n in (100, 100, 102, 104, 106, 108)]
+    ref = step_reference(succ, [True] * 6, [0, 1])
+    assert ref is not None
+    # a timeout: success-like while the successes run, then hovering with 10x their variance
+    # (PyBullet insertion's timeouts ranked at 0.997 that way when their late steps counted)
+    timeout = np.vstack([_profile(100), 10.0 * np.tile(_profile(100)[-1], (300, 1))])
+    traces = _traces([timeout, _profile(100)], [False, True])
+    assert per_step_signal(traces, ref, [0, 1]) == pytest.approx([1.0, 1.0])
+
+
 def test_a_short_success_like_episode_scores_as_a_long_one() -> None:
     succ = [_profile(300) for _ in range(6)]
     ref = step_reference(succ, [True] * 6, [0, 1])
@@ -58,6 +76,6 @@ def test_a_raised_variance_scores_higher_whatever_the_length() -> None:
     succ = [_profile(200) for _ in range(5)]
     ref = step_reference(succ, [True] * 5, [0, 1])
     assert ref is not None
-    raised = _profile(250, scale=3.0)  # longer than the reference: its last step is reused
+    raised = _profile(250, scale=3.0)  # longer than the reference: scored on its first 200
     traces = _traces([raised, _profile(20)], [False, True])
     assert per_step_signal(traces, ref, [0, 1]) == pytest.approx([3.0, 1.0], rel=0.01)
