@@ -7,8 +7,17 @@ was 1.2-2.6x the baseline's: docs/results/policy_recipe.md). Ranking by NLL neve
 
 The new quick recipe does not pass it either (1.1-3.7x in every run measured), so the test is
 a strict xfail: it documents the gap, and the day a recipe closes it the XPASS fails the run
-and the marker must go. Beating the baseline is necessary, not sufficient: a frame that builds
-``q + g * qdot`` into the action wins here and is unstable in closed loop (the same doc).
+and the marker must go. Beating the baseline is not sufficient: a frame that builds
+``q + g * qdot`` into the action wins here and is unstable in closed loop (the same doc). Nor
+is it necessary: the `cpu` preset's lift ensemble without the velocity inputs
+(``rel_rot6d_fine_novel_v1``) is 1.2-1.8x the baseline and succeeds in 100 of 100 held-out
+episodes in both engines (docs/results/cpu_recipe_novel/).
+
+Not reachable at a test's budget (measured 2026-12-18 with the quick recipe, 2 members and
+the cpu preset's fine features): a mean ratio of 2.87 after 600 steps and 2.04 after 1,500 on
+32 lift demos, 1.16 after 6,000 (139 s of training) and 1.07 after 12,000 (254 s) on 128; the
+bar is 0.8. The full cpu recipe (28,000 steps of batch 32, 900 demos) passes it with the
+velocities (0.48-0.66).
 """
 
 from __future__ import annotations
