@@ -35,6 +35,10 @@ from .shield_guard import Guard, check_backup, check_decision, check_estimator
 
 log = logging.getLogger("safechem.shield")
 
+#: how `ShieldInfo.fault` begins when the envelope rejected a learned command; the envelope's
+#: reason follows in parentheses ("velocity limit: joint 2 target ... outside [...]")
+ENVELOPE_FAULT = "envelope: learned command outside the envelope"
+
 LEARNED, BACKUP, HOLD = "learned", "backup", "hold"
 
 
@@ -308,7 +312,7 @@ class Shield:
         for i, why in enumerate(self.envelope.check(res.action, meas, judged)):
             if why is not None:
                 notes[i] = f"learned rejected: {why}"
-                self._fault_one(i, f"envelope: learned command outside the envelope ({why})")
+                self._fault_one(i, f"{ENVELOPE_FAULT} ({why})")
                 self._enter_backup(np.arange(n) == i)
         return res.sigma2_mon, res.action, res.member_actions, call.elapsed_s
 

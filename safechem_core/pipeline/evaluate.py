@@ -49,6 +49,7 @@ from .runner import BackupPolicy, EnsemblePolicy, ShieldPolicy, run_episodes
 from .summary import (
     calibration_checks,
     detector_checks,
+    envelope_checks,
     headline,
     outcome_checks,
     trigger_comparisons,
@@ -550,6 +551,7 @@ def run_sweep(
         calibration_checks(present)
         + detector_checks(detection, cfg.grid.quantile)
         + outcome_checks(rows, comparisons)
+        + envelope_checks(cells)
         + [ReportWarning(code="no-detector-metrics", ok=False, message=m) for m in skipped]
     )
     report = EvaluationReport(

@@ -2,19 +2,23 @@
 
 Every check is shown, passed or not, so a reader sees at once what could undermine the result:
 too few successful calibration rollouts, a chosen cell that fires almost everywhere, a shield
-whose backup does the work, a detector no better than chance, a backup alone that beats the
-hybrid, a shield no better than a random trigger at the same intervention rate.
+whose backup does the work, a policy whose commands the envelope rejects, a detector no better
+than chance, a backup alone that beats the hybrid, a shield no better than a random trigger at
+the same intervention rate.
 """
 
 from __future__ import annotations
 
 import json
+import re
+from collections import Counter
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from ..metrics import paired_difference_ci
+from ..shield import ENVELOPE_FAULT
 from .config import CellResult, DetectorMetrics, ReportWarning, RowSummary, TriggerComparison
 
 #: the paper fits θ on successful rollouts; fewer than this many make the quantiles guesswork
@@ -29,6 +33,12 @@ MIN_AUROC = 0.7
 MIN_FAILED_FOR_AUROC = 5
 #: a chosen cell whose F1 is within this of firing on every episode shows the class balance
 FIRE_ALWAYS_MARGIN = 0.05
+#: hybrid episodes handed over because the envelope rejected a learned command, above this
+#: share: the policy's commands break the robot's limits, and those hand-overs are not the
+#: detector's (MuJoCo lift without the velocity inputs: 61 %, docs/results/cpu_recipe_novel/)
+MAX_ENVELOPE_FAULT_RATE = 0.05
+#: a Shield fault that is the envelope rejecting the learned command, with its limit and joint
+_ENVELOPE_FAULT = re.compile(rf"^{re.escape(ENVELOPE_FAULT)} \((\w+) limit:(?: joint (\d+))?")
 
 
 def trigger_comparisons(cells: list[CellResult]) -> list[TriggerComparison]:
@@ -216,6 +226,42 @@ def detector_checks(detection: list[DetectorMetrics], grid_q: float) -> list[Rep
                     f"want a margin > {FIRE_ALWAYS_MARGIN}",
                 )
             )
+    return out
+
+
+def envelope_checks(cells: list[CellResult]) -> list[ReportWarning]:
+    """Per hybrid row: the share of episodes the envelope handed to the backup (the learned
+    command outside the robot's limits), with the limit and joint seen most often."""
+    rows: dict[tuple[str, str, int | None, Any], list[CellResult]] = {}
+    for c in cells:
+        if c.mode == "hybrid":
+            rows.setdefault((c.simulator, c.task, c.size, c.quantile), []).append(c)
+    out = []
+    for (sim, task, size, q), group in sorted(rows.items(), key=lambda kv: str(kv[0])):
+        faults = [m for c in group for f in c.fault if f and (m := _ENVELOPE_FAULT.match(f))]
+        n = sum(c.n_episodes for c in group)
+        rate = len(faults) / n if n else 0.0
+        common = Counter(
+            f"{m.group(1)} limit" + (f" on joint {m.group(2)}" if m.group(2) else "")
+            for m in faults
+        )
+        most = f", most often the {common.most_common(1)[0][0]}" if faults else ""
+        out.append(
+            ReportWarning(
+                code="envelope",
+                ok=rate <= MAX_ENVELOPE_FAULT_RATE,
+                where=f"{sim}/{task} M={size} θ{float(q or 0):.2f}",
+                message=f"the envelope rejected a learned command in {len(faults)} of {n} "
+                f"episodes ({100 * rate:.1f} %{most})"
+                + (
+                    "; those hand-overs are the policy's commands breaking the robot's limits, "
+                    "not the detector's"
+                    if faults
+                    else ""
+                )
+                + f"; want ≤ {100 * MAX_ENVELOPE_FAULT_RATE:.0f} %",
+            )
+        )
     return out
 
 

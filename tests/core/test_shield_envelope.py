@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 
 from safechem_core.interfaces import BackupOutput, EstimatorOutput, TaskState
+from safechem_core.pipeline.config import CellResult
+from safechem_core.pipeline.summary import envelope_checks
 from safechem_core.schemas import Thresholds
 from safechem_core.shield import Shield, ShieldInfo
 from tests.core.envelope_helpers import (
@@ -97,6 +99,9 @@ def test_a_confident_policy_commanding_100_rad_and_5_m_is_a_fault() -> None:
     assert first.source == ["backup", "backup", "learned"]
     assert "position limit: joint 1 target 100" in str(first.fault[0])
     assert "gripper limit: width 5 m" in str(first.fault[1])
+    # the report's envelope check reads the limit and the joint back from the fault
+    (check,) = envelope_checks([_hybrid_cell(list(first.fault))])
+    assert "2 of 3 episodes" in check.message and "position limit on joint 1" in check.message
     assert str(first.envelope[0]).startswith("learned rejected: position limit")
     assert all(inside(a) for a in actions)
 
@@ -316,3 +321,13 @@ def test_a_shield_bug_still_answers_with_a_hold(monkeypatch: pytest.MonkeyPatch)
     action, info = sh.step(fp3_obs(state), state)
     assert info.source == ["hold"] * N and "shield internal error" in str(info.fault[0])
     assert inside(action)
+
+
+def _hybrid_cell(faults: list[str | None]) -> CellResult:
+    n = len(faults)
+    return CellResult(
+        cell_id="c", config_hash="h", simulator="toy", task="toy", mode="hybrid", size=5,
+        quantile=0.95, group=0, seeds=list(range(n)), n_episodes=n, success=[True] * n,
+        violation_kind=[None] * n, switched=[f is not None for f in faults],
+        switch_step=[0] * n, length=[3] * n, fault=faults,
+    )  # fmt: skip
