@@ -18,7 +18,7 @@ from ..datasets.robomimic import Episode
 from ..demos import STATE_COLUMNS
 from ..errors import DatasetError
 from ..layout import JOINT_POS, JOINT_VEL, N_JOINTS, OBS_DIM
-from .features import features
+from .features import features, needs_previous_joints, previous_joints
 
 
 def _executed_columns() -> slice:
@@ -89,7 +89,13 @@ def with_features(episodes: Sequence[Episode], name: str) -> list[Episode]:
     """The demos with their observations replaced by the `name` features."""
     if name == "raw":
         return list(episodes)
-    return [dataclasses.replace(ep, obs=features(name, ep.obs)) for ep in episodes]
+    prev = needs_previous_joints(name)
+    return [
+        dataclasses.replace(
+            ep, obs=features(name, ep.obs, previous_joints(ep.obs) if prev else None)
+        )
+        for ep in episodes
+    ]
 
 
 def learning_view(

@@ -36,7 +36,7 @@ from ._device import resolve_device
 from .checkpoint import EnsembleCheckpoint, load_checkpoint
 from .config import ActionMode, BcRnnEnsembleConfig, BcRnnEnsembleSettings, Precision
 from .data import command_features, joint_reference
-from .features import features
+from .features import features, needs_previous_joints
 from .gmm import best_mode_action, inference_columns, mixture_mean_action, split_means_logits
 from .int8 import Int8Stack
 from .kernels import Bfloat16Stack, Float32Stack, NetParams, NetStack
@@ -201,6 +201,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
             if m.any():
                 self._reset_hidden(m)
                 self._command[m] = np.nan
+                self._prev_joints[m] = np.nan
                 self._ahead[:, m] = 0.0
                 self._ahead_w[m] = 0.0
             return
@@ -210,6 +211,7 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self._stack.reset(n)
         self._steps = np.zeros(n, dtype=np.int64)
         self._command = np.full((n, N_JOINTS), np.nan)
+        self._prev_joints = np.full((n, N_JOINTS), np.nan)  # NaN: the env's first step
         self._ahead = np.zeros((self.n_members, n, self.chunk_length, self.action_dim))
         self._ahead_w = np.zeros((n, self.chunk_length))
         self.n_envs = n
@@ -268,7 +270,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
             if due.any():
                 self._reset_hidden(due)
         frame = self.config.action_frame
-        feats = features(self.config.features, x)  # the transform the members trained on
+        # the transform the members trained on (with the step before's joints where it reads them)
+        feats = features(self.config.features, x, self._previous_joints(x))
         if frame == "command_delta":
             fresh = np.isnan(self._command[:, 0])
             self._command[fresh] = x[fresh, JOINT_POS]
@@ -291,6 +294,18 @@ class BcRnnEnsemble(UncertaintyEstimator):
         if frame == "command_delta":
             self._command = mean[:, :N_JOINTS].copy()
         return EstimatorOutput(action=mean, sigma2=ensemble_variance(a), member_actions=a)
+
+    def _previous_joints(self, x: np.ndarray) -> np.ndarray | None:
+        """Each env's joint positions at its previous `predict` (its own at an episode's first
+        step, as training reads a demo's first step), and remember this step's; None where the
+        feature transform does not read them."""
+        if not needs_previous_joints(self.config.features):
+            return None
+        q = x[:, JOINT_POS]
+        fresh = np.isnan(self._prev_joints[:, 0])
+        prev = np.where(fresh[:, None], q, self._prev_joints)
+        self._prev_joints = q.copy()
+        return prev
 
     def _temporal_ensemble(self, chunk: np.ndarray) -> np.ndarray:
         """Add this step's chunks `(M, N, k, A)` to the predictions pending for the next k

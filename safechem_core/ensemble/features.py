@@ -47,6 +47,15 @@ against the link's inertia, and on the FP3's joints 1-4 PyBullet reads 3-6 % les
 (`scripts/velocity_readings.py`). A member that reads the velocity carries the difference
 into its command; without it, the members infer the motion from the joint positions' history.
 
+``"rel_rot6d_fine_fdvel_v1"`` (43 floats): ``rel_rot6d_fine_v1`` with the joint velocities
+(columns 18:25) replaced by the control step's finite difference of the joint positions,
+``(q_t - q_{t-1}) / 0.02 s`` (0 at an episode's first step). The engines agree on that
+difference within 0.004-0.008 rad/s RMS where their velocity readings differ by 0.011-0.015
+(`scripts/velocity_readings.py`), and the members still read their own speed: without any
+velocity input their commands broke the joint-velocity limits in 69 % of MuJoCo lift episodes
+(docs/results/cpu_recipe_novel/). The transform needs the previous step's joint positions
+(`needs_previous_joints`): training takes them from the demo, the estimator keeps them per env.
+
 A new transform gets a new name (``..._v2``); a name's meaning never changes, so a checkpoint
 trained on it keeps working.
 """
@@ -58,19 +67,36 @@ from typing import Literal
 import numpy as np
 
 from ..errors import ConfigError
-from ..layout import GOAL_POS, GRIPPER, JOINT_POS, JOINT_VEL, OBJECT_POS, OBS_DIM, TCP_POS, TCP_QUAT
+from ..layout import (
+    CONTROL_DT_S,
+    GOAL_POS,
+    GRIPPER,
+    JOINT_POS,
+    JOINT_VEL,
+    OBJECT_POS,
+    OBS_DIM,
+    TCP_POS,
+    TCP_QUAT,
+)
 
 FeatureSet = Literal[
-    "raw", "rel_rot6d_v1", "rel_rot6d_novel_v1", "rel_rot6d_fine_v1", "rel_rot6d_fine_novel_v1"
+    "raw",
+    "rel_rot6d_v1",
+    "rel_rot6d_novel_v1",
+    "rel_rot6d_fine_v1",
+    "rel_rot6d_fine_novel_v1",
+    "rel_rot6d_fine_fdvel_v1",
 ]
 FEATURE_DIMS: dict[str, int] = {
     "rel_rot6d_v1": 37,
     "rel_rot6d_novel_v1": 30,
     "rel_rot6d_fine_v1": 43,
     "rel_rot6d_fine_novel_v1": 36,
+    "rel_rot6d_fine_fdvel_v1": 43,
 }
 _NO_VELOCITY = ("rel_rot6d_novel_v1", "rel_rot6d_fine_novel_v1")
-_FINE = ("rel_rot6d_fine_v1", "rel_rot6d_fine_novel_v1")
+_FINE = ("rel_rot6d_fine_v1", "rel_rot6d_fine_novel_v1", "rel_rot6d_fine_fdvel_v1")
+_FINITE_DIFFERENCE = ("rel_rot6d_fine_fdvel_v1",)
 # The fine copies' scale (m): tanh is within 4 % of linear up to 3 mm off and saturates beyond
 # about 3 cm, so the copy resolves the last centimetre of a placement.
 FINE_SCALE_M = 0.01
@@ -95,14 +121,37 @@ def feature_dim(name: str, obs_dim: int) -> int:
     return FEATURE_DIMS[name]
 
 
-def features(name: str, obs: np.ndarray) -> np.ndarray:
-    """`obs` `(..., D)` -> `(..., feature_dim(name, D))` float64."""
+def needs_previous_joints(name: str) -> bool:
+    """Whether `features(name, ...)` reads the previous step's joint positions."""
+    return name in _FINITE_DIFFERENCE
+
+
+def previous_joints(obs: np.ndarray) -> np.ndarray:
+    """`(T, 7)` for one episode's `(T, 29)` observations: the joint positions one step earlier
+    (the first step's own at step 0, so its difference is 0, as at run time)."""
+    q = np.asarray(obs, dtype=np.float64)[:, JOINT_POS]
+    return np.concatenate([q[:1], q[:-1]], axis=0)
+
+
+def features(name: str, obs: np.ndarray, prev_joints: np.ndarray | None = None) -> np.ndarray:
+    """`obs` `(..., D)` -> `(..., feature_dim(name, D))` float64. `prev_joints` `(..., 7)`:
+    each row's joint positions one control step earlier, for the transforms that read them
+    (`needs_previous_joints`; ignored by the others)."""
     x = np.asarray(obs, dtype=np.float64)
     if name == "raw":
         return x
     _check(name, x.shape[-1])
     tcp, obj, goal = x[..., TCP_POS], x[..., OBJECT_POS], x[..., GOAL_POS]
     vel = [] if name in _NO_VELOCITY else [x[..., JOINT_VEL]]
+    if name in _FINITE_DIFFERENCE:
+        if prev_joints is None or np.shape(prev_joints) != x[..., JOINT_POS].shape:
+            raise ValueError(
+                f"features={name!r} needs the previous step's joint positions of every row, "
+                f"shaped {x[..., JOINT_POS].shape}; got "
+                f"{None if prev_joints is None else np.shape(prev_joints)}. Fix: pass "
+                "prev_joints (`previous_joints(obs)` for one episode)."
+            )
+        vel = [(x[..., JOINT_POS] - np.asarray(prev_joints, np.float64)) / CONTROL_DT_S]
     parts = [tcp, rotation_6d(x[..., TCP_QUAT]), x[..., GRIPPER], x[..., JOINT_POS], *vel,
              obj, goal, obj - tcp, goal - obj]  # fmt: skip
     if name in _FINE:
