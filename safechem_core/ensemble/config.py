@@ -217,14 +217,15 @@ PRESETS: dict[str, dict[str, Any]] = {
     # 900 insertion demos on 2 cores (docs/results/insertion_recipe/). 5 members (the
     # paper's sizes 1/5/10/15 need --members 15: 3x the time), one worker process a member,
     # a snapshot every 70 epochs for `safechem-shield select` / `demo --select-episodes`.
-    # Without the joint velocities (features="rel_rot6d_fine_novel_v1") PyBullet insertion
-    # rises from 22 to 80 %, but through the Shield the envelope rejects that recipe's
-    # commands as too fast in 69 % of the MuJoCo lift episodes (fine_v1: at most 7 %), so the
-    # preset keeps the velocities (docs/results/cpu_recipe_novel/)
+    # Since 2026-12-18 (afternoon) the velocities are read as the control step's finite
+    # difference of the joint positions (rel_rot6d_fine_fdvel_v1), on which MuJoCo and
+    # PyBullet agree: PyBullet insertion 98 % against 22 % with the engines' velocity readings
+    # (rel_rot6d_fine_v1), and no velocities at all (80 %) made the envelope reject the
+    # commands as too fast in 69 % of MuJoCo lift episodes (docs/results/cpu_recipe_novel/)
     "cpu": {
         "n_members": 5,
         "action_frame": "joint_delta",
-        "features": "rel_rot6d_fine_v1",
+        "features": "rel_rot6d_fine_fdvel_v1",
         "hidden_dim": 128,
         "n_modes": 5,
         "lr": 1e-3,
