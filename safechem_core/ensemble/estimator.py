@@ -161,6 +161,8 @@ class BcRnnEnsemble(UncertaintyEstimator):
         self._steps = np.zeros(0, dtype=np.int64)  # steps since each env's last reset
         # command_delta: each env's previous command (NaN: a fresh episode, holding its posture)
         self._command = np.zeros((0, N_JOINTS))
+        # finite-difference features: each env's joint positions at its previous step (NaN: none)
+        self._prev_joints = np.zeros((0, N_JOINTS))
         # action chunks: per member and env, the weighted sum of the predictions made so far
         # for each of the next chunk_length steps, and the weights' sums
         self._ahead = np.zeros((k, 0, self.chunk_length, self.action_dim))
