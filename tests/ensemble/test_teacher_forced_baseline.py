@@ -17,7 +17,7 @@ Not reachable at a test's budget (measured 2026-12-18 with the quick recipe, 2 m
 the cpu preset's fine features): a mean ratio of 2.87 after 600 steps and 2.04 after 1,500 on
 32 lift demos, 1.16 after 6,000 (139 s of training) and 1.07 after 12,000 (254 s) on 128; the
 bar is 0.8. The full cpu recipe (28,000 steps of batch 32, 900 demos) passes it with the
-velocities (0.48-0.66).
+velocity readings (0.48-0.66) and with their finite difference, the preset now (0.47-0.68).
 """
 
 from __future__ import annotations
