@@ -57,7 +57,7 @@ def separation(run: Path, sim: str, task: str, size: int, steps: list[int]) -> l
              f"{int((~traces.success).sum())} failed; reference horizon {ref.shape[0]} steps "
              f"from {int(cal.success.sum())} successful calibration rollouts"]  # fmt: skip
     for t in steps:
-        live = [e for e, r in enumerate(runs) if r.shape[0] > t and traces.length[e] > t]
+        live = [e for e, r in enumerate(runs) if r.shape[0] > t]  # running at t, inside H
         y = ~traces.success[live]
         score = np.array([runs[e][t] for e in live])
         a = auroc(y, score) if live else None

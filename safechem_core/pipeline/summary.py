@@ -41,6 +41,11 @@ MAX_ENVELOPE_FAULT_RATE = 0.05
 _ENVELOPE_FAULT = re.compile(rf"^{re.escape(ENVELOPE_FAULT)} \((\w+) limit:(?: joint (\d+))?")
 
 
+def _where(sim: str, task: str, size: Any, q: Any = None) -> str:
+    """A check's `where`: 'sim/task M=k', with ' θq' for a row that has a quantile."""
+    return f"{sim}/{task} M={size}" + ("" if q is None else f" θ{float(q):.2f}")
+
+
 def trigger_comparisons(cells: list[CellResult]) -> list[TriggerComparison]:
     """Each hybrid row against its random row, paired over the same seeds (all groups)."""
     by_key: dict[tuple[Any, ...], dict[str, list[CellResult]]] = {}
@@ -139,7 +144,7 @@ def calibration_checks(thresholds: dict[tuple[str, str, int], Path]) -> list[Rep
         info = _calibration(path)
         if info is None:
             continue
-        where = f"{sim}/{task} M={k}"
+        where = _where(sim, task, k)
         n_ok = int(info.get("n_success", 0))
         src = info.get("nominal_source", "rollouts")
         ok = src == "rollouts" and n_ok >= MIN_CALIBRATION_SUCCESSES
@@ -175,7 +180,7 @@ def detector_checks(detection: list[DetectorMetrics], grid_q: float) -> list[Rep
         q = at.get((m.simulator, m.task, m.size))
         if not (m.shipped and q is not None and m.quantile == q):
             continue
-        where = f"{m.simulator}/{m.task} M={m.size} θ{q:.2f}"
+        where = _where(m.simulator, m.task, m.size, q)
         if m.fpr is not None:
             ok = m.fpr <= MAX_FALSE_ALARM_RATE
             out.append(
@@ -250,7 +255,7 @@ def envelope_checks(cells: list[CellResult]) -> list[ReportWarning]:
             ReportWarning(
                 code="envelope",
                 ok=rate <= MAX_ENVELOPE_FAULT_RATE,
-                where=f"{sim}/{task} M={size} θ{float(q or 0):.2f}",
+                where=_where(sim, task, size, q or 0),
                 message=f"the envelope rejected a learned command in {len(faults)} of {n} "
                 f"episodes ({100 * rate:.1f} %{most})"
                 + (
@@ -274,7 +279,7 @@ def outcome_checks(
     for r in rows:
         if r.mode != "hybrid" or r.intervention_rate.mean is None:
             continue
-        where = f"{r.simulator}/{r.task} M={r.size} θ{float(r.quantile or 0):.2f}"
+        where = _where(r.simulator, r.task, r.size, r.quantile or 0)
         iv = r.intervention_rate.mean
         out.append(
             ReportWarning(
@@ -304,7 +309,7 @@ def outcome_checks(
             ReportWarning(
                 code="random-trigger",
                 ok=c.verdict == "better",
-                where=f"{c.simulator}/{c.task} M={c.size} θ{c.quantile:.2f}",
+                where=_where(c.simulator, c.task, c.size, c.quantile),
                 message=f"shield vs matched random trigger: {_pts(c.success_diff)} points "
                 + (f"[{_pts(ci[0])}, {_pts(ci[1])}] " if ci else "")
                 + f"success ({c.verdict}; interventions {100 * c.shield_intervention:.0f} % vs "
